@@ -21,6 +21,7 @@ __all__ = [
     "coriolis_matrix",
     "gravity",
     "forward_dynamics",
+    "joint_accel",
     "inverse_dynamics",
     "state_derivative",
     "energy",
@@ -84,9 +85,9 @@ def gravity(q: np.ndarray, p: PlantParams) -> np.ndarray:
     return np.array([(p.m1 * m1_arm + p.m2 * p.l1) * p.g * math.cos(q1) + g12, g12])
 
 
-def _accel(q1: float, q2: float, dq1: float, dq2: float, t1: float, t2: float,
-           p: PlantParams) -> tuple[float, float]:
-    # Scalar closed form of M^-1 (tau - C dq - G): this is the plant's hot path.
+def joint_accel(q1: float, q2: float, dq1: float, dq2: float, t1: float, t2: float,
+                p: PlantParams) -> tuple[float, float]:
+    """Scalar closed form of M^-1 (tau - C dq - G): the hot path of every integrator."""
     m11, m12, m22, b = _terms(q2, p)
     h = b * math.sin(q2)
     c12 = dq1 if p.paper_eq50 else dq1 + dq2
@@ -102,7 +103,7 @@ def _accel(q1: float, q2: float, dq1: float, dq2: float, t1: float, t2: float,
 def forward_dynamics(q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
                      p: PlantParams) -> np.ndarray:
     """ddq = M(q)^-1 (tau - C(q, dq) dq - G(q)), tau including every external torque."""
-    a1, a2 = _accel(float(q[0]), float(q[1]), float(dq[0]), float(dq[1]),
+    a1, a2 = joint_accel(float(q[0]), float(q[1]), float(dq[0]), float(dq[1]),
                     float(tau[0]), float(tau[1]), p)
     return np.array([a1, a2])
 
@@ -115,7 +116,7 @@ def inverse_dynamics(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
 
 def state_derivative(t: float, x: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
     """f(t, x, u, p) with x = (q1, q2, dq1, dq2) and u = total joint torque (eq. 10)."""
-    a1, a2 = _accel(x[0], x[1], x[2], x[3], u[0], u[1], p)
+    a1, a2 = joint_accel(x[0], x[1], x[2], x[3], u[0], u[1], p)
     return np.array([x[2], x[3], a1, a2])
 
 
