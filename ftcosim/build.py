@@ -150,10 +150,20 @@ def complete_model_description(xml: bytes, itf: ModuleType, guid: str) -> bytes:
     svs = root.find("ModelVariables").findall("ScalarVariable")
     if [sv.get("name") for sv in svs] != [r["name"] for r in rows]:
         raise BuildError(f"{itf.MODEL_NAME}: registered variables differ from the interface table")
-    index = {r["name"]: i + 1 for i, r in enumerate(rows)}
+    _insert_type_and_unit_definitions(root, rows, getattr(itf, "ENUMERATIONS", {}))
+    for sv, row in zip(svs, rows):
+        _complete_variable(sv, row)
+    _complete_structure(root.find("ModelStructure"), rows)
+    text = minidom.parseString(ET.tostring(root, encoding="UTF-8")).toprettyxml(
+        indent="  ", encoding="UTF-8")
+    return b"\n".join(line for line in text.splitlines() if line.strip()) + b"\n"
 
+
+def _insert_type_and_unit_definitions(root: ET.Element, rows: list[dict],
+                                      enums: dict[str, tuple[str, ...]]) -> None:
+    # Schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
+    pos = list(root).index(root.find("CoSimulation")) + 1
     units = sorted({r["unit"] for r in rows if r.get("unit")})
-    pos = list(root).index(cs) + 1
     if units:
         udefs = ET.Element("UnitDefinitions")
         for u in units:
@@ -161,7 +171,6 @@ def complete_model_description(xml: bytes, itf: ModuleType, guid: str) -> bytes:
                           {b: str(e) for b, e in unit_exponents(u).items()})
         root.insert(pos, udefs)
         pos += 1
-    enums = getattr(itf, "ENUMERATIONS", {})
     if enums:
         tdefs = ET.Element("TypeDefinitions")
         for tname, items in enums.items():
@@ -170,27 +179,29 @@ def complete_model_description(xml: bytes, itf: ModuleType, guid: str) -> bytes:
                 ET.SubElement(enum, "Item", name=item, value=str(value))
         root.insert(pos, tdefs)
 
-    for sv, row in zip(svs, rows):
-        causality = row["causality"]
-        sv.set("variability", row["variability"])
-        for child in list(sv):
-            sv.remove(child)
-        for key in ("initial",):
-            sv.attrib.pop(key, None)
-        attrs: dict[str, str] = {}
-        if row["type"] == "Enumeration":
-            attrs["declaredType"] = row["declared_type"]
-        if row.get("unit"):
-            attrs["unit"] = row["unit"]
-        if causality in ("input", "parameter") or row.get("initial") == "exact":
-            attrs["start"] = _fmt(row["start"])
-        if causality == "output":
-            sv.set("initial", row.get("initial", "calculated"))
-        elif causality == "calculatedParameter":
-            sv.set("initial", "calculated")
-        ET.SubElement(sv, row["type"], attrs)
 
-    structure = root.find("ModelStructure")
+def _complete_variable(sv: ET.Element, row: dict) -> None:
+    causality = row["causality"]
+    sv.set("variability", row["variability"])
+    sv.attrib.pop("initial", None)
+    for child in list(sv):
+        sv.remove(child)
+    attrs: dict[str, str] = {}
+    if row["type"] == "Enumeration":
+        attrs["declaredType"] = row["declared_type"]
+    if row.get("unit"):
+        attrs["unit"] = row["unit"]
+    if causality in ("input", "parameter") or row.get("initial") == "exact":
+        attrs["start"] = _fmt(row["start"])
+    if causality == "output":
+        sv.set("initial", row.get("initial", "calculated"))
+    elif causality == "calculatedParameter":
+        sv.set("initial", "calculated")
+    ET.SubElement(sv, row["type"], attrs)
+
+
+def _complete_structure(structure: ET.Element, rows: list[dict]) -> None:
+    index = {r["name"]: i + 1 for i, r in enumerate(rows)}
     for child in list(structure):
         structure.remove(child)
     outputs = [r for r in rows if r["causality"] == "output"]
@@ -206,9 +217,6 @@ def complete_model_description(xml: bytes, itf: ModuleType, guid: str) -> bytes:
         for r in initial:
             # No dependencies attribute: the initial value may depend on every known.
             ET.SubElement(node, "Unknown", index=str(index[r["name"]]))
-    text = minidom.parseString(ET.tostring(root, encoding="UTF-8")).toprettyxml(
-        indent="  ", encoding="UTF-8")
-    return b"\n".join(line for line in text.splitlines() if line.strip()) + b"\n"
 
 
 def _rewrite_zip(path: Path, md: bytes) -> None:
