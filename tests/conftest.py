@@ -1,0 +1,186 @@
+"""Shared fixtures: each available FMU built once per session, fmpy instances with log capture.
+
+A component is *available* when its wrapper script exists; its tests are skipped only until
+then. Once the script exists, a build failure is a test failure, not a skip.
+"""
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable, Iterator
+from ctypes import byref
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+from fmpy.logging import addLoggerProxy
+from fmpy.model_description import ModelDescription
+
+from ftcosim.build import COMPONENTS, COMPONENTS_DIR, build_one
+
+STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
+
+
+def wrapper_path(name: str) -> Path:
+    comp = COMPONENTS[name]
+    return COMPONENTS_DIR / comp.folder / comp.script
+
+
+def available(name: str) -> bool:
+    return wrapper_path(name).is_file()
+
+
+def component_params(names: list[str] | None = None) -> list[Any]:
+    """pytest params over components, skipped (with the reason) while a wrapper is missing."""
+    params = []
+    for name in names or list(COMPONENTS):
+        missing = not available(name)
+        reason = f"{wrapper_path(name).relative_to(COMPONENTS_DIR.parent)} does not exist yet"
+        params.append(pytest.param(name, id=name,
+                                   marks=pytest.mark.skipif(missing, reason=reason)))
+    return params
+
+
+class FmuBuilds:
+    """Builds an FMU the first time it is asked for, then hands out the same file.
+
+    Lazy per component so that one broken component fails its own tests only. A failed
+    build is remembered and re-raised, never retried (a retry would cost time and could
+    hide a nondeterministic build).
+    """
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self._paths: dict[str, Path] = {}
+        self._errors: dict[str, BaseException] = {}
+        self._unzipped: dict[str, tuple[str, ModelDescription]] = {}
+
+    def path(self, name: str) -> Path:
+        if name in self._errors:
+            raise self._errors[name]
+        if name not in self._paths:
+            try:
+                self._paths[name] = build_one(name, self.root / "build")
+            except Exception as exc:  # remembered and re-raised for every test of name
+                self._errors[name] = exc
+                raise
+        return self._paths[name]
+
+    def unzipped(self, name: str) -> tuple[str, ModelDescription]:
+        """(unzip directory, model description); one extraction per session and FMU."""
+        if name not in self._unzipped:
+            path = self.path(name)
+            self._unzipped[name] = (extract(str(path), str(self.root / f"unzip_{name}")),
+                                    read_model_description(str(path)))
+        return self._unzipped[name]
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FmuBuilds]:
+    root = tmp_path_factory.mktemp("fmus")
+    yield FmuBuilds(root)
+    # pythonfmu instances keep the unzip dirs' modules imported; removing them is safe
+    # only because every instance is freed by the fixtures below.
+    shutil.rmtree(root, ignore_errors=True)
+
+
+@dataclass
+class Instance:
+    """One fmpy FMU2Slave with its model description, value references and log messages."""
+
+    fmu: FMU2Slave
+    md: ModelDescription
+    vr: dict[str, int]
+    messages: list[tuple[str, str]] = field(default_factory=list)  # (status, message)
+    _callbacks: Any = None  # keep ctypes callbacks alive as long as the instance
+
+    def set(self, values: dict[str, Any]) -> None:
+        """Set values by name, grouped by type (value references looked up, never literal)."""
+        by_type: dict[str, tuple[list[int], list[Any]]] = {}
+        types = {v.name: v.type for v in self.md.modelVariables}
+        for name, value in values.items():
+            refs, vals = by_type.setdefault(types[name], ([], []))
+            refs.append(self.vr[name])
+            vals.append(value)
+        for typ, (refs, vals) in by_type.items():
+            if typ == "Real":
+                self.fmu.setReal(refs, [float(v) for v in vals])
+            elif typ == "Boolean":
+                self.fmu.setBoolean(refs, [bool(v) for v in vals])
+            elif typ in ("Integer", "Enumeration"):
+                self.fmu.setInteger(refs, [int(v) for v in vals])
+            else:
+                self.fmu.setString(refs, [str(v) for v in vals])
+
+    def get(self, names: list[str] | tuple[str, ...]) -> list[float]:
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def log_text(self) -> str:
+        return "\n".join(f"[{s}] {m}" for s, m in self.messages)
+
+
+def open_instance(fmus: FmuBuilds, name: str, instance_name: str | None = None) -> Instance:
+    """Instantiate ``name`` with a logger that records every message (not initialised)."""
+    unzipdir, md = fmus.unzipped(name)
+    messages: list[tuple[str, str]] = []
+
+    def logger(_env: Any, _inst: bytes, status: int, _cat: bytes, message: bytes) -> None:
+        messages.append((STATUS[status], message.decode("utf-8", "replace")))
+
+    from fmpy import calloc, free
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(byref(callbacks))  # formats the variadic message before Python sees it
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
+                    modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName=instance_name or name)
+    fmu.instantiate(callbacks=callbacks, loggingOn=True)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    return Instance(fmu, md, vr, messages, callbacks)
+
+
+@pytest.fixture
+def instantiate(fmus: FmuBuilds) -> Iterator[Callable[..., Instance]]:
+    """Factory ``instantiate(name, start_values=None, initialize=True, instance_name=None)``.
+
+    Instances are freed at teardown, after a terminate when they were initialised; an
+    instance pythonfmu already dropped (after fmi2Fatal) is only freed.
+    """
+    opened: list[tuple[Instance, list[bool]]] = []
+
+    def make(name: str, start_values: dict[str, Any] | None = None, initialize: bool = True,
+             instance_name: str | None = None, start_time: float = 0.0) -> Instance:
+        inst = open_instance(fmus, name, instance_name)
+        flags = [False]
+        opened.append((inst, flags))
+        inst.fmu.setupExperiment(startTime=start_time)
+        if start_values:
+            inst.set(start_values)
+        if initialize:
+            inst.fmu.enterInitializationMode()
+            inst.fmu.exitInitializationMode()
+            flags[0] = True
+        return inst
+
+    yield make
+    for inst, (initialised,) in reversed(opened):
+        try:
+            if initialised:
+                inst.fmu.terminate()
+        except Exception:  # noqa: S110 - teardown after a test that already failed
+            pass
+        try:
+            inst.fmu.freeInstance()
+        except Exception:  # noqa: S110
+            pass
