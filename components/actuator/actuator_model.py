@@ -20,6 +20,11 @@ __all__ = [
     "check_schedule",
     "paper_schedule",
     "fault_torque",
+    "FaultState",
+    "iota_scalar",
+    "tau_sd_scalar",
+    "p_sd_scalar",
+    "fault_torque_scalar",
 ]
 
 #: Fault kinds, in the order of their FMI enumeration values 1..4.
@@ -38,16 +43,22 @@ class ActuatorParams:
     zeta_l: tuple[float, ...] = (2.0, 1.0)
     zeta_r: tuple[float, ...] = (10.0, 3.0)
 
+    def problems(self) -> list[str]:
+        """Every rule the parameters break, one message each (empty when valid)."""
+        found: list[str] = []
+        for name, rule in (("u_M", "> 0"), ("k", "> 0"), ("r", "> 0"),
+                           ("zeta_l", ">= 0"), ("zeta_r", ">= 0")):
+            for i, value in enumerate(getattr(self, name), start=1):
+                ok = math.isfinite(value) and (value > 0.0 if rule == "> 0" else value >= 0.0)
+                if not ok:
+                    found.append(f"parameter {name}[{i}] = {value!r} must be finite and {rule}")
+        return found
+
     def check(self) -> None:
-        """Raise ValueError naming the first parameter that breaks its rule."""
-        for name in ("u_M", "k", "r"):
-            for i, value in enumerate(getattr(self, name), start=1):
-                if not (math.isfinite(value) and value > 0.0):
-                    raise ValueError(f"parameter {name}[{i}] = {value!r} must be finite and > 0")
-        for name in ("zeta_l", "zeta_r"):
-            for i, value in enumerate(getattr(self, name), start=1):
-                if not (math.isfinite(value) and value >= 0.0):
-                    raise ValueError(f"parameter {name}[{i}] = {value!r} must be finite and >= 0")
+        """Raise ValueError naming every parameter that breaks its rule."""
+        found = self.problems()
+        if found:
+            raise ValueError("; ".join(found))
 
 
 def _logcosh(x: np.ndarray) -> np.ndarray:
@@ -148,11 +159,19 @@ def check_schedule(windows: list[FaultWindow]) -> list[str]:
             problems.append(f"{name}.kind = {w.kind!r} must be one of {', '.join(KINDS)}")
         if w.kind == "incipient" and not w.ramp > 0.0:
             problems.append(f"{name}.ramp = {w.ramp!r} must be > 0 for an incipient fault")
-    live = sorted(((w.start, w.stop, n) for n, w in enumerate(windows, start=1)
-                   if w.enabled and w.stop > w.start))
-    for (s1, e1, n1), (s2, _e2, n2) in zip(live, live[1:]):
-        if s2 < e1:
-            problems.append(f"fault[{n1}] [{s1}, {e1}) overlaps fault[{n2}] starting at {s2}")
+    return problems + _overlaps(windows)
+
+
+def _overlaps(windows: list[FaultWindow]) -> list[str]:
+    # Every pair, not only neighbours in start order: a long window can overlap several.
+    problems: list[str] = []
+    live = sorted((w.start, w.stop, n) for n, w in enumerate(windows, start=1)
+                  if w.enabled and w.stop > w.start)
+    for a, (s1, e1, n1) in enumerate(live):
+        for s2, _e2, n2 in live[a + 1:]:
+            if s2 < e1:
+                problems.append(f"fault[{n1}] [{s1!r}, {e1!r}) overlaps fault[{n2}] "
+                                f"starting at {s2!r} (enabled windows must not overlap)")
     return problems
 
 
@@ -165,10 +184,16 @@ class FaultState:
 
 
 def fault_torque(t: float, tsd: np.ndarray, windows: list[FaultWindow],
-                 state: FaultState | None = None) -> tuple[np.ndarray, int]:
+                 state: FaultState | None = None,
+                 latch: bool = True) -> tuple[np.ndarray, int]:
     """Fault torque phi (eq. 9) at time t and the 1-based index of the active window (0: none).
 
-    ``state`` latches the stuck torque; without it a stuck window holds tau_sd at t.
+    ``state`` latches the stuck torque; without it a stuck window holds tau_sd at t. With
+    ``latch=False`` the state is only read: a stuck window not yet latched gives phi = 0
+    (tau = tau_sd, the value it is about to be held at). The FMU evaluates its outputs
+    this way, as often as the master asks, and latches once per communication point in
+    doStep, so the held torque does not depend on how many times outputs were read.
+    The first active window in index order wins (check_schedule forbids overlaps).
     """
     tsd = np.asarray(tsd, dtype=float)
     for n, w in enumerate(windows, start=1):
@@ -180,11 +205,73 @@ def fault_torque(t: float, tsd: np.ndarray, windows: list[FaultWindow],
             if state is None:
                 return np.zeros_like(tsd), n
             if state.stuck_window != n:
+                if not latch:
+                    return np.zeros_like(tsd), n
                 state.stuck_window = n
                 state.stuck_tau = [float(x) for x in tsd]
             return np.asarray(state.stuck_tau) - tsd, n
         s = w.scale(t)
         return s * (-np.asarray(w.D) * tsd + w.bias(t)), n
-    if state is not None:
+    if state is not None and latch:
         state.stuck_window = 0
     return np.zeros_like(tsd), 0
+
+
+# -- scalar fast path ------------------------------------------------------------
+# The FMU evaluates two joints per call; numpy's per-call overhead on 2-element arrays
+# costs more than the arithmetic, so these plain-float twins of iota / tau_sd / p_sd /
+# fault_torque serve the FMU hot path. tests/test_actuator_model.py checks them against
+# the numpy versions above.
+
+def _logcosh1(x: float) -> float:
+    ax = abs(x)
+    return ax + math.log1p(math.exp(-2.0 * ax)) - _LN2
+
+
+def iota_scalar(v: float, k: float, r: float, zeta_l: float, zeta_r: float) -> float:
+    """Eq. 12 for one joint, plain floats."""
+    return (k * v + k / (2.0 * r) * (_logcosh1(r * (v - zeta_r)) - _logcosh1(r * (v + zeta_l)))
+            + 0.5 * k * (zeta_l - zeta_r))
+
+
+def tau_sd_scalar(v: float, u_M: float, k: float, r: float, zeta_l: float,
+                  zeta_r: float) -> float:
+    """Eq. 11 for one joint, plain floats."""
+    return u_M * math.tanh(iota_scalar(v, k, r, zeta_l, zeta_r) / u_M)
+
+
+def p_sd_scalar(v: float, u_M: float, k: float, r: float, zeta_l: float,
+                zeta_r: float) -> float:
+    """d tau_SD / d v for one joint, plain floats."""
+    diota = k + 0.5 * k * (math.tanh(r * (v - zeta_r)) - math.tanh(r * (v + zeta_l)))
+    th = math.tanh(iota_scalar(v, k, r, zeta_l, zeta_r) / u_M)
+    return (1.0 - th * th) * diota
+
+
+def fault_torque_scalar(t: float, tsd: list[float], windows: list[FaultWindow],
+                        state: FaultState | None = None,
+                        latch: bool = True) -> tuple[list[float], int]:
+    """:func:`fault_torque` on a list of plain floats (same semantics, same arguments)."""
+    for n, w in enumerate(windows, start=1):
+        if not (w.enabled and w.start <= t < w.stop):
+            continue
+        kind = w.kind
+        if kind == "float":
+            return [-x for x in tsd], n
+        if kind == "stuck":
+            if state is None:
+                return [0.0 for _ in tsd], n
+            if state.stuck_window != n:
+                if not latch:
+                    return [0.0 for _ in tsd], n
+                state.stuck_window = n
+                state.stuck_tau = [float(x) for x in tsd]
+            return [a - b for a, b in zip(state.stuck_tau, tsd)], n
+        s = 1.0 if kind != "incipient" else min(1.0, max(0.0, (t - w.start) / w.ramp))
+        cos = math.cos
+        return [s * (-d * x + o + a * cos(om * t + ph))
+                for x, d, o, a, om, ph in zip(tsd, w.D, w.offset, w.amplitude, w.omega,
+                                              w.phase)], n
+    if state is not None and latch:
+        state.stuck_window = 0
+    return [0.0 for _ in tsd], 0
