@@ -1,0 +1,115 @@
+"""Recording: chosen variables every n-th communication point, into a preallocated array.
+
+Outputs are copied from the buffers the algorithm has just read (no extra FMI call);
+other variables (inputs, locals) cost one extra get per component per recorded point.
+Files: a CSV with a quoted header and time first (FMI cross-check rules) and a JSON with
+the resolved scenario, versions, wall time and final status.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .system import System
+
+__all__ = ["Recorder", "Result", "write_csv", "write_json"]
+
+
+@dataclass
+class Result:
+    """Results of a run. ``data`` is a structured array with ``time`` first."""
+
+    data: np.ndarray
+    status: str
+    meta: dict[str, Any] = field(default_factory=dict)
+    csv_path: Path | None = None
+    json_path: Path | None = None
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.data.dtype.names or ())
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[name]
+
+
+class Recorder:
+    def __init__(self, system: System, n_steps: int, every: int):
+        self.every = every
+        self.names = ["time"] + [p.name for p in system.wiring.record]
+        rows = n_steps // every + 2
+        self.buf = np.empty((rows, len(self.names)), dtype=float)
+        self.n = 0
+        self._plan: list[tuple[Any, np.ndarray, np.ndarray]] = []
+        self._extra: list[tuple[Any, list[int], np.ndarray]] = []
+        nodes = {n.name: n for n in system.nodes}
+        by_node: dict[str, tuple[list[int], list[int]]] = {}
+        extra: dict[str, tuple[list[int], list[int]]] = {}
+        for col, port in enumerate(system.wiring.record, start=1):
+            node = nodes[port.component]
+            if port.var.causality == "output":
+                idx, cols = by_node.setdefault(port.component, ([], []))
+                idx.append(node.out_names.index(port.var.name))
+            else:
+                idx, cols = extra.setdefault(port.component, ([], []))
+                idx.append(port.var.valueReference)
+            cols.append(col)
+        self._views = {}
+        for comp, (idx, cols) in by_node.items():
+            node = nodes[comp]
+            self._plan.append((node, np.array(idx), np.array(cols)))
+        for comp, (vrs, cols) in extra.items():
+            self._extra.append((nodes[comp].slave, vrs, np.array(cols)))
+
+    def bind(self) -> None:
+        """Take numpy views of the output buffers (they exist once the slaves are bound)."""
+        self._plan = [(np.ctypeslib.as_array(node.slave.out_buf), idx, cols)
+                      if not isinstance(node, np.ndarray) else (node, idx, cols)
+                      for node, idx, cols in self._plan]
+
+    def sample(self, k: int, t: float, final: bool = False) -> None:
+        if k % self.every and not final:
+            return
+        if self.n and self.buf[self.n - 1, 0] == t:
+            return
+        row = self.buf[self.n]
+        row[0] = t
+        for view, idx, cols in self._plan:
+            row[cols] = view[idx]
+        for slave, vrs, cols in self._extra:
+            row[cols] = slave.get_typed("Real", vrs)
+        self.n += 1
+
+    def array(self) -> np.ndarray:
+        dtype = np.dtype([(n, "f8") for n in self.names])
+        return np.ascontiguousarray(self.buf[: self.n]).view(dtype).reshape(-1)
+
+
+def write_csv(path: Path, data: np.ndarray) -> None:
+    names = data.dtype.names or ()
+    header = ",".join('"' + n.replace('"', '""') + '"' for n in names)
+    plain = data.view("f8").reshape(len(data), len(names)) if len(data) else \
+        np.empty((0, len(names)))
+    # %.17g round-trips every double, so reruns are bit-identical and readers lose nothing.
+    np.savetxt(path, plain, fmt="%.17g", delimiter=",", header=header, comments="")
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (str, int, float, bool)) or obj is None:
+        return obj
+    return str(obj)
+
+
+def write_json(path: Path, meta: dict[str, Any]) -> None:
+    path.write_text(json.dumps(_jsonable(meta), indent=2) + "\n", encoding="utf-8")

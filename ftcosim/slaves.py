@@ -1,0 +1,230 @@
+"""The slave layer: one FMU instance behind a small interface the algorithms use.
+
+fmpy does the FMI work (``extract``, ``FMU2Slave``, status checks raising
+``FMICallException``); this layer adds what a master needs on top: batched Real I/O through
+preallocated ctypes arrays (fmpy's ctypes call overhead dominates a Python master), FMU log
+messages routed to :mod:`logging` with the last lines kept for error reports, and one
+exception type for every failed call. An FMI 3 slave is a second subclass of :class:`Slave`.
+"""
+from __future__ import annotations
+
+import ctypes
+import logging
+import shutil
+import tempfile
+from abc import ABC, abstractmethod
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+from fmpy import extract
+from fmpy.fmi1 import FMICallException
+from fmpy.model_description import ModelDescription
+
+__all__ = ["FmiCallFailed", "Slave", "Fmi2Slave", "open_slave", "STATUS_NAMES"]
+
+STATUS_NAMES = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
+_LOG_LEVELS = [logging.INFO, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL,
+               logging.INFO]
+LOG_TAIL = 20
+
+
+class FmiCallFailed(Exception):
+    """An FMI function returned Discard, Error or Fatal (or raised inside a Python FMU)."""
+
+    def __init__(self, component: str, function: str, status: int | str, log: list[str]):
+        self.component = component
+        self.function = function
+        self.status = STATUS_NAMES[status] if isinstance(status, int) and 0 <= status < 6 \
+            else str(status)
+        self.log = log
+        super().__init__(f"{component}: {function} returned {self.status}")
+
+
+class Slave(ABC):
+    """One instance of an FMU, as the algorithms see it.
+
+    Real inputs and outputs are exchanged through buffers fixed once by :meth:`bind_io`,
+    so a communication step costs one set call and one get call per slave.
+    """
+
+    def __init__(self, name: str, path: Path, md: ModelDescription):
+        self.name = name
+        self.path = path
+        self.md = md
+        self.log_tail: deque[str] = deque(maxlen=LOG_TAIL)
+        self.logger = logging.getLogger(f"ftcosim.fmu.{name}")
+        self.in_buf: Any = None
+        self.out_buf: Any = None
+
+    def record_log(self, status: int, category: str, message: str) -> None:
+        label = STATUS_NAMES[status] if 0 <= status < 6 else str(status)
+        self.log_tail.append(f"[{label}] {message}")
+        self.logger.log(_LOG_LEVELS[status] if 0 <= status < 6 else logging.ERROR,
+                        "[%s] %s", category, message)
+
+    def failure(self, function: str, status: int | str) -> FmiCallFailed:
+        return FmiCallFailed(self.name, function, status, list(self.log_tail))
+
+    @abstractmethod
+    def instantiate(self, start: float, stop: float) -> None: ...
+
+    @abstractmethod
+    def set_typed(self, kind: str, vrs: list[int], values: list[Any]) -> None: ...
+
+    @abstractmethod
+    def get_typed(self, kind: str, vrs: list[int]) -> list[Any]: ...
+
+    @abstractmethod
+    def enter_initialization(self) -> None: ...
+
+    @abstractmethod
+    def exit_initialization(self) -> None: ...
+
+    @abstractmethod
+    def bind_io(self, in_vrs: list[int], out_vrs: list[int]) -> None: ...
+
+    @abstractmethod
+    def set_inputs(self, values: Any = None) -> None: ...
+
+    @abstractmethod
+    def get_outputs(self) -> None: ...
+
+    @abstractmethod
+    def do_step(self, t: float, h: float) -> None: ...
+
+    @abstractmethod
+    def free(self) -> None: ...
+
+
+class Fmi2Slave(Slave):
+    """FMI 2.0 Co-Simulation through fmpy's ``FMU2Slave``."""
+
+    def __init__(self, name: str, path: Path, md: ModelDescription):
+        super().__init__(name, path, md)
+        self._dir: str | None = None
+        self._fmu: Any = None
+        self._callbacks: Any = None
+        self._instantiated = False
+        self._n_in = self._n_out = 0
+
+    def _make_callbacks(self) -> Any:
+        from fmpy.fmi2 import (  # the C allocator fmpy already binds
+            calloc,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+            free,
+        )
+        from fmpy.logging import addLoggerProxy
+
+        def logger(env: Any, instance: bytes, status: int, category: bytes,
+                   message: bytes) -> None:
+            self.record_log(status, (category or b"").decode("utf-8", "replace"),
+                            (message or b"").decode("utf-8", "replace"))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        # fmpy's native proxy formats the printf-style varargs ctypes cannot pass to Python.
+        addLoggerProxy(ctypes.byref(cb))
+        self._keep_alive = (logger, cb.logger)
+        return cb
+
+    def _call(self, function: str, *args: Any) -> Any:
+        try:
+            return getattr(self._fmu, function)(*args)
+        except FMICallException as exc:
+            raise self.failure(exc.function, exc.status) from None
+
+    def instantiate(self, start: float, stop: float) -> None:
+        from fmpy.fmi2 import FMU2Slave
+
+        self._dir = tempfile.mkdtemp(prefix=f"ftcosim-{self.name}-")
+        extract(str(self.path), unzipdir=self._dir)
+        self._fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                              modelIdentifier=self.md.coSimulation.modelIdentifier,
+                              instanceName=self.name)
+        self._callbacks = self._make_callbacks()
+        try:
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception:
+            raise self.failure("fmi2Instantiate", "failed") from None
+        self._instantiated = True
+        self._call("setupExperiment", None, start, stop)
+
+    def set_typed(self, kind: str, vrs: list[int], values: list[Any]) -> None:
+        if vrs:
+            self._call({"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean",
+                        "String": "setString"}[kind], vrs, values)
+
+    def get_typed(self, kind: str, vrs: list[int]) -> list[Any]:
+        if not vrs:
+            return []
+        return self._call({"Real": "getReal", "Integer": "getInteger", "Boolean": "getBoolean",
+                           "String": "getString"}[kind], vrs)
+
+    def enter_initialization(self) -> None:
+        self._call("enterInitializationMode")
+
+    def exit_initialization(self) -> None:
+        self._call("exitInitializationMode")
+
+    def bind_io(self, in_vrs: list[int], out_vrs: list[int]) -> None:
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        self._n_in, self._n_out = len(in_vrs), len(out_vrs)
+        self._in_vr = (fmi2ValueReference * len(in_vrs))(*in_vrs)
+        self._out_vr = (fmi2ValueReference * len(out_vrs))(*out_vrs)
+        self.in_buf = (fmi2Real * len(in_vrs))()
+        self.out_buf = (fmi2Real * len(out_vrs))()
+        self._set = self._fmu.fmi2SetReal
+        self._get = self._fmu.fmi2GetReal
+        self._step = self._fmu.fmi2DoStep
+        self._c = self._fmu.component
+
+    # The three hot-path calls go straight to fmpy's typed fmi2* methods with the
+    # preallocated arrays: no list conversions, fmpy still checks every status.
+    def set_inputs(self, values: Any = None) -> None:
+        try:
+            self._set(self._c, self._in_vr, self._n_in,
+                      self.in_buf if values is None else values)
+        except FMICallException as exc:
+            raise self.failure(exc.function, exc.status) from None
+
+    def get_outputs(self) -> None:
+        try:
+            self._get(self._c, self._out_vr, self._n_out, self.out_buf)
+        except FMICallException as exc:
+            raise self.failure(exc.function, exc.status) from None
+
+    def do_step(self, t: float, h: float) -> None:
+        try:
+            self._step(self._c, t, h, 1)
+        except FMICallException as exc:
+            raise self.failure(exc.function, exc.status) from None
+
+    def terminate(self) -> None:
+        self._call("terminate")
+
+    def free(self) -> None:
+        try:
+            if self._fmu is not None and self._instantiated:
+                self._fmu.freeInstance()  # also unloads the shared library
+            elif self._fmu is not None:
+                self._fmu.freeLibrary()
+        finally:
+            self._fmu = None
+            self._instantiated = False
+            if self._dir:
+                shutil.rmtree(self._dir, ignore_errors=True)
+                self._dir = None
+
+
+def open_slave(name: str, path: Path, md: ModelDescription) -> Slave:
+    """The slave class for the FMU's FMI version (validation has rejected others)."""
+    if md.fmiVersion.startswith("2."):
+        return Fmi2Slave(name, path, md)
+    raise ValueError(f"{path.name}: FMI {md.fmiVersion} is not supported yet")

@@ -1,0 +1,174 @@
+"""The runtime system: one node per component (slave, I/O buffers, routes) and the step order.
+
+A node's ``in_raw`` holds the latest value delivered to each driven input (from a
+connection or a signal); events are applied on top of it when the inputs are set, so a
+bias never accumulates. ``out_buf`` holds the outputs as last read (events applied).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from .events import Event
+from .slaves import Slave, open_slave
+from .validate import Wiring
+
+__all__ = ["Node", "System", "build_system", "step_order", "init_order"]
+
+
+@dataclass
+class Node:
+    name: str
+    slave: Slave
+    in_names: list[str]
+    out_names: list[str]
+    in_raw: list[float]
+    routes: list[tuple[Node, list[tuple[int, int]]]] = field(default_factory=list)
+    signals: list[tuple[int, Any]] = field(default_factory=list)
+    in_events: list[Event] = field(default_factory=list)
+    out_events: list[Event] = field(default_factory=list)
+    ft_inputs: set[int] = field(default_factory=set)
+    """Indices (in ``in_names``) of inputs that some output depends on directly."""
+    stepped: bool = False
+
+    @property
+    def has_io(self) -> bool:
+        return bool(self.in_names or self.out_names)
+
+
+@dataclass
+class System:
+    wiring: Wiring
+    nodes: list[Node]
+    order: list[Node]
+    """Gauss-Seidel step order (also the order Jacobi steps in, which does not matter)."""
+    init: list[Node]
+    """Initialisation order: every node after the nodes its feedthrough outputs depend on."""
+
+    def free(self) -> None:
+        """Free every instance; keeps going if one fails so that none is leaked."""
+        errors = []
+        for node in self.nodes:
+            try:
+                node.slave.free()
+            except Exception as exc:  # noqa: BLE001 - freeing must reach every FMU
+                errors.append(f"{node.name}: {exc}")
+        if errors:
+            import logging
+            logging.getLogger("ftcosim").warning("freeing FMUs: %s", "; ".join(errors))
+
+
+def _edges(wiring: Wiring) -> dict[tuple[str, str], list[tuple[str, str]]]:
+    """(source component, destination component) -> [(output, input)]."""
+    out: dict[tuple[str, str], list[tuple[str, str]]] = {}
+    for src, dst in wiring.connections:
+        out.setdefault((src.component, dst.component), []).append((src.var.name, dst.var.name))
+    return out
+
+
+def _kahn(names: list[str], preds: dict[str, set[str]],
+          breakable: dict[str, set[str]]) -> list[str]:
+    """Topological order with declaration-order ties; cycles are broken where allowed.
+
+    When every remaining node waits for another, the first one (in declaration order) whose
+    waiting is only on ``breakable`` predecessors goes next; if none, the first remaining.
+    """
+    done: list[str] = []
+    left = list(names)
+    while left:
+        ready = [n for n in left if not (preds[n] - set(done) - {n})]
+        if not ready:
+            ready = [n for n in left if not (preds[n] - set(done) - {n} - breakable[n])]
+        pick = ready[0] if ready else left[0]
+        done.append(pick)
+        left.remove(pick)
+    return done
+
+
+def step_order(wiring: Wiring) -> list[str]:
+    """Gauss-Seidel order: producers before consumers.
+
+    A feedback loop is cut at a connection whose source output has no direct feedthrough
+    (a state output such as the plant's ``q``): its consumer steps first and sees the
+    previous communication point's value, everyone else sees the new one.
+    """
+    names = list(wiring.scenario.components)
+    if wiring.scenario.experiment.order:
+        return list(wiring.scenario.experiment.order)
+    preds: dict[str, set[str]] = {n: set() for n in names}
+    breakable: dict[str, set[str]] = {n: set() for n in names}
+    state_only: dict[tuple[str, str], bool] = {}
+    for (sc, dc), pairs in _edges(wiring).items():
+        if sc == dc:
+            continue
+        preds[dc].add(sc)
+        state_only[(sc, dc)] = all(not wiring.feedthrough[sc].get(o) for o, _ in pairs)
+    for (sc, dc), ok in state_only.items():
+        if ok:
+            breakable[dc].add(sc)
+    return _kahn(names, preds, breakable)
+
+
+def init_order(wiring: Wiring) -> list[str]:
+    """Nodes ordered so that feedthrough consumers come after their producers."""
+    names = list(wiring.scenario.components)
+    preds: dict[str, set[str]] = {n: set() for n in names}
+    for (sc, dc), pairs in _edges(wiring).items():
+        deps = set().union(*wiring.feedthrough[dc].values()) if wiring.feedthrough[dc] else set()
+        if sc != dc and any(i in deps for _, i in pairs):
+            preds[dc].add(sc)
+    return _kahn(names, preds, {n: set() for n in names})
+
+
+def build_system(wiring: Wiring) -> System:
+    """Create the slaves (not yet instantiated), buffers and routes of ``wiring``."""
+    comps = wiring.scenario.components
+    driven: dict[str, list[str]] = {n: [] for n in comps}
+    needed: dict[str, list[str]] = {n: [] for n in comps}
+
+    def need(table: dict[str, list[str]], comp: str, var: str) -> int:
+        if var not in table[comp]:
+            table[comp].append(var)
+        return table[comp].index(var)
+
+    for src, dst in wiring.connections:
+        need(needed, src.component, src.var.name)
+        need(driven, dst.component, dst.var.name)
+    for port, _ in wiring.signals:
+        need(driven, port.component, port.var.name)
+    for port, ev in wiring.events:
+        need(driven if ev.is_input else needed, port.component, port.var.name)
+    for port in wiring.record:
+        if port.var.causality == "output":
+            need(needed, port.component, port.var.name)
+
+    nodes: dict[str, Node] = {}
+    for name, spec in comps.items():
+        md = wiring.models[name]
+        start = {v.name: v.start for v in md.modelVariables}
+        for var, value in wiring.settings.get(name, []):
+            start[var.name] = value
+        raw = [float(start.get(v) or 0.0) for v in driven[name]]
+        nodes[name] = Node(name, open_slave(name, spec.fmu, md), driven[name], needed[name], raw)
+        ft = wiring.feedthrough[name]
+        deps = set().union(*ft.values()) if ft else set()
+        nodes[name].ft_inputs = {i for i, v in enumerate(driven[name]) if v in deps}
+
+    routes: dict[tuple[str, str], list[tuple[int, int]]] = {}
+    for src, dst in wiring.connections:
+        routes.setdefault((src.component, dst.component), []).append(
+            (needed[src.component].index(src.var.name), driven[dst.component].index(dst.var.name)))
+    for (sc, dc), pairs in routes.items():
+        nodes[sc].routes.append((nodes[dc], pairs))
+    for port, source in wiring.signals:
+        nodes[port.component].signals.append((driven[port.component].index(port.var.name),
+                                              source))
+    for port, ev in wiring.events:
+        table = driven if ev.is_input else needed
+        placed = Event(ev.component, ev.variable, table[port.component].index(port.var.name),
+                       ev.is_input, ev.action, ev.value, ev.j_start, ev.j_stop)
+        node = nodes[port.component]
+        (node.in_events if ev.is_input else node.out_events).append(placed)
+
+    return System(wiring, list(nodes.values()), [nodes[n] for n in step_order(wiring)],
+                  [nodes[n] for n in init_order(wiring)])

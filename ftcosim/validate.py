@@ -1,0 +1,395 @@
+"""Wiring checks of a scenario against the FMUs' model descriptions.
+
+:func:`check` reads every model description, resolves every name (with vector shorthand
+``q`` for ``q[1]``, ``q[2]``), and collects every problem before raising one
+:class:`ScenarioError`; nothing is instantiated. The result, :class:`Wiring`, is the scenario
+in scalar terms, ready for :mod:`ftcosim.system`.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import re
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fmpy import read_model_description
+from fmpy.model_description import ModelDescription, ScalarVariable
+
+from .errors import ScenarioError
+from .events import Event, to_index
+from .scenario import Scenario
+from .signals import make_sources
+
+__all__ = ["Port", "Wiring", "check", "resolve_names", "read_fmu", "feedthrough_map"]
+
+_INDEXED = re.compile(r"^(.*)\[(\d+)\]$")
+
+
+@dataclass(frozen=True)
+class Port:
+    component: str
+    var: ScalarVariable
+
+    @property
+    def name(self) -> str:
+        return f"{self.component}.{self.var.name}"
+
+
+@dataclass
+class Wiring:
+    scenario: Scenario
+    models: dict[str, ModelDescription]
+    connections: list[tuple[Port, Port]] = field(default_factory=list)
+    signals: list[tuple[Port, Any]] = field(default_factory=list)
+    events: list[tuple[Port, Event]] = field(default_factory=list)
+    record: list[Port] = field(default_factory=list)
+    settings: dict[str, list[tuple[ScalarVariable, Any]]] = field(default_factory=dict)
+    feedthrough: dict[str, dict[str, set[str]]] = field(default_factory=dict)
+    """component -> output name -> names of the inputs it depends on directly."""
+    warnings: list[str] = field(default_factory=list)
+
+
+def read_fmu(path: Path) -> ModelDescription:
+    """The model description of ``path``; ValueError with a one-line reason otherwise."""
+    if not path.is_file():
+        raise ValueError(f"FMU file not found: {path}")
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"not an FMU (not a zip file): {path}")
+    try:
+        md = read_model_description(str(path), validate=False)
+    except Exception as exc:  # fmpy raises bare Exceptions for broken descriptions
+        raise ValueError(f"unreadable modelDescription.xml in {path.name}: {exc}") from None
+    if not md.fmiVersion.startswith("2."):
+        raise ValueError(f"{path.name} is FMI {md.fmiVersion}; only FMI 2.0 is supported yet")
+    if md.coSimulation is None:
+        raise ValueError(f"{path.name} has no CoSimulation interface (FMI 2.0 CS required)")
+    return md
+
+
+def resolve_names(md: ModelDescription, name: str) -> list[ScalarVariable]:
+    """``name`` itself, or the elements ``name[1..n]`` in index order; [] if neither exists."""
+    for v in md.modelVariables:
+        if v.name == name:
+            return [v]
+    elems = []
+    for v in md.modelVariables:
+        m = _INDEXED.match(v.name)
+        if m and m.group(1) == name:
+            elems.append((int(m.group(2)), v))
+    return [v for _, v in sorted(elems, key=lambda e: e[0])]
+
+
+def _suggest(md: ModelDescription, name: str) -> str:
+    names = {v.name for v in md.modelVariables}
+    names |= {m.group(1) for n in list(names) if (m := _INDEXED.match(n))}
+    close = difflib.get_close_matches(name, sorted(names), n=3, cutoff=0.6)
+    return f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+
+
+def _unit(v: ScalarVariable) -> str | None:
+    unit = getattr(v, "unit", None)
+    if unit is None and v.declaredType is not None:
+        unit = getattr(v.declaredType, "unit", None)
+    return unit
+
+
+def feedthrough_map(md: ModelDescription) -> dict[str, set[str]]:
+    """Output -> inputs it depends on; a missing ``dependencies`` means all inputs (FMI 2.0)."""
+    inputs = {v.name for v in md.modelVariables if v.causality == "input"}
+    listed = {u.variable.name: u for u in md.outputs}
+    out = {}
+    for v in md.modelVariables:
+        if v.causality != "output":
+            continue
+        u = listed.get(v.name)
+        if u is None or u.dependencies is None:
+            out[v.name] = set(inputs)
+        else:
+            out[v.name] = {d.name for d in u.dependencies if d.name in inputs}
+    return out
+
+
+def coerce(var: ScalarVariable, value: Any) -> Any:
+    """``value`` converted for ``var``'s type; ValueError naming the rule otherwise."""
+    t = var.type
+    if t == "Real":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError("Real value expected")
+        if not math.isfinite(value):
+            raise ValueError("finite value expected")
+        return float(value)
+    if t == "Integer":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError("Integer value expected")
+        return value
+    if t == "Boolean":
+        if not isinstance(value, bool):
+            raise ValueError("Boolean value (true/false) expected")
+        return value
+    if t == "Enumeration":
+        items = list(var.declaredType.items) if var.declaredType is not None else []
+        names = {it.name: int(it.value) for it in items}
+        if isinstance(value, str):
+            if value not in names:
+                raise ValueError(f"not an item of {var.declaredType.name}; items: "
+                                 f"{', '.join(names)}")
+            return names[value]
+        if isinstance(value, int) and not isinstance(value, bool):
+            if names and value not in names.values():
+                raise ValueError(f"no item of {var.declaredType.name} has value {value}")
+            return value
+        raise ValueError("Enumeration item name or integer expected")
+    if t == "String":
+        if not isinstance(value, str):
+            raise ValueError("String value expected")
+        return value
+    raise ValueError(f"variables of type {t} cannot be set")
+
+
+class _Ctx:
+    def __init__(self, scenario: Scenario):
+        self.s = scenario
+        self.label = scenario.label
+        self.problems: list[str] = []
+        self.models: dict[str, ModelDescription] = {}
+
+    def add(self, message: str) -> None:
+        self.problems.append(f"{self.label}: {message}")
+
+    def lookup(self, ref: str, where: str) -> tuple[str, list[ScalarVariable]] | None:
+        comp, dot, var = ref.partition(".")
+        if not dot or not var:
+            self.add(f"{where}: '{ref}' must be 'component.variable'")
+            return None
+        if comp not in self.s.components:
+            close = difflib.get_close_matches(comp, list(self.s.components), n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            self.add(f"{where}: unknown component '{comp}'{hint}")
+            return None
+        md = self.models.get(comp)
+        if md is None:
+            return None  # the FMU itself is broken; reported already
+        found = resolve_names(md, var)
+        if not found:
+            self.add(f"{where}: variable '{var}' not found in component '{comp}' "
+                     f"({self.s.components[comp].fmu.name}){_suggest(md, var)}")
+            return None
+        return comp, found
+
+
+def _check_settings(c: _Ctx, wiring: Wiring) -> None:
+    for name, spec in c.s.components.items():
+        md = c.models.get(name)
+        if md is None:
+            continue
+        out: list[tuple[ScalarVariable, Any]] = []
+        for table, values in (("parameters", spec.parameters), ("start", spec.start)):
+            for var_name, value in values.items():
+                where = f"component '{name}': {table} '{var_name}'"
+                found = resolve_names(md, var_name)
+                if not found:
+                    what = "parameter" if table == "parameters" else "variable"
+                    c.add(f"component '{name}': {what} '{var_name}' not found in "
+                          f"{spec.fmu.name}{_suggest(md, var_name)}")
+                    continue
+                vals = value if isinstance(value, list) else [value] * len(found)
+                if len(vals) != len(found):
+                    c.add(f"{where}: {len(vals)} values for {len(found)} elements")
+                    continue
+                for var, val in zip(found, vals):
+                    if table == "parameters" and var.causality != "parameter":
+                        c.add(f"component '{name}': '{var.name}' is not a parameter "
+                              f"(causality {var.causality}); set it under start")
+                        continue
+                    if table == "start" and var.causality not in ("input", "parameter") \
+                            and var.start is None:
+                        c.add(f"component '{name}': start '{var.name}': variable has no "
+                              f"start value to set (causality {var.causality})")
+                        continue
+                    try:
+                        out.append((var, coerce(var, val)))
+                    except ValueError as exc:
+                        c.add(f"component '{name}': {table} '{var.name}' = {val!r}: {exc}")
+        wiring.settings[name] = out
+
+
+def _check_connections(c: _Ctx, wiring: Wiring, drivers: dict[str, str]) -> None:
+    for conn in c.s.connections:
+        where = f"connection '{conn.source}' -> '{conn.destination}'"
+        src, dst = c.lookup(conn.source, where), c.lookup(conn.destination, where)
+        if src is None or dst is None:
+            continue
+        (sc, svars), (dc, dvars) = src, dst
+        if len(svars) != len(dvars):
+            c.add(f"{where}: {len(svars)} source elements for {len(dvars)} destination elements")
+            continue
+        for sv, dv in zip(svars, dvars):
+            sname, dname = f"{sc}.{sv.name}", f"{dc}.{dv.name}"
+            w = f"connection '{sname}' -> '{dname}'"
+            ok = True
+            if sv.causality != "output":
+                kind = "an input" if sv.causality == "input" else f"a {sv.causality}"
+                c.add(f"{w}: source '{sname}' is {kind}, must be an output")
+                ok = False
+            if dv.causality != "input":
+                kind = "an output" if dv.causality == "output" else f"a {dv.causality}"
+                c.add(f"{w}: destination '{dname}' is {kind}, must be an input")
+                ok = False
+            if sv.type != dv.type:
+                c.add(f"{w}: type mismatch: {sv.type} -> {dv.type}")
+                ok = False
+            elif sv.type != "Real":
+                c.add(f"{w}: only Real connections are supported (this is {sv.type})")
+                ok = False
+            su, du = _unit(sv), _unit(dv)
+            if su and du and su != du:
+                c.add(f"{w}: unit mismatch: '{sname}' [{su}] -> '{dname}' [{du}]")
+                ok = False
+            if dv.causality == "input":
+                if dname in drivers:
+                    c.add(f"input '{dname}' is driven twice: by {drivers[dname]} "
+                          f"and by connection from '{sname}'")
+                    ok = False
+                else:
+                    drivers[dname] = f"connection from '{sname}'"
+            if ok:
+                wiring.connections.append((Port(sc, sv), Port(dc, dv)))
+
+
+def _check_signals(c: _Ctx, wiring: Wiring, drivers: dict[str, str]) -> None:
+    for sig in c.s.signals:
+        where = f"signal '{sig.target}'"
+        found = c.lookup(sig.target, where)
+        if found is None:
+            continue
+        comp, vars_ = found
+        try:
+            sources = make_sources(sig.kind, sig.params, len(vars_))
+        except (ValueError, OSError) as exc:
+            c.add(f"{where}: {exc}")
+            continue
+        for var, source in zip(vars_, sources):
+            name = f"{comp}.{var.name}"
+            if var.causality != "input" or var.type != "Real":
+                c.add(f"{where}: '{name}' must be a Real input (is {var.type} "
+                      f"{var.causality})")
+                continue
+            if name in drivers:
+                c.add(f"input '{name}' is driven twice: by {drivers[name]} and by a "
+                      f"{sig.kind} signal")
+                continue
+            drivers[name] = f"a {sig.kind} signal"
+            wiring.signals.append((Port(comp, var), source))
+
+
+def _check_events(c: _Ctx, wiring: Wiring) -> None:
+    exp = c.s.experiment
+    for i, ev in enumerate(c.s.events):
+        where = f"event #{i + 1} on '{ev.target}'"
+        found = c.lookup(ev.target, where)
+        if found is None:
+            continue
+        comp, vars_ = found
+        for var in vars_:
+            if var.type != "Real" or var.causality not in ("input", "output"):
+                c.add(f"{where}: '{comp}.{var.name}' must be a Real input or output "
+                      f"(is {var.type} {var.causality})")
+                continue
+            e = Event(comp, var.name, -1, var.causality == "input", ev.action, ev.value,
+                      to_index(ev.start, exp.start, exp.step),
+                      to_index(ev.stop, exp.start, exp.step))
+            wiring.events.append((Port(comp, var), e))
+
+
+def _check_record(c: _Ctx, wiring: Wiring) -> None:
+    names = c.s.record.variables
+    if names is None:
+        for comp, md in c.models.items():
+            wiring.record.extend(Port(comp, v) for v in md.modelVariables
+                                 if v.causality == "output" and v.type == "Real")
+        return
+    seen = set()
+    for ref in names:
+        found = c.lookup(ref, "[record] variables")
+        if found is None:
+            continue
+        comp, vars_ = found
+        for var in vars_:
+            if var.type != "Real":
+                c.add(f"[record] variables: '{comp}.{var.name}' is {var.type}; only Real "
+                      f"variables are recorded")
+            elif (comp, var.name) not in seen:
+                seen.add((comp, var.name))
+                wiring.record.append(Port(comp, var))
+
+
+def find_algebraic_loop(wiring: Wiring) -> list[str] | None:
+    """A cycle of direct-feedthrough outputs through connections, as names, or None."""
+    succ: dict[str, list[str]] = {}
+    for src, dst in wiring.connections:
+        deps = wiring.feedthrough.get(dst.component, {})
+        for out, ins in deps.items():
+            if dst.var.name in ins:
+                succ.setdefault(src.name, []).append(f"{dst.component}.{out}")
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in succ.get(node, []):
+            if state.get(nxt) == 1:
+                return [*stack[stack.index(nxt):], nxt]
+            if nxt not in state:
+                loop = visit(nxt)
+                if loop:
+                    return loop
+        stack.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(succ):
+        if node not in state:
+            loop = visit(node)
+            if loop:
+                return loop
+    return None
+
+
+def check(scenario: Scenario) -> Wiring:
+    """Validate ``scenario`` against its FMUs; raise ScenarioError listing every problem."""
+    c = _Ctx(scenario)
+    for name, spec in scenario.components.items():
+        try:
+            c.models[name] = read_fmu(spec.fmu)
+        except ValueError as exc:
+            c.add(f"component '{name}': {exc}")
+    wiring = Wiring(scenario, c.models)
+    for name, md in c.models.items():
+        wiring.feedthrough[name] = feedthrough_map(md)
+    _check_settings(c, wiring)
+    drivers: dict[str, str] = {}
+    _check_connections(c, wiring, drivers)
+    _check_signals(c, wiring, drivers)
+    _check_events(c, wiring)
+    _check_record(c, wiring)
+    order = scenario.experiment.order
+    if order is not None and sorted(order) != sorted(scenario.components):
+        c.add(f"[experiment] order {order} must list every component exactly once: "
+              f"{', '.join(scenario.components)}")
+    if not c.problems:
+        loop = find_algebraic_loop(wiring)
+        if loop:
+            c.add(f"algebraic loop of direct-feedthrough outputs: {' -> '.join(loop)}")
+    if c.problems:
+        raise ScenarioError(c.problems)
+    for name, md in c.models.items():
+        for v in md.modelVariables:
+            full = f"{name}.{v.name}"
+            if v.causality == "input" and full not in drivers:
+                wiring.warnings.append(f"{c.label}: input '{full}' is not connected; it keeps "
+                                       f"its start value {v.start}")
+    return wiring
