@@ -1,0 +1,217 @@
+"""Every built FMU against its interface table (the one declaration of its contract).
+
+Parametrised over the components of ``ftcosim.build.COMPONENTS``; a component is skipped
+only while its wrapper script does not exist.
+"""
+from __future__ import annotations
+
+import math
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import Instance, component_params
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+from ftcosim.build import COMPONENTS, build_one, expected_guid, load_interface
+
+H = 1e-3
+
+# A second parameter set per component for the side-by-side test; the fallback scales the
+# first positive Real parameter by 0.9 (keeps it positive and inside any [0, 1] range).
+VARIANTS: dict[str, dict[str, Any]] = {"Plant": {"q0[1]": 0.5, "m2": 1.0}}
+
+
+def rows_by_name(name: str) -> dict[str, dict[str, Any]]:
+    return {r["name"]: r for r in load_interface(name).VARIABLES}
+
+
+def expected_start(row: dict[str, Any]) -> Any:
+    """The start value the model description must carry (None where FMI forbids one)."""
+    if row["causality"] in ("input", "parameter") or row.get("initial") == "exact":
+        return row["start"]
+    return None
+
+
+def parse_start(text: str | None, typ: str) -> Any:
+    if text is None:
+        return None
+    if typ == "Real":
+        return float(text)
+    if typ == "Boolean":
+        assert text in ("true", "false"), text
+        return text == "true"
+    if typ in ("Integer", "Enumeration"):
+        return int(text)
+    return text
+
+
+def real_inputs(inst: Instance) -> list[str]:
+    return [v.name for v in inst.md.modelVariables if v.causality == "input" and v.type == "Real"]
+
+
+def real_outputs(inst: Instance) -> list[str]:
+    return [v.name for v in inst.md.modelVariables if v.causality == "output"
+            and v.type == "Real"]
+
+
+def input_values(names: list[str], k: int) -> list[float]:
+    """Nonzero, slowly varying inputs: every input moves, each differently."""
+    return [(1.0 + 0.25 * i) * (1.0 + 0.5 * math.sin(0.05 * k + i)) for i in range(len(names))]
+
+
+def drive(inst: Instance, k0: int, n: int) -> list[list[float]]:
+    """n steps from step index k0 with input_values; Real outputs after each step."""
+    ins, outs = real_inputs(inst), real_outputs(inst)
+    in_refs, out_refs = [inst.vr[x] for x in ins], [inst.vr[x] for x in outs]
+    result = []
+    for k in range(k0, k0 + n):
+        if in_refs:
+            inst.fmu.setReal(in_refs, input_values(ins, k))
+        inst.fmu.doStep(k * H, H)
+        result.append(inst.fmu.getReal(out_refs))
+    return result
+
+
+# -- the model description ------------------------------------------------------------
+@pytest.mark.parametrize("name", component_params())
+def test_variables_match_interface_table(fmus, name: str) -> None:
+    md = read_model_description(str(fmus.path(name)))
+    rows = list(load_interface(name).VARIABLES)
+    assert [v.name for v in md.modelVariables] == [r["name"] for r in rows]
+    for v, row in zip(md.modelVariables, rows):
+        where = f"{name}.{row['name']}"
+        assert v.causality == row["causality"], where
+        assert v.variability == row["variability"], where
+        assert v.type == ("Enumeration" if row["type"] == "Enumeration" else row["type"]), where
+        assert v.unit == row.get("unit"), where
+        assert v.description == row.get("description"), where
+        assert parse_start(v.start, row["type"]) == expected_start(row), where
+        declared = v.declaredType.name if v.declaredType is not None else None
+        assert declared == row.get("declared_type"), where
+
+
+@pytest.mark.parametrize("name", component_params())
+def test_output_dependencies_as_declared(fmus, name: str) -> None:
+    md = read_model_description(str(fmus.path(name)))
+    outputs = [r for r in load_interface(name).VARIABLES if r["causality"] == "output"]
+    assert [u.variable.name for u in md.outputs] == [r["name"] for r in outputs]
+    for unknown, row in zip(md.outputs, outputs):
+        assert [d.name for d in unknown.dependencies] == list(row["depends_on"]), row["name"]
+
+
+@pytest.mark.parametrize("name", component_params())
+def test_units_defined_with_base_units(fmus, name: str) -> None:
+    md = read_model_description(str(fmus.path(name)))
+    used = {r["unit"] for r in load_interface(name).VARIABLES if r.get("unit")}
+    assert {u.name for u in md.unitDefinitions} == used
+
+
+@pytest.mark.parametrize("name", component_params())
+def test_validate_fmu_reports_nothing(fmus, name: str) -> None:
+    assert validate_fmu(str(fmus.path(name))) == []
+
+
+@pytest.mark.parametrize("name", component_params())
+def test_capabilities(fmus, name: str) -> None:
+    md = read_model_description(str(fmus.path(name)))
+    cs = md.coSimulation
+    claims_state = bool(getattr(load_interface(name), "CAN_GET_AND_SET_STATE", False))
+    assert cs.needsExecutionTool is False
+    assert cs.canInterpolateInputs is False
+    assert cs.canBeInstantiatedOnlyOncePerProcess is False
+    assert cs.canHandleVariableCommunicationStepSize is True
+    assert cs.canGetAndSetFMUstate is claims_state
+    assert cs.canSerializeFMUstate is claims_state
+
+
+@pytest.mark.parametrize("name", component_params())
+def test_guid_is_hash_of_sources(fmus, name: str) -> None:
+    assert read_model_description(str(fmus.path(name))).guid == expected_guid(name)
+
+
+@pytest.mark.parametrize("name", component_params())
+def test_build_is_reproducible(fmus, tmp_path: Path, name: str) -> None:
+    a = build_one(name, tmp_path / "a")
+    b = build_one(name, tmp_path / "b")
+    with zipfile.ZipFile(a) as za, zipfile.ZipFile(b) as zb:
+        md_a, md_b = za.read("modelDescription.xml"), zb.read("modelDescription.xml")
+    assert md_a == md_b  # includes the GUID: no date, no random uuid
+    with zipfile.ZipFile(fmus.path(name)) as zs:
+        assert zs.read("modelDescription.xml") == md_a
+    assert a.read_bytes() == b.read_bytes()  # the whole archive: fixed dates and order
+
+
+@pytest.mark.parametrize("name", component_params())
+def test_bundled_sources_are_the_repository_files(fmus, name: str) -> None:
+    with zipfile.ZipFile(fmus.path(name)) as zf:
+        for src in COMPONENTS[name].sources():
+            assert zf.read(f"resources/{src.name}") == src.read_bytes(), src.name
+
+
+# -- run time behaviour ---------------------------------------------------------------
+@pytest.mark.parametrize("name", component_params())
+def test_default_run_gives_finite_outputs(instantiate, name: str) -> None:
+    inst = instantiate(name)
+    for row in drive(inst, 0, 50):
+        assert all(math.isfinite(x) for x in row), inst.log_text()
+    assert not [m for s, m in inst.messages if s in ("ERROR", "FATAL")]
+
+
+@pytest.mark.parametrize("name", component_params())
+def test_state_round_trip_or_no_claim(instantiate, name: str) -> None:
+    if not getattr(load_interface(name), "CAN_GET_AND_SET_STATE", False):
+        pytest.skip(f"{name} does not claim canGetAndSetFMUstate (checked in test_capabilities)")
+    inst = instantiate(name)
+    drive(inst, 0, 20)
+    state = inst.fmu.getFMUstate()
+    first = drive(inst, 20, 30)
+    inst.fmu.setFMUstate(state)
+    second = drive(inst, 20, 30)
+    inst.fmu.freeFMUstate(state)
+    assert first == second  # exact: bit for bit
+    assert first[0] != first[-1]  # the outputs moved, so the comparison means something
+
+
+def test_all_fmus_in_one_process(instantiate) -> None:
+    """Every available FMU instantiated at once (shared sys.modules) matches its solo run."""
+    names = [p.values[0] for p in component_params() if not p.marks[0].args[0]]
+    solo = {}
+    for name in names:
+        inst = instantiate(name, instance_name=f"solo_{name}")
+        solo[name] = drive(inst, 0, 30)
+    together = {name: instantiate(name, instance_name=f"together_{name}") for name in names}
+    runs: dict[str, list[list[float]]] = {name: [] for name in names}
+    for k in range(30):  # interleaved, one step of each per round
+        for name, inst in together.items():
+            runs[name] += drive(inst, k, 1)
+    for name in names:
+        assert runs[name] == solo[name], name
+
+
+def variant(inst: Instance, name: str) -> dict[str, Any]:
+    if name in VARIANTS:
+        return VARIANTS[name]
+    for v in inst.md.modelVariables:
+        if v.causality == "parameter" and v.type == "Real" and float(v.start) > 0.0:
+            return {v.name: 0.9 * float(v.start)}
+    raise AssertionError(f"{name}: no positive Real parameter to vary; add it to VARIANTS")
+
+
+@pytest.mark.parametrize("name", component_params())
+def test_two_instances_do_not_interfere(instantiate, name: str) -> None:
+    probe = instantiate(name, instance_name="probe")
+    other = variant(probe, name)
+    solo_a = drive(instantiate(name, instance_name="solo_a"), 0, 30)
+    solo_b = drive(instantiate(name, other, instance_name="solo_b"), 0, 30)
+    assert solo_a != solo_b, f"{name}: {other} changes no output; pick another variant"
+    a = instantiate(name, instance_name="a")
+    b = instantiate(name, other, instance_name="b")
+    run_a, run_b = [], []
+    for k in range(30):
+        run_a += drive(a, k, 1)
+        run_b += drive(b, k, 1)
+    assert run_a == solo_a
+    assert run_b == solo_b
