@@ -93,10 +93,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from .runner import check_scenario
+    from .scenario import load_scenario
     from .system import step_order
+    from .validate import check
 
-    wiring = check_scenario(args.scenario)
+    wiring = check(load_scenario(args.scenario))
+    for warning in wiring.warnings:
+        print(f"ftcosim: warning: {warning}", file=sys.stderr)
     n_in = sum(len(node) for node in [wiring.connections, wiring.signals])
     print(f"{Path(args.scenario).name}: OK: {len(wiring.models)} components, "
           f"{len(wiring.connections)} scalar connections, {len(wiring.signals)} signals, "

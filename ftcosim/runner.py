@@ -102,12 +102,17 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     return result
 
 
+def _one_line(lines: list[str]) -> str:
+    # Python tracebacks arrive as multi-line log messages; the error must stay one line.
+    return " | ".join(" ".join(line.split()) for line in lines)
+
+
 def _simulation_error(exc: Exception, stepper: Stepper) -> SimulationError:
     initialised = stepper.recorder.n > 0
     t = stepper.time(stepper.k)
     when = f"t = {t:.9g} s" if initialised else "initialisation"
     if isinstance(exc, FmiCallFailed):
-        tail = "; ".join(exc.log[-3:]) if exc.log else "no log messages"
+        tail = _one_line(exc.log[-3:]) if exc.log else "no log messages"
         msg = (f"component '{exc.component}' failed at {when}: {exc.function} returned "
                f"{exc.status}; last log: {tail}")
         return SimulationError(msg, component=exc.component, time=t, status=exc.status,
@@ -115,7 +120,7 @@ def _simulation_error(exc: Exception, stepper: Stepper) -> SimulationError:
     assert isinstance(exc, NonFinite)
     tail = list(exc.node.slave.log_tail)
     msg = (f"component '{exc.node.name}' failed at {when}: non-finite value in "
-           f"{', '.join(exc.names)}" + (f"; last log: {'; '.join(tail[-3:])}" if tail else ""))
+           f"{', '.join(exc.names)}" + (f"; last log: {_one_line(tail[-3:])}" if tail else ""))
     return SimulationError(msg, component=exc.node.name, time=t, status="NaN/Inf", log=tail)
 
 
