@@ -31,6 +31,11 @@ __all__ = [
 KINDS = ("abrupt", "incipient", "stuck", "float")
 
 _LN2 = math.log(2.0)
+# The log-cosh difference of eq. 12 is constant, to within exp(-2 * _REACH) (below double
+# precision), once v is more than _REACH / r outside the dead-zone band, so v is clipped
+# there inside it: r * v then cannot overflow (v ~ 1e308 gave inf - inf = NaN) and huge v
+# does not cancel catastrophically. k * v itself may overflow to inf: tanh(inf) = 1.
+_REACH = 40.0
 
 
 @dataclass(frozen=True)
@@ -72,7 +77,8 @@ def iota(v: np.ndarray, p: ActuatorParams) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     k, r = np.asarray(p.k), np.asarray(p.r)
     zl, zr = np.asarray(p.zeta_l), np.asarray(p.zeta_r)
-    return k * v + k / (2.0 * r) * (_logcosh(r * (v - zr)) - _logcosh(r * (v + zl))) \
+    vc = np.clip(v, -zl - _REACH / r, zr + _REACH / r)
+    return k * v + k / (2.0 * r) * (_logcosh(r * (vc - zr)) - _logcosh(r * (vc + zl))) \
         + 0.5 * k * (zl - zr)
 
 
@@ -88,7 +94,8 @@ def p_sd(v: np.ndarray, p: ActuatorParams) -> np.ndarray:
     k, r = np.asarray(p.k), np.asarray(p.r)
     zl, zr = np.asarray(p.zeta_l), np.asarray(p.zeta_r)
     u_m = np.asarray(p.u_M)
-    diota = k + 0.5 * k * (np.tanh(r * (v - zr)) - np.tanh(r * (v + zl)))
+    vc = np.clip(v, -zl - _REACH / r, zr + _REACH / r)
+    diota = k + 0.5 * k * (np.tanh(r * (vc - zr)) - np.tanh(r * (vc + zl)))
     th = np.tanh(iota(v, p) / u_m)
     return (1.0 - th * th) * diota
 
@@ -230,7 +237,8 @@ def _logcosh1(x: float) -> float:
 
 def iota_scalar(v: float, k: float, r: float, zeta_l: float, zeta_r: float) -> float:
     """Eq. 12 for one joint, plain floats."""
-    return (k * v + k / (2.0 * r) * (_logcosh1(r * (v - zeta_r)) - _logcosh1(r * (v + zeta_l)))
+    vc = min(max(v, -zeta_l - _REACH / r), zeta_r + _REACH / r)
+    return (k * v + k / (2.0 * r) * (_logcosh1(r * (vc - zeta_r)) - _logcosh1(r * (vc + zeta_l)))
             + 0.5 * k * (zeta_l - zeta_r))
 
 
@@ -243,7 +251,8 @@ def tau_sd_scalar(v: float, u_M: float, k: float, r: float, zeta_l: float,
 def p_sd_scalar(v: float, u_M: float, k: float, r: float, zeta_l: float,
                 zeta_r: float) -> float:
     """d tau_SD / d v for one joint, plain floats."""
-    diota = k + 0.5 * k * (math.tanh(r * (v - zeta_r)) - math.tanh(r * (v + zeta_l)))
+    vc = min(max(v, -zeta_l - _REACH / r), zeta_r + _REACH / r)
+    diota = k + 0.5 * k * (math.tanh(r * (vc - zeta_r)) - math.tanh(r * (vc + zeta_l)))
     th = math.tanh(iota_scalar(v, k, r, zeta_l, zeta_r) / u_M)
     return (1.0 - th * th) * diota
 
