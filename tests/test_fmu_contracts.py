@@ -215,3 +215,37 @@ def test_two_instances_do_not_interfere(instantiate, name: str) -> None:
         run_b += drive(b, k, 1)
     assert run_a == solo_a
     assert run_b == solo_b
+
+
+# -- committed cross-check reference results -------------------------------------------
+@pytest.mark.parametrize("name", component_params())
+def test_reproduces_committed_reference_result(fmus, name: str) -> None:
+    """The FMU built from the current sources reproduces ``<Model>_ref.csv`` (written by
+    ``python -m ftcosim.crosscheck``): any change of results shows up here."""
+    import numpy as np
+    from fmpy import simulate_fmu
+    from fmpy.util import read_csv
+
+    from ftcosim.crosscheck import documentation_dir, read_opt
+
+    doc = documentation_dir(name)
+    opt_file, ref_file, in_file = (doc / f"{name}{s}" for s in ("_ref.opt", "_ref.csv",
+                                                                "_in.csv"))
+    assert opt_file.is_file() and ref_file.is_file(), (
+        f"no reference result for {name}: run `python -m ftcosim.crosscheck --only {name}` "
+        "and commit components/*/documentation/")
+    opt = read_opt(opt_file)
+    ref = read_csv(ref_file)
+    inputs = read_csv(in_file) if in_file.is_file() else None
+    result = simulate_fmu(str(fmus.path(name)), start_time=opt["StartTime"],
+                          stop_time=opt["StopTime"], step_size=opt["StepSize"],
+                          output_interval=opt["StepSize"], relative_tolerance=opt["RelTol"],
+                          input=inputs, validate=False)
+    assert result.dtype.names == ref.dtype.names
+    np.testing.assert_array_equal(result["time"], ref["time"])
+    for col in ref.dtype.names[1:]:
+        # Same machine, same code: equal to the last bit in practice; 1e-9 relative
+        # to the column's scale leaves room for another libm only.
+        scale = max(1.0, float(np.max(np.abs(ref[col]))))
+        worst = float(np.max(np.abs(result[col] - ref[col])))
+        assert worst <= 1e-9 * scale, f"{name}.{col} differs from {ref_file.name} by {worst:.3g}"

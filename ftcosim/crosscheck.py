@@ -1,0 +1,244 @@
+"""Write FMI cross-check style reference files for each component FMU.
+
+For component ``NAME`` (folder ``components/<folder>/documentation/``):
+
+- ``NAME_ref.opt``: ``StartTime``, ``StopTime``, ``StepSize``, ``RelTol`` (cross-check rules);
+- ``NAME_in.csv``: the input signals, when the FMU has inputs (quoted header, time first);
+- ``NAME_ref.csv``: the FMU's result from ``fmpy.simulate_fmu`` with those inputs and
+  ``output_interval = StepSize`` (every output, quoted header, time first).
+
+fmpy applies the inputs at t, calls doStep(t, h) and samples the outputs at t + h, so a
+direct-feedthrough output in row t + h shows the input of row t (rows at t = StartTime show
+the outputs after initialisation). The build pipeline bundles the documentation folder into
+the FMU, so each FMU ships with its own reference result, as the Reference-FMUs do.
+
+Examples::
+
+    python -m ftcosim.crosscheck                 # build every available FMU, write all
+    python -m ftcosim.crosscheck --only Plant    # one component
+    python -m ftcosim.crosscheck --fmu-dir fmus  # use FMUs already built (must be current)
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ftcosim.build import COMPONENTS, COMPONENTS_DIR, BuildError, build_one, is_stale
+
+__all__ = ["CASES", "CrossCheck", "input_signals", "simulate", "write_reference", "main",
+           "read_opt", "documentation_dir"]
+
+#: Relative tolerance written to ``_ref.opt`` and passed to setupExperiment. Every component
+#: integrates on a fixed grid (RK4 substeps of at most h_max), so the FMUs ignore it.
+REL_TOL = 1e-6
+
+Signals = Callable[[np.ndarray], dict[str, np.ndarray]]
+
+
+def _ramp(t: np.ndarray, t0: float, t1: float, y0: float, y1: float) -> np.ndarray:
+    return y0 + (y1 - y0) * np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
+
+
+def plant_inputs(t: np.ndarray) -> dict[str, np.ndarray]:
+    """A torque profile near what holds the arm up, plus the paper's disturbance Lambda."""
+    return {
+        "tau[1]": 6.0 + 2.0 * np.sin(2.0 * t),         # about the gravity torque of joint 1
+        "tau[2]": _ramp(t, 0.5, 1.5, 0.0, -1.0),        # a ramp: inputs held over each step
+        "tau_ext[1]": 0.5 * np.sin(t) + 1.0,            # Lambda_1, Section 4
+        "tau_ext[2]": 0.5 * np.cos(t) + 0.5,            # Lambda_2
+    }
+
+
+def actuator_inputs(t: np.ndarray) -> dict[str, np.ndarray]:
+    """Slow ramps of v through saturation, the dead zone and into the other saturation,
+    crossing the default fault window [5, 10) s (eq. 52: D = 0.4) on the way."""
+    return {"v[1]": _ramp(t, 0.0, 12.0, -30.0, 30.0),  # band [-2, 10], u_M = 13
+            "v[2]": _ramp(t, 0.0, 12.0, 25.0, -25.0)}  # band [-1, 3], u_M = 10
+
+
+def controller_inputs(t: np.ndarray) -> dict[str, np.ndarray]:
+    """A synthetic tracking run: yd = (sin t, cos t), q = yd + a decaying error, healthy
+    actuator output near the gravity torque, fault torque -0.4 tau_sd from t = 1 s."""
+    e = np.exp(-2.0 * t)
+    yd = (np.sin(t), np.cos(t))
+    dyd = (np.cos(t), -np.sin(t))
+    ddyd = (-np.sin(t), -np.cos(t))
+    q = (yd[0] + 0.3 * e, yd[1] - 0.2 * e)
+    dq = (dyd[0] - 0.6 * e, dyd[1] + 0.4 * e)
+    tau_sd = (6.0 + np.sin(t), 1.0 + 0.5 * np.cos(t))
+    fault = (t >= 1.0).astype(float)
+    out: dict[str, np.ndarray] = {}
+    for j in (0, 1):
+        i = j + 1
+        out |= {f"q[{i}]": q[j], f"dq[{i}]": dq[j], f"yd[{i}]": yd[j], f"dyd[{i}]": dyd[j],
+                f"ddyd[{i}]": ddyd[j], f"tau_sd[{i}]": tau_sd[j],
+                f"phi[{i}]": -0.4 * tau_sd[j] * fault}
+    return out
+
+
+@dataclass(frozen=True)
+class CrossCheck:
+    """One reference experiment: a time grid, input signals and start values."""
+
+    start: float
+    stop: float
+    step: float
+    inputs: Signals | None = None
+    start_values: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def times(self) -> np.ndarray:
+        n = round((self.stop - self.start) / self.step)
+        return self.start + np.arange(n + 1) * self.step  # integer index, no running sum
+
+
+# Grids keep each CSV under the cross-check rules' 1 MB.
+CASES: dict[str, CrossCheck] = {
+    "Plant": CrossCheck(0.0, 2.0, 1e-3, plant_inputs),
+    "Actuator": CrossCheck(0.0, 12.0, 1e-2, actuator_inputs),
+    "Reference": CrossCheck(0.0, 10.0, 1e-2),
+    "Controller": CrossCheck(0.0, 2.0, 1e-3, controller_inputs),
+}
+
+
+def documentation_dir(name: str) -> Path:
+    return COMPONENTS_DIR / COMPONENTS[name].folder / "documentation"
+
+
+def input_signals(name: str, fmu: Path) -> np.ndarray | None:
+    """The structured input array (time first) for ``name``, or None without inputs.
+
+    Raises ValueError naming every FMU input the case gives no signal for (and every signal
+    that is no input), so an interface change cannot silently leave an input at 0.
+    """
+    from fmpy import read_model_description
+
+    case = CASES[name]
+    md = read_model_description(str(fmu))
+    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+    if not inputs:
+        return None
+    if case.inputs is None:
+        raise ValueError(f"{name}: the FMU has inputs {inputs} but CASES[{name!r}] no signals")
+    t = case.times
+    signals = case.inputs(t)
+    missing = [n for n in inputs if n not in signals]
+    extra = [n for n in signals if n not in inputs]
+    if missing or extra:
+        raise ValueError(f"{name}: no signal for inputs {missing}; signals for non-inputs "
+                         f"{extra}")
+    data = np.zeros(len(t), dtype=[("time", np.float64)] + [(n, np.float64) for n in inputs])
+    data["time"] = t
+    for n in inputs:
+        data[n] = signals[n]
+    return data
+
+
+def simulate(name: str, fmu: Path, inputs: np.ndarray | None) -> np.ndarray:
+    """fmpy's run of ``fmu`` on the case's grid, every output recorded."""
+    from fmpy import simulate_fmu
+
+    case = CASES[name]
+    return simulate_fmu(str(fmu), start_time=case.start, stop_time=case.stop,
+                        step_size=case.step, output_interval=case.step,
+                        relative_tolerance=REL_TOL, input=inputs,
+                        start_values=dict(case.start_values), validate=False)
+
+
+def _literal(value: Any) -> str:
+    if isinstance(value, (bool, np.bool_)):
+        return "1" if value else "0"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    x = float(value)
+    if not math.isfinite(x):
+        raise ValueError(f"non-finite value {x!r} in a reference result")
+    return repr(x)  # shortest text that reads back as the same double
+
+
+def write_csv(path: Path, data: np.ndarray) -> None:
+    """Cross-check CSV: quoted header, time first, one row per sample, full precision."""
+    names = data.dtype.names
+    lines = [",".join(f'"{n}"' for n in names)]
+    lines += [",".join(_literal(row[n]) for n in names) for row in data]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def write_opt(path: Path, case: CrossCheck) -> None:
+    path.write_text(f"StartTime,{case.start!r}\nStopTime,{case.stop!r}\n"
+                    f"StepSize,{case.step!r}\nRelTol,{REL_TOL!r}\n")
+
+
+def read_opt(path: Path) -> dict[str, float]:
+    """``_ref.opt`` as {key: value}."""
+    out = {}
+    for line in Path(path).read_text().splitlines():
+        if line.strip():
+            key, value = line.split(",", 1)
+            out[key.strip()] = float(value)
+    return out
+
+
+def write_reference(name: str, fmu: Path, dest: Path | None = None) -> list[Path]:
+    """Write the opt, input and reference files of ``name``; return the paths written."""
+    dest = documentation_dir(name) if dest is None else Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    case = CASES[name]
+    written = [dest / f"{name}_ref.opt"]
+    write_opt(written[0], case)
+    inputs = input_signals(name, fmu)
+    if inputs is not None:
+        written.append(dest / f"{name}_in.csv")
+        write_csv(written[-1], inputs)
+    written.append(dest / f"{name}_ref.csv")
+    write_csv(written[-1], simulate(name, fmu, inputs))
+    return written
+
+
+def available() -> list[str]:
+    """Components whose wrapper script exists."""
+    return [n for n, c in COMPONENTS.items() if (COMPONENTS_DIR / c.folder / c.script).is_file()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m ftcosim.crosscheck", description=__doc__.split("\n\n")[0],
+        epilog="examples: python -m ftcosim.crosscheck --only Plant Actuator; "
+               "python -m ftcosim.crosscheck --fmu-dir fmus",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--only", nargs="+", choices=sorted(COMPONENTS), metavar="NAME",
+                        help=f"only these components ({', '.join(COMPONENTS)})")
+    parser.add_argument("--fmu-dir", type=Path, default=None,
+                        help="use <dir>/<NAME>.fmu (refused when stale) instead of building "
+                             "into a temporary directory")
+    args = parser.parse_args(argv)
+    names = args.only or available()
+    problems = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            try:
+                if args.fmu_dir is not None:
+                    if is_stale(name, args.fmu_dir):
+                        raise BuildError(f"{args.fmu_dir / (name + '.fmu')} is missing or "
+                                         "stale; run build_fmus.py first")
+                    fmu = args.fmu_dir / f"{name}.fmu"
+                else:
+                    fmu = build_one(name, Path(tmp))
+                for path in write_reference(name, fmu):
+                    print(f"wrote {path.relative_to(COMPONENTS_DIR.parent)}")
+            except (BuildError, ValueError, OSError) as exc:
+                print(f"crosscheck: {name}: error: {exc}", file=sys.stderr)
+                problems += 1
+    return problems
+
+
+if __name__ == "__main__":
+    sys.exit(main())
