@@ -143,6 +143,8 @@ class Stepper:
             self.current = node
             self.set_inputs(node, k)
             node.slave.do_step(t, h)
+            if node.ft_signals:  # so that its outputs at t_k+1 see the signals at t_k+1
+                self.set_inputs(node, k + 1)
             self.get_outputs(node, k + 1)
             node.stepped = True
             self.propagate(node, k + 1)
@@ -160,6 +162,8 @@ class Stepper:
             node.stepped = False
         for node in nodes:
             self.current = node
+            if node.ft_signals:
+                self.set_inputs(node, k + 1)
             self.get_outputs(node, k + 1)
         for node in nodes:
             node.stepped = True

@@ -97,6 +97,52 @@ class Slave(ABC):
     def free(self) -> None: ...
 
 
+_LIVE: dict[str, Slave] = {}
+"""Instantiated slaves by instance name, for the log dispatcher."""
+_CALLBACKS: Any = None
+
+
+def _dispatch_log(env: Any, instance: bytes, status: int, category: bytes,
+                  message: bytes) -> None:
+    name = (instance or b"").decode("utf-8", "replace")
+    text = (message or b"").decode("utf-8", "replace")
+    cat = (category or b"").decode("utf-8", "replace")
+    slave = _LIVE.get(name)
+    if slave is not None:
+        slave.record_log(status, cat, text)
+    else:
+        logging.getLogger(f"ftcosim.fmu.{name}").log(
+            _LOG_LEVELS[status] if 0 <= status < 6 else logging.ERROR, "[%s] %s", cat, text)
+
+
+def _shared_callbacks() -> Any:
+    """One callbacks struct for all FMUs, dispatching log messages by instance name.
+
+    fmpy's native logger proxy (which formats the printf-style varargs ctypes cannot pass
+    to Python) keeps a single Python target per process, so per-FMU callbacks would all
+    end up in the last one registered.
+    """
+    global _CALLBACKS
+    if _CALLBACKS is None:
+        from fmpy.fmi2 import (
+            calloc,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+            free,
+        )
+        from fmpy.logging import addLoggerProxy
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(_dispatch_log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(cb))
+        _CALLBACKS = cb
+    return _CALLBACKS
+
+
 class Fmi2Slave(Slave):
     """FMI 2.0 Co-Simulation through fmpy's ``FMU2Slave``."""
 
@@ -107,31 +153,6 @@ class Fmi2Slave(Slave):
         self._callbacks: Any = None
         self._instantiated = False
         self._n_in = self._n_out = 0
-
-    def _make_callbacks(self) -> Any:
-        from fmpy.fmi2 import (  # the C allocator fmpy already binds
-            calloc,
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-            free,
-        )
-        from fmpy.logging import addLoggerProxy
-
-        def logger(env: Any, instance: bytes, status: int, category: bytes,
-                   message: bytes) -> None:
-            self.record_log(status, (category or b"").decode("utf-8", "replace"),
-                            (message or b"").decode("utf-8", "replace"))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        # fmpy's native proxy formats the printf-style varargs ctypes cannot pass to Python.
-        addLoggerProxy(ctypes.byref(cb))
-        self._keep_alive = (logger, cb.logger)
-        return cb
 
     def _call(self, function: str, *args: Any) -> Any:
         try:
@@ -147,7 +168,8 @@ class Fmi2Slave(Slave):
         self._fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
                               modelIdentifier=self.md.coSimulation.modelIdentifier,
                               instanceName=self.name)
-        self._callbacks = self._make_callbacks()
+        self._callbacks = _shared_callbacks()
+        _LIVE[self.name] = self
         try:
             self._fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         except Exception:
@@ -216,6 +238,8 @@ class Fmi2Slave(Slave):
             elif self._fmu is not None:
                 self._fmu.freeLibrary()
         finally:
+            if _LIVE.get(self.name) is self:
+                del _LIVE[self.name]
             self._fmu = None
             self._instantiated = False
             if self._dir:

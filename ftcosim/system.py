@@ -30,6 +30,8 @@ class Node:
     ft_inputs: set[int] = field(default_factory=set)
     """Indices (in ``in_names``) of inputs that some output depends on directly."""
     stepped: bool = False
+    ft_signals: bool = False
+    """A signal drives an input that some output depends on directly."""
 
     @property
     def has_io(self) -> bool:
@@ -163,6 +165,8 @@ def build_system(wiring: Wiring) -> System:
     for port, source in wiring.signals:
         nodes[port.component].signals.append((driven[port.component].index(port.var.name),
                                               source))
+    for node in nodes.values():
+        node.ft_signals = any(i in node.ft_inputs for i, _ in node.signals)
     for port, ev in wiring.events:
         table = driven if ev.is_input else needed
         placed = Event(ev.component, ev.variable, table[port.component].index(port.var.name),
