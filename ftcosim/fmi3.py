@@ -1,0 +1,178 @@
+"""FMI 3.0 Co-Simulation slaves through fmpy's ``FMU3Slave``, next to the FMI 2.0 ones.
+
+The master's wiring checks speak FMI 2.0 type names (``Real``, ``Integer``); an FMI 3.0
+model description is read with fmpy and its scalar types are renamed once by
+:func:`normalise_types` (``Float64`` -> ``Real``, ``Int32`` -> ``Integer``), so FMI 2.0 and
+3.0 FMUs can be connected in one scenario. Types with no FMI 2.0 counterpart (Float32, the
+other integer widths, Binary, Clock) keep their names and are therefore rejected where only
+Real is allowed. Arrays (FMI 3 ``Dimension``) are not supported: the master exchanges
+scalars.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from fmpy import extract
+from fmpy.fmi1 import FMICallException
+from fmpy.model_description import ModelDescription
+
+from .slaves import Slave
+
+__all__ = ["Fmi3Slave", "normalise_types", "is_fmi3", "FMI3_TO_FMI2"]
+
+FMI3_TO_FMI2 = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean",
+                "String": "String", "Enumeration": "Enumeration"}
+
+
+def is_fmi3(md: ModelDescription) -> bool:
+    return md.fmiVersion.startswith("3.")
+
+
+def normalise_types(md: ModelDescription) -> list[str]:
+    """Rename FMI 3.0 scalar types to the master's names in place; return problems found.
+
+    A problem is an array variable among the inputs, outputs or parameters (the master
+    exchanges scalars only); other variables are left alone.
+    """
+    problems = []
+    for v in md.modelVariables:
+        if v.dimensions and v.causality in ("input", "output", "parameter"):
+            problems.append(f"variable '{v.name}' is an array ({v.type}); the master supports "
+                            "scalar FMI 3.0 variables only")
+        v.type = FMI3_TO_FMI2.get(v.type, v.type)
+    return problems
+
+
+class Fmi3Slave(Slave):
+    """FMI 3.0 Co-Simulation through fmpy's ``FMU3Slave`` (no event mode, no early return).
+
+    Enumerations are Int64 in FMI 3.0: an "Integer" write (as the master does for
+    Enumeration settings) goes through ``fmi3SetInt64`` for those value references.
+    """
+
+    def __init__(self, name: str, path: Path, md: ModelDescription):
+        super().__init__(name, path, md)
+        self._dir: str | None = None
+        self._fmu: Any = None
+        self._instantiated = False
+        self._start = 0.0
+        self._stop: float | None = None
+        self._n_in = self._n_out = 0
+        self._enum_vrs = {v.valueReference for v in md.modelVariables
+                          if v.type == "Enumeration"}
+
+    def _log(self, env: Any, status: int, category: bytes, message: bytes) -> None:
+        self.record_log(status, (category or b"").decode("utf-8", "replace"),
+                        (message or b"").decode("utf-8", "replace"))
+
+    def _call(self, function: str, *args: Any) -> Any:
+        try:
+            return getattr(self._fmu, function)(*args)
+        except FMICallException as exc:
+            raise self.failure(exc.function, exc.status) from None
+
+    def instantiate(self, start: float, stop: float) -> None:
+        from fmpy.fmi3 import FMU3Slave
+
+        self._dir = tempfile.mkdtemp(prefix=f"ftcosim-{self.name}-")
+        extract(str(self.path), unzipdir=self._dir)
+        self._fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                              modelIdentifier=self.md.coSimulation.modelIdentifier,
+                              instanceName=self.name)
+        try:
+            self._fmu.instantiate(loggingOn=True, logMessage=self._log)
+        except Exception:  # fmpy raises a bare Exception when the instance is NULL
+            raise self.failure("fmi3InstantiateCoSimulation", "failed") from None
+        self._instantiated = True
+        # FMI 3.0 has no fmi3SetupExperiment: the times go to fmi3EnterInitializationMode.
+        self._start = start
+        self._stop = stop if math.isfinite(stop) else None
+
+    def set_typed(self, kind: str, vrs: list[int], values: list[Any]) -> None:
+        if not vrs:
+            return
+        if kind == "Integer":
+            enum = [(r, x) for r, x in zip(vrs, values) if r in self._enum_vrs]
+            ints = [(r, x) for r, x in zip(vrs, values) if r not in self._enum_vrs]
+            for function, pairs in (("setInt64", enum), ("setInt32", ints)):
+                if pairs:
+                    self._call(function, [r for r, _ in pairs], [x for _, x in pairs])
+            return
+        self._call({"Real": "setFloat64", "Boolean": "setBoolean",
+                    "String": "setString"}[kind], vrs, values)
+
+    def get_typed(self, kind: str, vrs: list[int]) -> list[Any]:
+        if not vrs:
+            return []
+        if kind == "Integer" and all(r in self._enum_vrs for r in vrs):
+            return self._call("getInt64", vrs)
+        return self._call({"Real": "getFloat64", "Integer": "getInt32",
+                           "Boolean": "getBoolean", "String": "getString"}[kind], vrs)
+
+    def enter_initialization(self) -> None:
+        self._call("enterInitializationMode", None, self._start, self._stop)
+
+    def exit_initialization(self) -> None:
+        # A Co-Simulation FMU instantiated with eventModeUsed=False is in Step Mode now.
+        self._call("exitInitializationMode")
+
+    def bind_io(self, in_vrs: list[int], out_vrs: list[int]) -> None:
+        from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3ValueReference
+
+        self._n_in, self._n_out = len(in_vrs), len(out_vrs)
+        self._in_vr = (fmi3ValueReference * len(in_vrs))(*in_vrs)
+        self._out_vr = (fmi3ValueReference * len(out_vrs))(*out_vrs)
+        self.in_buf = (fmi3Float64 * len(in_vrs))()
+        self.out_buf = (fmi3Float64 * len(out_vrs))()
+        self._set = self._fmu.fmi3SetFloat64
+        self._get = self._fmu.fmi3GetFloat64
+        self._step = self._fmu.fmi3DoStep
+        self._c = self._fmu.component
+        self._flags = (fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64())
+        from ctypes import byref
+
+        self._flag_refs = tuple(byref(f) for f in self._flags)
+
+    # Hot path: fmpy's typed fmi3* methods on preallocated arrays (fmpy checks the status).
+    def set_inputs(self, values: Any = None) -> None:
+        try:
+            self._set(self._c, self._in_vr, self._n_in,
+                      self.in_buf if values is None else values, self._n_in)
+        except FMICallException as exc:
+            raise self.failure(exc.function, exc.status) from None
+
+    def get_outputs(self) -> None:
+        try:
+            self._get(self._c, self._out_vr, self._n_out, self.out_buf, self._n_out)
+        except FMICallException as exc:
+            raise self.failure(exc.function, exc.status) from None
+
+    def do_step(self, t: float, h: float) -> None:
+        try:
+            self._step(self._c, t, h, True, *self._flag_refs)
+        except FMICallException as exc:
+            raise self.failure(exc.function, exc.status) from None
+        if self._flags[1].value:  # terminateSimulation: the FMU cannot go on
+            raise self.failure("fmi3DoStep", "terminateSimulation")
+        if self._flags[2].value:  # earlyReturn was not allowed, so this is a broken FMU
+            raise self.failure("fmi3DoStep", f"early return at t = {self._flags[3].value!r}")
+
+    def terminate(self) -> None:
+        self._call("terminate")
+
+    def free(self) -> None:
+        try:
+            if self._fmu is not None and self._instantiated:
+                self._fmu.freeInstance()  # also unloads the shared library
+            elif self._fmu is not None:
+                self._fmu.freeLibrary()
+        finally:
+            self._fmu = None
+            self._instantiated = False
+            if self._dir:
+                shutil.rmtree(self._dir, ignore_errors=True)
+                self._dir = None
