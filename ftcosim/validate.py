@@ -62,10 +62,10 @@ def read_fmu(path: Path) -> ModelDescription:
         md = read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises bare Exceptions for broken descriptions
         raise ValueError(f"unreadable modelDescription.xml in {path.name}: {exc}") from None
-    if not md.fmiVersion.startswith("2."):
-        raise ValueError(f"{path.name} is FMI {md.fmiVersion}; only FMI 2.0 is supported yet")
+    if not md.fmiVersion.startswith(("2.", "3.")):
+        raise ValueError(f"{path.name} is FMI {md.fmiVersion}; FMI 2.0 and 3.0 are supported")
     if md.coSimulation is None:
-        raise ValueError(f"{path.name} has no CoSimulation interface (FMI 2.0 CS required)")
+        raise ValueError(f"{path.name} has no CoSimulation interface (FMI 2.0/3.0 CS required)")
     return md
 
 
@@ -367,6 +367,12 @@ def check(scenario: Scenario) -> Wiring:
             c.models[name] = read_fmu(spec.fmu)
         except ValueError as exc:
             c.add(f"component '{name}': {exc}")
+            continue
+        if c.models[name].fmiVersion.startswith("3."):
+            from .fmi3 import normalise_types  # FMI 3 type names -> the FMI 2 names used here
+
+            for problem in normalise_types(c.models[name]):
+                c.add(f"component '{name}': {problem}")
     wiring = Wiring(scenario, c.models)
     for name, md in c.models.items():
         wiring.feedthrough[name] = feedthrough_map(md)
