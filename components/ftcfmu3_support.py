@@ -40,10 +40,21 @@ class StepFailure(ArithmeticError):
     """
 
 
+class _Enumeration(Enumeration):
+    """pythonfmu3 0.3.4's ``Enumeration`` is not ``Arrayable``: its ``get_int64`` and
+    ``set_int64`` read ``dimensions`` and call ``size()``, which it lacks (AttributeError on
+    every access). A scalar enumeration has no dimensions and size 1."""
+
+    dimensions: list = []
+
+    def size(self, _vars: Any) -> int:
+        return 1
+
+
 _PY_TYPES: dict[str, type] = {"Real": float, "Integer": int, "Enumeration": int,
                               "Boolean": bool, "String": str}
 # FMI 2 Integer is 32 bit; an FMI 2 Enumeration is an FMI 3 Enumeration (Int64 access).
-_FMI_TYPES: dict[str, type] = {"Real": Float64, "Integer": Int32, "Enumeration": Enumeration,
+_FMI_TYPES: dict[str, type] = {"Real": Float64, "Integer": Int32, "Enumeration": _Enumeration,
                                "Boolean": Boolean, "String": String}
 
 
