@@ -13,15 +13,27 @@ from ftcosim.build import COMPONENTS, BuildError, build_all  # noqa: E402
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, epilog="example: python build_fmus.py "
-                                     "--only Plant Controller --dest /tmp/fmus")
-    parser.add_argument("--dest", type=Path, default=Path(__file__).resolve().parent / "fmus")
+                                     "--only Plant Controller --dest /tmp/fmus; "
+                                     "python build_fmus.py --fmi 3")
+    parser.add_argument("--dest", type=Path,
+                        help="output folder (default: fmus/, or fmus/fmi3/ with --fmi 3)")
+    parser.add_argument("--fmi", choices=["2", "3"], default="2",
+                        help="FMI version: 2 (pythonfmu, default) or 3 (pythonfmu3, same "
+                             "model code)")
     parser.add_argument("--only", nargs="+", choices=sorted(COMPONENTS), metavar="NAME",
                         help=f"build only these ({', '.join(COMPONENTS)})")
     parser.add_argument("--stale", action="store_true",
                         help="skip FMUs already built from the current sources")
     args = parser.parse_args(argv)
+    fmus = Path(__file__).resolve().parent / "fmus"
+    if args.fmi == "3":
+        from ftcosim.build3 import build3_all as build
+
+        dest = args.dest or fmus / "fmi3"
+    else:
+        build, dest = build_all, args.dest or fmus
     try:
-        for path in build_all(args.dest, args.only, only_stale=args.stale):
+        for path in build(dest, args.only, only_stale=args.stale):
             print(f"built {path} (0 validator problems)")
     except BuildError as exc:
         print(f"build_fmus.py: error: {exc}", file=sys.stderr)
