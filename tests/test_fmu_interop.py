@@ -70,7 +70,12 @@ def fmpy_run(instantiate, name: str, steps: int) -> tuple[list[str], list[list[f
     refs = [inst.vr[n] for n in names]
     rows = []
     for k in range(steps):
-        inst.fmu.doStep(k * H, H)
+        # libcosim keeps time in integer nanoseconds and hands the FMU t_k = k h_ns / 1e9
+        # and h_k = t_(k+1) - t_k in double seconds, which differs from 1e-3 by an ulp on
+        # some steps (measured: 2.2e-15 rad apart after 300 Plant steps with h = 1e-3).
+        # The same doubles here make the two runs comparable bit for bit.
+        t = k * H_NS / 1e9
+        inst.fmu.doStep(t, (k + 1) * H_NS / 1e9 - t)
         rows.append(inst.fmu.getReal(refs))
     return names, rows
 
@@ -110,6 +115,7 @@ def test_libcosim_matches_fmpy(libcosim_result: dict[str, Any], instantiate, nam
     got = libcosim_result["outputs"][name]
     worst = max(abs(a - b) for ra, rb in zip(got, expected) for a, b in zip(ra, rb))
     assert worst <= 1e-12, f"{name}: libcosim and fmpy differ by {worst:.3g}"
+    assert got == expected  # with libcosim's time doubles: identical, not just close
 
 
 def test_plant_free_motion_moves(libcosim_result: dict[str, Any]) -> None:
