@@ -21,6 +21,7 @@ __all__ = [
     "paper_schedule",
     "fault_torque",
     "FaultState",
+    "EDGE_RTOL",
     "iota_scalar",
     "tau_sd_scalar",
     "p_sd_scalar",
@@ -36,6 +37,14 @@ _LN2 = math.log(2.0)
 # there inside it: r * v then cannot overflow (v ~ 1e308 gave inf - inf = NaN) and huge v
 # does not cancel catastrophically. k * v itself may overflow to inf: tanh(inf) = 1.
 _REACH = 40.0
+
+#: Relative tolerance of fault-window edges (see FaultWindow), far above the rounding of
+#: t + h (1e-16 relative) and far below any time resolution of interest.
+EDGE_RTOL = 1e-12
+
+
+def _at_or_after(t: float, edge: float) -> bool:
+    return t >= edge - EDGE_RTOL * max(1.0, abs(edge))
 
 
 @dataclass(frozen=True)
@@ -104,6 +113,11 @@ def p_sd(v: np.ndarray, p: ActuatorParams) -> np.ndarray:
 class FaultWindow:
     """One fault window, active on [start, stop) (start inclusive, stop exclusive).
 
+    Edges are compared to within ``EDGE_RTOL * max(1, |edge|)``: a time that far below an
+    edge counts as the edge. A master stepping ``doStep(k h, h)`` leaves an FMU at
+    ``k h + h``, which can round to one ulp below ``(k + 1) h`` (0.09 + 0.01 <
+    0.1): without the tolerance a window would open one step late.
+
     While active: phi = -D tau_sd + offset + amplitude cos(omega t + phase) (eq. 9, 52),
     for kind ``abrupt``. ``incipient`` scales D and the bias by
     min(1, (t - start) / ramp). ``stuck`` holds tau at its value when the window opens;
@@ -122,7 +136,7 @@ class FaultWindow:
     enabled: bool = True
 
     def active(self, t: float) -> bool:
-        return self.enabled and self.start <= t < self.stop
+        return self.enabled and _at_or_after(t, self.start) and not _at_or_after(t, self.stop)
 
     def scale(self, t: float) -> float:
         if self.kind != "incipient":
@@ -262,7 +276,7 @@ def fault_torque_scalar(t: float, tsd: list[float], windows: list[FaultWindow],
                         latch: bool = True) -> tuple[list[float], int]:
     """:func:`fault_torque` on a list of plain floats (same semantics, same arguments)."""
     for n, w in enumerate(windows, start=1):
-        if not (w.enabled and w.start <= t < w.stop):
+        if not (w.enabled and _at_or_after(t, w.start) and not _at_or_after(t, w.stop)):
             continue
         kind = w.kind
         if kind == "float":
