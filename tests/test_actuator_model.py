@@ -351,3 +351,17 @@ def test_huge_v_with_steep_slope_saturates() -> None:
     np.testing.assert_array_equal(slope, [0.0, 0.0])
     assert am.tau_sd_scalar(1.7e308, 13.0, 2.0, 2.0, 2.0, 10.0) == 13.0
     assert am.p_sd_scalar(-1.7e308, 10.0, 4.0, 3.0, 1.0, 3.0) == 0.0
+
+
+@pytest.mark.parametrize("t, window", [
+    (0.09 + 0.01, 1),  # 0.09999999999999999: t + h rounded an ulp below the start edge
+    (0.1 - 1e-9, 0),  # truly before the start
+    (0.1, 1),
+    (math.nextafter(0.3, 0.0), 0),  # an ulp below the stop edge counts as the stop
+    (0.3 - 1e-9, 1),
+], ids=["ulp-below-start", "before-start", "start", "ulp-below-stop", "before-stop"])
+def test_window_edges_absorb_rounding_of_t_plus_h(t: float, window: int) -> None:
+    windows = [W(0.1, 0.3, D=(0.5, 0.5))]
+    assert phi_at(t, windows)[1] == window
+    assert am.fault_torque_scalar(t, list(TSD), windows)[1] == window
+    assert windows[0].active(t) == bool(window)
