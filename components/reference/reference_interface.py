@@ -3,7 +3,7 @@ import math
 
 MODEL_NAME = "Reference"
 DESCRIPTION = ("Desired joint trajectory yd_i = offset_i + amp_i sin(omega_i t + phase_i) with "
-               "analytic dyd, ddyd (Zhang et al. 2022, Section 4: yd = (sin t, cos t))")
+               "analytic dyd, ddyd (Zhang et al. 2022, Section 4.1: yd = (sin t, cos t))")
 DEFAULT_EXPERIMENT = dict(start=0.0, stop=20.0, step=1e-3)
 ENUMERATIONS: dict[str, tuple[str, ...]] = {}
 CAN_GET_AND_SET_STATE = True
@@ -16,7 +16,7 @@ DYD = ("dyd[1]", "dyd[2]")
 DDYD = ("ddyd[1]", "ddyd[2]")
 OUTPUTS = (*YD, *DYD, *DDYD)
 
-_S4 = "Section 4, yd = (sin t, cos t)"
+_S4 = "Section 4.1, yd = (sin t, cos t)"
 _DEFAULTS = {"amp": (1.0, 1.0), "omega": (1.0, 1.0), "phase": (0.0, math.pi / 2),
              "offset": (0.0, 0.0)}
 _UNITS = {"amp": "rad", "omega": "rad/s", "phase": "rad", "offset": "rad"}

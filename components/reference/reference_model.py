@@ -16,7 +16,7 @@ __all__ = ["ReferenceParams", "reference", "reference_scalar"]
 
 @dataclass(frozen=True)
 class ReferenceParams:
-    """Per-joint sine parameters; the default gives yd = (sin t, cos t) (Section 4)."""
+    """Per-joint sine parameters; the default gives yd = (sin t, cos t) (Section 4.1)."""
 
     amp: tuple[float, ...] = (1.0, 1.0)
     omega: tuple[float, ...] = (1.0, 1.0)
