@@ -1,0 +1,863 @@
+"""Campaigns: many co-simulations of one base scenario over grids and random draws.
+
+A campaign file (TOML, see docs/campaigns.md) names a base scenario, fixed settings, grid
+axes and random variables over any ``comp.var`` parameter, and the metrics to keep.
+:func:`load_campaign` expands it up front into a list of :class:`Run` (random draws from
+``numpy.random.default_rng(seed)`` happen here, never in workers), each with a
+deterministic id ``<index>-<hash of its settings>``. :func:`run_campaign` executes the runs
+not yet in the results table on an executor (:mod:`ftcosim.executors`) and appends each
+finished row at once (flush + fsync), so an interrupted campaign resumes where it stopped.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+
+from .campaign_metrics import (
+    METRICS,
+    STATUS_FAILED,
+    STATUS_OK,
+    STATUS_VIOLATED,
+    MetricSpec,
+    RunTask,
+    execute_run,
+    failed_row,
+    metric_columns,
+)
+from .errors import ScenarioError
+
+__all__ = ["CampaignError", "Campaign", "Variable", "Run", "CampaignSummary", "load_campaign",
+           "run_campaign", "read_results", "reproduce_command", "add_campaign_parsers",
+           "register", "cmd_campaign", "cmd_campaign_report", "DISTRIBUTIONS", "RESULTS",
+           "PLAN", "MANIFEST"]
+
+RESULTS, PLAN, MANIFEST, TIMINGS, SCENARIO = ("results.csv", "plan.json", "campaign.json",
+                                              "timings.csv", "scenario.toml")
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+#: Distribution -> required keys; all drawn with numpy's Generator of the same name.
+DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
+    "uniform": ("low", "high"), "normal": ("mean", "std"), "lognormal": ("mean", "sigma"),
+    "loguniform": ("low", "high"), "triangular": ("left", "mode", "right"),
+    "integers": ("low", "high"), "choice": ("values",),
+}
+_DIST_OPTIONAL = {"choice": {"p"}}
+_TOP_KEYS = {"description", "scenario", "seed", "samples", "out", "experiment", "set", "axes",
+             "random", "metrics"}
+_VAR_KEYS = {"name", "target", "targets", "plus", "description"}
+_AXIS_KEYS = _VAR_KEYS | {"values", "range"}
+_RANDOM_KEYS = _VAR_KEYS | {"dist", "clip"} | {k for v in DISTRIBUTIONS.values() for k in v} \
+    | {"p"}
+_METRIC_KEYS = {"keep", "joints", "error", "barrier", "torque", "limit", "fault_active",
+                "windows", "settle_time", "saturation", "every"}
+_FIXED_COLUMNS = ("id", "index")
+_RESULT_COLUMNS = ("status", "error", "t_end")
+
+
+class CampaignError(ScenarioError):
+    """A campaign file, or the results folder it points at, is invalid (exit code 2)."""
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One grid axis or random variable: a named value set on one or more targets."""
+
+    name: str
+    targets: tuple[str, ...]
+    kind: str  # "grid" or "random"
+    values: tuple[Any, ...]  # grid values, or the draws (one per sample)
+    plus: str | None = None  # targets get value + value of this variable
+    spec: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Run:
+    index: int
+    id: str
+    values: dict[str, Any]  # variable name -> its value
+    sets: dict[str, Any]  # target -> value set in the scenario (fixed sets included)
+
+
+@dataclass
+class Campaign:
+    path: Path
+    description: str
+    scenario: Path
+    seed: int | None
+    samples: int
+    experiment: dict[str, Any]
+    fixed: dict[str, Any]
+    variables: list[Variable]
+    metrics: MetricSpec
+    every: int
+    out: Path | None
+    runs: list[Run]
+
+    @property
+    def label(self) -> str:
+        return self.path.name
+
+    @property
+    def grid(self) -> list[Variable]:
+        return [v for v in self.variables if v.kind == "grid"]
+
+    def columns(self) -> list[str]:
+        return [*_FIXED_COLUMNS, *(v.name for v in self.variables), *_RESULT_COLUMNS,
+                *metric_columns(self.metrics)]
+
+
+# -- loading and expansion -------------------------------------------------------------
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _plain(x: Any) -> Any:
+    """numpy scalars -> Python scalars, so that hashes, TOML and CSV see one type."""
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+class _Problems:
+    def __init__(self, label: str):
+        self.label = label
+        self.items: list[str] = []
+
+    def add(self, message: str) -> None:
+        self.items.append(f"{self.label}: {message}")
+
+    def keys(self, table: Any, allowed: set[str], where: str) -> dict[str, Any]:
+        if not isinstance(table, dict):
+            self.add(f"{where} must be a table")
+            return {}
+        for key in table:
+            if key not in allowed:
+                self.add(f"unknown key '{key}' in {where}; allowed: {', '.join(sorted(allowed))}")
+        return table
+
+
+def _targets(p: _Problems, spec: dict[str, Any], where: str) -> tuple[str, ...]:
+    raw = spec.get("targets", spec.get("target"))
+    if "target" in spec and "targets" in spec:
+        p.add(f"{where}: give 'target' or 'targets', not both")
+    items = [raw] if isinstance(raw, str) else raw
+    if not isinstance(items, list) or not items or not all(
+            isinstance(t, str) and "." in t for t in items):
+        p.add(f"{where}: 'target' must be \"comp.var\" (or 'targets' a list of them)")
+        return ()
+    return tuple(items)
+
+
+def _range_values(p: _Problems, spec: Any, where: str) -> list[float]:
+    if not isinstance(spec, dict) or not {"start", "stop"} <= set(spec) or \
+            len({"num", "step"} & set(spec)) != 1 or set(spec) - {"start", "stop", "num", "step"}:
+        p.add(f"{where}: range must be {{ start, stop, num }} or {{ start, stop, step }} "
+              "(stop included)")
+        return []
+    start, stop = spec["start"], spec["stop"]
+    if not (_is_number(start) and _is_number(stop)):
+        p.add(f"{where}: range start and stop must be numbers")
+        return []
+    if "num" in spec:
+        num = spec["num"]
+        if not isinstance(num, int) or isinstance(num, bool) or num < 1:
+            p.add(f"{where}: range num = {num!r} must be an integer >= 1")
+            return []
+        return [float(x) for x in np.linspace(start, stop, num)]
+    step = spec["step"]
+    if not _is_number(step) or step <= 0 or stop < start:
+        p.add(f"{where}: range step must be > 0 with stop >= start")
+        return []
+    # Integer multiples of step (no accumulated rounding); stop is kept when it lies on the grid.
+    n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    return [float(start + k * step) for k in range(n)]
+
+
+def _axis(p: _Problems, spec: dict[str, Any], i: int) -> Variable | None:
+    where = f"[[axes]] #{i}"
+    spec = p.keys(spec, _AXIS_KEYS, where)
+    targets = _targets(p, spec, where)
+    if ("values" in spec) == ("range" in spec):
+        p.add(f"{where}: give exactly one of 'values' or 'range'")
+        return None
+    if "values" in spec:
+        values = spec["values"]
+        if not isinstance(values, list) or not values:
+            p.add(f"{where}: values must be a non-empty list")
+            return None
+    else:
+        values = _range_values(p, spec["range"], where)
+    name = spec.get("name", targets[0] if targets else f"axis{i}")
+    return Variable(str(name), targets, "grid", tuple(values), spec.get("plus"), dict(spec))
+
+
+def _draw(p: _Problems, spec: dict[str, Any], where: str, rng: np.random.Generator,
+          n: int) -> list[Any]:
+    dist = spec.get("dist")
+    if dist not in DISTRIBUTIONS:
+        p.add(f"{where}: dist = {dist!r} unknown; allowed: {', '.join(DISTRIBUTIONS)}")
+        return []
+    needed = DISTRIBUTIONS[dist]
+    missing = [k for k in needed if k not in spec]
+    extra = [k for k in spec if k in _RANDOM_KEYS - _VAR_KEYS - {"dist", "clip"}
+             and k not in needed and k not in _DIST_OPTIONAL.get(dist, set())]
+    if missing or extra:
+        p.add(f"{where}: a {dist} distribution takes {', '.join(needed)}"
+              + (f"; missing {', '.join(missing)}" if missing else "")
+              + (f"; not {', '.join(extra)}" if extra else ""))
+        return []
+    a = [spec[k] for k in needed]
+    if dist == "choice":
+        values = a[0]
+        if not isinstance(values, list) or not values:
+            p.add(f"{where}: choice values must be a non-empty list")
+            return []
+        # Draw indices, not values: mixed-type lists (strings) stay as they are.
+        idx = rng.choice(len(values), size=n, p=spec.get("p"))
+        return [values[int(k)] for k in idx]
+    if not all(_is_number(x) for x in a):
+        p.add(f"{where}: {', '.join(needed)} must be numbers")
+        return []
+    if dist == "uniform":
+        x = rng.uniform(a[0], a[1], n)
+    elif dist == "normal":
+        x = rng.normal(a[0], a[1], n)
+    elif dist == "lognormal":
+        x = rng.lognormal(a[0], a[1], n)
+    elif dist == "loguniform":
+        if a[0] <= 0 or a[1] <= 0:
+            p.add(f"{where}: loguniform needs low > 0 and high > 0")
+            return []
+        x = np.exp(rng.uniform(math.log(a[0]), math.log(a[1]), n))
+    elif dist == "triangular":
+        x = rng.triangular(a[0], a[1], a[2], n)
+    else:  # integers, high inclusive like a grid range
+        return [int(v) for v in rng.integers(a[0], a[1], n, endpoint=True)]
+    clip = spec.get("clip")
+    if clip is not None:
+        if not (isinstance(clip, list) and len(clip) == 2 and all(_is_number(c) for c in clip)):
+            p.add(f"{where}: clip must be [low, high]")
+        else:
+            x = np.clip(x, clip[0], clip[1])
+    return [float(v) for v in x]
+
+
+def _random(p: _Problems, spec: dict[str, Any], i: int, rng: np.random.Generator,
+            n: int) -> Variable | None:
+    where = f"[[random]] #{i}"
+    spec = p.keys(spec, _RANDOM_KEYS, where)
+    targets = _targets(p, spec, where)
+    draws = _draw(p, spec, where, rng, n)
+    name = spec.get("name", targets[0] if targets else f"random{i}")
+    return Variable(str(name), targets, "random", tuple(draws), spec.get("plus"), dict(spec))
+
+
+def _metric_names(p: _Problems, t: dict[str, Any], kw: dict[str, Any]) -> None:
+    for key in ("error", "barrier", "torque", "fault_active"):
+        if key in t:
+            if not isinstance(t[key], str):
+                p.add(f"[metrics] {key} must be a variable name such as \"controller.e1[{{i}}]\"")
+            else:
+                kw[key] = t[key]
+    if "limit" in t:
+        lim = t["limit"]
+        if isinstance(lim, list) and all(_is_number(x) for x in lim):
+            kw["limit"] = tuple(float(x) for x in lim)
+        elif isinstance(lim, str):
+            kw["limit"] = lim
+        else:
+            p.add("[metrics] limit must be a parameter name (\"actuator.u_M[{i}]\") or numbers")
+
+
+def _metric_numbers(p: _Problems, t: dict[str, Any], kw: dict[str, Any]) -> None:
+    for key in ("settle_time", "saturation"):
+        if key in t:
+            if not _is_number(t[key]):
+                p.add(f"[metrics] {key} must be a number")
+            else:
+                kw[key] = float(t[key])
+    if "joints" in t:
+        if not isinstance(t["joints"], int) or t["joints"] < 1:
+            p.add("[metrics] joints must be an integer >= 1")
+        else:
+            kw["joints"] = t["joints"]
+    if "windows" in t:
+        w = t["windows"]
+        if not (isinstance(w, list) and all(isinstance(x, list) and len(x) == 2 and all(
+                _is_number(y) for y in x) for x in w)):
+            p.add("[metrics] windows must be a list of [start, stop] pairs")
+        else:
+            kw["windows"] = tuple((float(a), float(b)) for a, b in w)
+
+
+def _metric_spec(p: _Problems, table: Any) -> tuple[MetricSpec, int]:
+    t = p.keys(table, _METRIC_KEYS, "[metrics]")
+    kw: dict[str, Any] = {}
+    keep = t.get("keep", list(METRICS))
+    if not isinstance(keep, list) or any(k not in METRICS for k in keep):
+        p.add(f"[metrics] keep = {keep!r}: each must be one of {', '.join(METRICS)}")
+        keep = list(METRICS)
+    kw["keep"] = tuple(keep)
+    _metric_names(p, t, kw)
+    _metric_numbers(p, t, kw)
+    every = t.get("every", 1)
+    if not isinstance(every, int) or isinstance(every, bool) or every < 1:
+        p.add("[metrics] every must be an integer >= 1")
+        every = 1
+    spec = MetricSpec(**kw)
+    if isinstance(spec.limit, tuple) and len(spec.limit) != spec.joints:
+        p.add(f"[metrics] limit has {len(spec.limit)} values for {spec.joints} joints")
+    return spec, every
+
+
+def _run_id(index: int, width: int, sets: dict[str, Any]) -> str:
+    digest = hashlib.sha256(json.dumps(sets, sort_keys=True).encode()).hexdigest()
+    return f"{index:0{width}d}-{digest[:10]}"
+
+
+def _expand(p: _Problems, variables: list[Variable], fixed: dict[str, Any],
+            samples: int) -> list[Run]:
+    by_name = {v.name: v for v in variables}
+    for v in variables:
+        if v.plus is not None and (v.plus not in by_name or v.plus == v.name):
+            p.add(f"variable '{v.name}': plus = {v.plus!r} must name another axis or random "
+                  f"variable ({', '.join(by_name)})")
+    if p.items:
+        return []
+    grid = [v for v in variables if v.kind == "grid"]
+    rand = [v for v in variables if v.kind == "random"]
+    points = list(itertools.product(*(range(len(v.values)) for v in grid)))
+    total = len(points) * samples
+    width = max(4, len(str(total - 1)))
+    runs = []
+    for index, (point, s) in enumerate(itertools.product(points, range(samples))):
+        values = {v.name: _plain(v.values[k]) for v, k in zip(grid, point)}
+        values.update({v.name: _plain(v.values[s]) for v in rand})
+        sets = dict(fixed)
+        for v in variables:
+            value = values[v.name]
+            if v.plus is not None:
+                base = values[v.plus]
+                if not (_is_number(value) and _is_number(base)):
+                    p.add(f"variable '{v.name}': plus needs numbers, got {value!r} + {base!r}")
+                    return []
+                value = value + base
+            for target in v.targets:
+                sets[target] = value
+        runs.append(Run(index, _run_id(index, width, sets), values, sets))
+    return runs
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Read, check and expand a campaign file; CampaignError lists every problem."""
+    path = Path(path)
+    p = _Problems(path.name)
+    if not path.is_file():
+        raise CampaignError(f"{path}: campaign file not found")
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"{path.name}: invalid TOML: {exc}") from None
+    p.keys(doc, _TOP_KEYS, "the top level")
+    scen = doc.get("scenario")
+    if not isinstance(scen, str):
+        p.add("scenario must name the base scenario file (relative to this file)")
+        scen = ""
+    scenario = (path.parent / scen).resolve()
+    if scen and not scenario.is_file():
+        p.add(f"scenario file not found: {scenario}")
+    seed = doc.get("seed")
+    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
+        p.add(f"seed = {seed!r} must be an integer >= 0")
+        seed = None
+    randoms = doc.get("random", [])
+    if randoms and seed is None:
+        p.add("random variables need a seed (seed = 12345), so that reruns draw the same values")
+    samples = doc.get("samples", 1 if not randoms else None)
+    if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
+        p.add(f"samples = {samples!r} must be an integer >= 1 (the number of random draws)")
+        samples = 1
+    experiment = p.keys(doc.get("experiment", {}), {"stop", "step", "algorithm"}, "[experiment]")
+    fixed = doc.get("set", {})
+    if not isinstance(fixed, dict):
+        p.add("[set] must be a table of \"comp.var\" = value")
+        fixed = {}
+    for key in fixed:
+        if "." not in key:
+            p.add(f"[set] {key!r} must be \"comp.var\"")
+    axes = doc.get("axes", [])
+    if not isinstance(axes, list) or not isinstance(randoms, list):
+        p.add("axes and random must be arrays of tables ([[axes]], [[random]])")
+        axes, randoms = [], []
+    rng = np.random.default_rng(seed if seed is not None else 0)
+    variables = [v for v in (_axis(p, a, i) for i, a in enumerate(axes, start=1)) if v]
+    # Drawn in declaration order, one variable at a time: a variable added at the end does
+    # not change the draws of those before it.
+    variables += [v for v in (_random(p, r, i, rng, samples)
+                              for i, r in enumerate(randoms, start=1)) if v]
+    names = [v.name for v in variables]
+    reserved = set(_FIXED_COLUMNS) | set(_RESULT_COLUMNS)
+    for name in sorted({n for n in names if names.count(n) > 1 or n in reserved}):
+        p.add(f"variable name '{name}' is used twice or reserved; give each a unique name")
+    metrics, every = _metric_spec(p, doc.get("metrics", {}))
+    out = doc.get("out")
+    if out is not None and not isinstance(out, str):
+        p.add("out must be a folder path (relative to this file)")
+        out = None
+    runs = _expand(p, variables, dict(fixed), samples) if not p.items else []
+    if p.items:
+        raise CampaignError(p.items)
+    return Campaign(path.resolve(), str(doc.get("description", "")), scenario, seed, samples,
+                    dict(experiment), dict(fixed), variables, metrics, every,
+                    (path.parent / out).resolve() if out else None, runs)
+
+
+# -- results table ----------------------------------------------------------------------
+
+def _cell(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)  # round-trips every double; nan and inf as 'nan', 'inf'
+    return str(value)
+
+
+def _line(columns: list[str], row: dict[str, Any]) -> str:
+    import io
+
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([_cell(row.get(c, "")) for c in columns])
+    return buf.getvalue()
+
+
+def _repair_tail(path: Path) -> None:
+    """Drop a half-written last line (the process died inside a write)."""
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        cut = data.rfind(b"\n") + 1
+        with open(path, "r+b") as fh:
+            fh.truncate(cut)
+
+
+def read_results(folder: str | Path) -> tuple[list[str], list[dict[str, str]]]:
+    """(columns, rows) of ``folder/results.csv``, one row per id (the last one wins)."""
+    path = Path(folder) / RESULTS
+    if not path.is_file():
+        return [], []
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        columns = list(reader.fieldnames or [])
+        rows: dict[str, dict[str, str]] = {}
+        for row in reader:
+            if row.get("id"):
+                rows[row["id"]] = row
+    return columns, list(rows.values())
+
+
+class _Table:
+    """Append-only CSV written by the parent: one fsync'ed line per finished run."""
+
+    def __init__(self, path: Path, columns: list[str]):
+        self.path = path
+        self.columns = columns
+        self.fh: Any = None
+
+    def open(self) -> dict[str, dict[str, str]]:
+        """Open for appending; returns the rows already there, by id."""
+        done: dict[str, dict[str, str]] = {}
+        if self.path.is_file() and self.path.stat().st_size:
+            _repair_tail(self.path)
+            columns, rows = read_results(self.path.parent)
+            if columns != self.columns:
+                raise CampaignError(f"{self.path}: its columns differ from this campaign's; "
+                                    "use another --out folder")
+            done = {r["id"]: r for r in rows}
+        new = not self.path.is_file() or self.path.stat().st_size == 0
+        self.fh = open(self.path, "a", newline="", encoding="utf-8")
+        if new:
+            self._write(_line(self.columns, {c: c for c in self.columns}))
+        return done
+
+    def _write(self, text: str) -> None:
+        self.fh.write(text)
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+
+    def append(self, row: dict[str, Any]) -> None:
+        self._write(_line(self.columns, row))
+
+    def close(self) -> None:
+        if self.fh is not None:
+            self.fh.close()
+            self.fh = None
+
+    def compact(self, order: list[str]) -> None:
+        """Rewrite sorted by run index with one row per id (atomic replace)."""
+        _columns, rows = read_results(self.path.parent)
+        by_id = {r["id"]: r for r in rows}
+        tmp = self.path.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            fh.write(_line(self.columns, {c: c for c in self.columns}))
+            for rid in order:
+                if rid in by_id:
+                    fh.write(_line(self.columns, by_id[rid]))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.path)
+
+
+# -- running ------------------------------------------------------------------------------
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a valid TOML basic string
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return str(value)
+
+
+def _derived_scenario(c: Campaign) -> str:
+    """The base scenario plus the campaign's experiment overrides and the signals it needs."""
+    lines = [f"# Written by ftcosim campaign from {c.path.name}; rewritten on every start.",
+             f"extends = {_toml_value(str(c.scenario))}", ""]
+    if c.experiment:
+        lines.append("[experiment]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in c.experiment.items()]
+        lines.append("")
+    lines += ["[record]", f"variables = {_toml_value(c.metrics.recorded())}",
+              f"every = {c.every}", ""]
+    return "\n".join(lines)
+
+
+def _model_defaults(wiring: Any, spec: MetricSpec) -> tuple[float, ...]:
+    if not isinstance(spec.limit, str) or not spec.needs("limit"):
+        return ()
+    out = []
+    for i in range(1, spec.joints + 1):
+        comp, _, var = spec.signal("limit", i).partition(".")
+        md = wiring.models.get(comp)
+        sv = next((v for v in md.modelVariables if v.name == var), None) if md else None
+        if sv is None or sv.start is None:
+            raise CampaignError(f"[metrics] limit {comp}.{var}: no such parameter with a start "
+                                "value; give limit = [numbers] instead")
+        out.append(float(sv.start))
+    return tuple(out)
+
+
+def _fingerprint(c: Campaign, wiring: Any) -> str:
+    """Everything but the runs' own settings that decides the numbers in the table."""
+    import copy
+
+    resolved = copy.deepcopy(wiring.scenario.resolved)
+    # The check ran with run 0's settings; they belong to the runs, not the definition.
+    for target in c.runs[0].sets if c.runs else []:
+        comp, _, var = target.partition(".")
+        resolved.get("components", {}).get(comp, {}).get("parameters", {}).pop(var, None)
+    doc = {"scenario": resolved, "fixed": c.fixed, "metrics": vars(c.metrics),
+           "fmus": sorted((n, md.guid) for n, md in wiring.models.items())}
+    text = json.dumps(doc, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass
+class CampaignSummary:
+    out: Path
+    total: int
+    skipped: int  # already in the table when this call started
+    counts: dict[str, int]
+    wall_s: float
+    executor: str
+    workers: int
+
+    @property
+    def failed(self) -> int:
+        return self.counts.get(STATUS_FAILED, 0)
+
+    def line(self, label: str) -> str:
+        parts = [f"{self.counts.get(s, 0)} {s}" for s in (STATUS_OK, STATUS_VIOLATED,
+                                                            STATUS_FAILED)]
+        return (f"{label}: {self.total} runs ({self.skipped} already done), {', '.join(parts)}"
+                f"; {self.wall_s:.1f} s on {self.executor} ({self.workers} workers); "
+                f"results in {self.out / RESULTS}")
+
+
+class _Progress:
+    """Progress bar with ETA on stderr (tty only); the ETA counts only this call's runs."""
+
+    def __init__(self, total: int, done: int, stream: Any = None):
+        self.stream = stream or sys.stderr
+        self.enabled = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.total, self.start_done, self.t0 = total, done, time.perf_counter()
+        self.update(done, 0)
+
+    def update(self, done: int, failed: int) -> None:
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.t0
+        new = done - self.start_done
+        eta = elapsed / new * (self.total - done) if new else math.nan
+        frac = done / self.total if self.total else 1.0
+        eta_txt = "--:--" if math.isnan(eta) else f"{int(eta) // 60:02d}:{int(eta) % 60:02d}"
+        self.stream.write(f"\r[{'#' * int(30 * frac):<30}] {done}/{self.total} runs, "
+                          f"{failed} failed, eta {eta_txt} ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...]]:
+    """Write the derived scenario, check it with run 0's settings, guard against mixing."""
+    from .runner import check_scenario
+
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = out / SCENARIO
+    scenario.write_text(_derived_scenario(c), encoding="utf-8")
+    wiring = check_scenario(scenario, sets=c.runs[0].sets if c.runs else None)
+    fingerprint = _fingerprint(c, wiring)
+    manifest = out / MANIFEST
+    if manifest.is_file() and (out / RESULTS).is_file():
+        old = json.loads(manifest.read_text(encoding="utf-8")).get("fingerprint")
+        if old != fingerprint:
+            raise CampaignError(f"{out} holds results of another campaign definition (base "
+                                "scenario, FMUs, fixed settings or metrics changed); use "
+                                "another --out folder or delete it")
+    from . import __version__
+
+    info = {"campaign": str(c.path), "description": c.description, "scenario": str(c.scenario),
+            "experiment": c.experiment, "fixed": c.fixed, "seed": c.seed, "samples": c.samples,
+            "runs": len(c.runs), "fingerprint": fingerprint, "ftcosim": __version__,
+            "variables": [{"name": v.name, "kind": v.kind, "targets": list(v.targets),
+                           "plus": v.plus, "levels": len(v.values) if v.kind == "grid" else None}
+                          for v in c.variables],
+            "metrics": {"keep": list(c.metrics.keep), "saturation": c.metrics.saturation,
+                        "settle_time": c.metrics.settle_time}}
+    manifest.write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
+    plan = [{"index": r.index, "id": r.id, "values": r.values, "sets": r.sets} for r in c.runs]
+    (out / PLAN).write_text(json.dumps(plan, indent=1) + "\n", encoding="utf-8")
+    return str(scenario), _model_defaults(wiring, c.metrics)
+
+
+def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = None,
+                 workers: int | None = None, scheduler: str | None = None,
+                 retry_failed: bool = False, limit: int | None = None,
+                 progress: bool = True, executor: Any = None) -> CampaignSummary:
+    """Run every run of ``campaign`` not yet in ``out/results.csv``; returns a summary.
+
+    ``workers``: local pool size (default: CPUs; 0 = in this process); ``scheduler``: a
+    Dask scheduler address instead. ``retry_failed`` reruns runs recorded as failed;
+    ``limit`` stops after that many new runs (for trying a file out). ``executor``: an
+    :class:`ftcosim.executors.Executor` to use instead (tests, benchmarks).
+    """
+    from .executors import DaskExecutor, make_executor
+
+    c = campaign if isinstance(campaign, Campaign) else load_campaign(campaign)
+    folder = Path(out) if out is not None else (c.out or Path("out") / "campaigns" /
+                                                c.path.stem)
+    scenario, defaults = _prepare(c, folder)
+    table = _Table(folder / RESULTS, c.columns())
+    done = table.open()
+    try:
+        unknown = set(done) - {r.id for r in c.runs}
+        if unknown:
+            raise CampaignError(f"{table.path}: {len(unknown)} rows with ids this campaign "
+                                "does not produce (its axes changed?); use another --out folder")
+        if retry_failed:
+            done = {k: r for k, r in done.items() if r["status"] != STATUS_FAILED}
+        todo = [r for r in c.runs if r.id not in done]
+        if limit is not None:
+            todo = todo[:limit]
+        counts = {s: 0 for s in (STATUS_OK, STATUS_VIOLATED, STATUS_FAILED)}
+        for r in done.values():
+            counts[r["status"]] = counts.get(r["status"], 0) + 1
+        tasks = [RunTask(r.id, r.index, scenario, r.sets, c.metrics, defaults) for r in todo]
+        by_id = {r.id: r for r in c.runs}
+        ex = executor or make_executor(workers, scheduler)
+        bar = _Progress(len(c.runs), len(done)) if progress else None
+        wall = time.perf_counter()
+        timings = open(folder / TIMINGS, "a", encoding="utf-8")
+        try:
+            if isinstance(ex, DaskExecutor):
+                ex.check_workers([scenario, str(c.scenario)])
+            finished = len(done)
+            for task, row in ex.run(execute_run, tasks, failed_row):
+                run = by_id[task.run_id]
+                wall_s = row.pop("_wall_s", math.nan)
+                row.update(id=run.id, index=run.index, **run.values)
+                table.append(row)
+                timings.write(f"{run.id},{wall_s!r}\n")
+                timings.flush()
+                counts[row["status"]] = counts.get(row["status"], 0) + 1
+                finished += 1
+                if bar:
+                    bar.update(finished, counts[STATUS_FAILED])
+        finally:
+            timings.close()
+            ex.close()
+            if bar:
+                bar.close()
+        wall = time.perf_counter() - wall
+    finally:
+        table.close()
+    _columns, rows = read_results(folder)
+    if len(rows) == len(c.runs):
+        table.compact([r.id for r in c.runs])
+    return CampaignSummary(folder, len(c.runs), len(done), counts, wall, ex.name, ex.workers)
+
+
+# -- reproducing one run -------------------------------------------------------------------
+
+def _cli_value(value: Any) -> str:
+    if isinstance(value, str):
+        return value  # --set parses a bare word as a string
+    return _toml_value(value)
+
+
+def reproduce_command(manifest: dict[str, Any], sets: dict[str, Any],
+                      cwd: Path | None = None) -> str:
+    """The ``ftcosim run ... --set ...`` command line that repeats one run exactly."""
+    scenario = Path(manifest["scenario"])
+    try:
+        scenario = scenario.relative_to((cwd or Path.cwd()).resolve())
+    except ValueError:
+        pass
+    args = ["ftcosim", "run", str(scenario)]
+    for key in ("stop", "step", "algorithm"):
+        if key in manifest.get("experiment", {}):
+            args += [f"--{key}", _cli_value(manifest["experiment"][key])]
+    for target, value in sets.items():
+        args += ["--set", f"{target}={_cli_value(value)}"]
+    return " ".join(shlex.quote(a) for a in args)
+
+
+# -- command line ------------------------------------------------------------------------------
+
+_EXAMPLES = """examples:
+  ftcosim campaign campaigns/fault_severity.toml --out out/fault_severity
+  ftcosim campaign campaigns/monte_carlo.toml --workers 8
+  ftcosim campaign campaigns/monte_carlo.toml --scheduler tcp://10.0.0.5:8786
+  ftcosim campaign campaigns/fault_severity.toml --limit 3     # try the first 3 runs
+  ftcosim campaign-report out/fault_severity --x D --y bias --metric e1_fault_max
+
+A rerun with the same --out resumes: runs already in results.csv are skipped.
+exit codes: 0 every run recorded and none failed (constraint violations are results, not
+failures), 1 some run failed (recorded with its error), 2 bad campaign file or folder,
+130 interrupted (finished runs are kept; rerun to resume).
+"""
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    c = load_campaign(args.campaign)
+    try:
+        summary = run_campaign(c, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                               retry_failed=args.retry_failed, limit=args.limit,
+                               progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"ftcosim: interrupted; finished runs are in {args.out or 'the results folder'}; "
+              "rerun the same command to resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(summary.line(c.label))
+    return EXIT_FAILED if summary.failed else EXIT_OK
+
+
+def cmd_campaign_report(args: argparse.Namespace) -> int:
+    from .campaign_report import write_report
+
+    paths = write_report(args.folder, x=args.x, y=args.y, metric=args.metric, by=args.by,
+                         worst=args.worst)
+    for p in paths:
+        print(f"wrote {p}")
+    return EXIT_OK
+
+
+def add_campaign_parsers(subparsers: Any) -> None:
+    """Add ``campaign`` and ``campaign-report`` to an argparse subparsers object."""
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = subparsers.add_parser("campaign", help="run many co-simulations from a campaign file",
+                              description="Run every run of a campaign file (grid axes x "
+                              "random draws over scenario parameters) and append one row per "
+                              "finished run to OUT/results.csv.", epilog=_EXAMPLES,
+                              formatter_class=fmt)
+    p.add_argument("campaign", help="campaign TOML file (see docs/campaigns.md)")
+    p.add_argument("--out", help="results folder (default: the file's 'out', else "
+                   "out/campaigns/<name>)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: number of "
+                   "CPUs; 0 = run in this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed "
+                   "scheduler, e.g. tcp://host:8786 (needs ftcosim[cluster])")
+    p.add_argument("--retry-failed", action="store_true", help="rerun runs recorded as failed")
+    p.add_argument("--limit", type=int, help="run at most this many new runs")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_campaign)
+    p = subparsers.add_parser("campaign-report", help="plots and worst cases of a campaign",
+                              description="Summary plots (metric per mode, heat map over two "
+                              "axes, constraint-violation map) and report.md with the worst "
+                              "runs and the command that reproduces each.", epilog=_EXAMPLES,
+                              formatter_class=fmt)
+    p.add_argument("folder", help="results folder written by ftcosim campaign")
+    p.add_argument("--x", help="axis for the heat maps' x (default: first numeric axis)")
+    p.add_argument("--y", help="axis for the heat maps' y (default: second numeric axis)")
+    p.add_argument("--by", help="axis that groups the distributions (default: the one "
+                   "setting controller.mode, else none)")
+    p.add_argument("--metric", default="e1_fault_max", help="metric of the heat map and the "
+                   "worst-case ranking (default: e1_fault_max)")
+    p.add_argument("--worst", type=int, default=10, help="rows in the worst-case table")
+    p.set_defaults(func=cmd_campaign_report)
+
+
+#: ftcosim.cli's plugin hook (``PLUGIN_MODULES``) calls ``register(subparsers)``.
+register = add_campaign_parsers
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m ftcosim.campaign FILE ...``: the campaign subcommand on its own."""
+    parser = argparse.ArgumentParser(prog="ftcosim")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    add_campaign_parsers(sub)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] not in ("campaign", "campaign-report", "-h", "--help", "--debug"):
+        argv.insert(0, "campaign")
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ScenarioError as exc:
+        if args.debug:
+            raise
+        for problem in exc.problems:
+            print(f"ftcosim: error: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (OSError, ValueError) as exc:
+        if args.debug:
+            raise
+        print(f"ftcosim: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,207 @@
+"""Executors: where a campaign's runs execute. Results never depend on the choice.
+
+Every executor takes the same picklable tasks and yields ``(task, row)`` as runs finish, in
+completion order; the parent alone records rows. Three of them:
+
+* :class:`InProcessExecutor` (``--workers 0``): one run after the other in this process.
+* :class:`ProcessPoolExecutorBackend` (default): a local pool of spawned processes.
+* :class:`DaskExecutor` (``--scheduler tcp://host:8786``): a dask.distributed cluster.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import signal
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from .errors import ScenarioError
+
+__all__ = ["Executor", "InProcessExecutor", "ProcessPoolExecutorBackend", "DaskExecutor",
+           "make_executor", "ExecutorError"]
+
+Task = Any
+Row = dict[str, Any]
+RunFn = Callable[[Task], Row]
+FailFn = Callable[[Task, str], Row]
+
+#: A run whose worker process died this many times is recorded as failed.
+MAX_CRASHES = 2
+
+
+class ExecutorError(ScenarioError):
+    """The executor cannot start (no dask installed, scheduler unreachable, ...)."""
+
+
+class Executor:
+    """Base: ``run(fn, tasks, failed)`` yields ``(task, row)``; ``close()`` frees resources."""
+
+    name = "executor"
+    workers = 1
+
+    def run(self, fn: RunFn, tasks: Iterable[Task], failed: FailFn) -> Iterator[tuple[Task, Row]]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class InProcessExecutor(Executor):
+    name = "in-process"
+
+    def run(self, fn: RunFn, tasks: Iterable[Task], failed: FailFn) -> Iterator[tuple[Task, Row]]:
+        for task in tasks:
+            yield task, fn(task)
+
+
+def _ignore_sigint() -> None:
+    # Ctrl-C goes to the whole foreground process group; only the parent should react
+    # (it stops the pool), so workers do not print a traceback each.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class ProcessPoolExecutorBackend(Executor):
+    """A pool of ``workers`` spawned processes (spawn: no FMU state inherited by fork)."""
+
+    name = "process pool"
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_ignore_sigint)
+
+    def run(self, fn: RunFn, tasks: Iterable[Task], failed: FailFn) -> Iterator[tuple[Task, Row]]:
+        queue = list(tasks)
+        crashes: dict[int, int] = {}
+        while queue:
+            self._pool = self._new_pool()
+            running: dict[Future, Task] = {self._pool.submit(fn, t): t for t in queue}
+            queue = []
+            while running:
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    task = running.pop(fut)
+                    try:
+                        yield task, fut.result()
+                    except BrokenProcessPool:
+                        # A worker died (segfault, OOM kill): every unfinished run of this
+                        # pool fails with it. Rerun them in a fresh pool; a run caught in
+                        # MAX_CRASHES deaths is recorded, so one bad FMU cannot loop forever.
+                        n = crashes[id(task)] = crashes.get(id(task), 0) + 1
+                        if n >= MAX_CRASHES:
+                            yield task, failed(task, f"worker process died {n} times "
+                                                     "while running this run")
+                        else:
+                            queue.append(task)
+                    except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable row
+                        yield task, failed(task, f"{type(exc).__name__}: {exc}")
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def close(self) -> None:
+        if self._pool is None:
+            return
+        # Interrupted: drop queued runs and stop the running ones now rather than letting
+        # them finish unrecorded. These processes are the pool's own children.
+        processes = list(getattr(self._pool, "_processes", {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for proc in processes:
+            if proc.is_alive():
+                proc.terminate()
+        for proc in processes:
+            proc.join(timeout=5)
+        self._pool = None
+
+
+class DaskExecutor(Executor):
+    """Runs on a dask.distributed scheduler; workers need ftcosim and the FMU paths."""
+
+    name = "dask"
+
+    def __init__(self, address: str, timeout: float = 10.0):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ExecutorError("--scheduler needs dask.distributed: "
+                                "pip install 'ftcosim[cluster]'") from None
+        try:
+            self.client = Client(address, timeout=timeout)
+        except (OSError, TimeoutError) as exc:
+            raise ExecutorError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+        self.address = address
+        self.workers = max(1, sum(w.get("nthreads", 1) for w in
+                                  self.client.scheduler_info().get("workers", {}).values()))
+        self._futures: list[Any] = []
+
+    def check_workers(self, paths: list[str]) -> None:
+        """Fail early when a worker lacks ftcosim or cannot see the campaign's files."""
+        from . import __version__
+
+        def probe(paths: list[str]) -> tuple[str, list[str]]:
+            import os
+
+            import ftcosim
+
+            return ftcosim.__version__, [p for p in paths if not os.path.exists(p)]
+
+        try:
+            answers = self.client.run(probe, paths)
+        except Exception as exc:  # noqa: BLE001 - report any worker-side import failure
+            raise ExecutorError(f"Dask workers at {self.address} cannot run ftcosim: "
+                                f"{type(exc).__name__}: {exc}") from None
+        problems = []
+        for worker, (version, missing) in answers.items():
+            if version != __version__:
+                problems.append(f"Dask worker {worker} has ftcosim {version}, "
+                                f"this process {__version__}")
+            if missing:
+                problems.append(f"Dask worker {worker} cannot see {', '.join(missing)} "
+                                "(the cluster needs a shared file system)")
+        if problems:
+            raise ExecutorError(problems)
+
+    def run(self, fn: RunFn, tasks: Iterable[Task], failed: FailFn) -> Iterator[tuple[Task, Row]]:
+        from distributed import as_completed
+
+        tasks = list(tasks)
+        # pure=False: a rerun of the same id must execute, not return a cached result.
+        futures = self.client.map(fn, tasks, pure=False)
+        self._futures = futures
+        by_key = {f.key: t for f, t in zip(futures, tasks)}
+        for fut in as_completed(futures):
+            task = by_key[fut.key]
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - KilledWorker and friends
+                row = failed(task, f"dask: {type(exc).__name__}: {exc}")
+            fut.release()
+            yield task, row
+        self._futures = []
+
+    def close(self) -> None:
+        if self._futures:
+            self.client.cancel(self._futures)
+            self._futures = []
+        self.client.close()
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
+    """``scheduler`` -> Dask; ``workers == 0`` -> in-process; else a pool (default: CPUs)."""
+    if scheduler:
+        return DaskExecutor(scheduler)
+    if workers == 0:
+        return InProcessExecutor()
+    n = workers if workers is not None else (multiprocessing.cpu_count() or 1)
+    if n < 0:
+        raise ExecutorError(f"--workers {workers}: must be >= 0")
+    return ProcessPoolExecutorBackend(n)
