@@ -1,7 +1,8 @@
 """Recording: chosen variables every n-th communication point, into a preallocated array.
 
-Outputs are copied from the buffers the algorithm has just read (no extra FMI call);
-other variables (inputs, locals) cost one extra get per component per recorded point.
+Real outputs are copied from the buffers the algorithm has just read (no extra FMI call);
+other variables (inputs, locals, Integer/Boolean outputs) cost one extra get per component
+and type per recorded point.
 Files: a CSV with a quoted header and time first (FMI cross-check rules) and a JSON with
 the resolved scenario, versions, wall time and final status.
 """
@@ -46,31 +47,31 @@ class Recorder:
         self.buf = np.empty((rows, len(self.names)), dtype=float)
         self.n = 0
         self._plan: list[tuple[Any, np.ndarray, np.ndarray]] = []
-        self._extra: list[tuple[Any, list[int], np.ndarray]] = []
+        self._extra: list[tuple[Any, str, list[int], np.ndarray]] = []
         nodes = {n.name: n for n in system.nodes}
         by_node: dict[str, tuple[list[int], list[int]]] = {}
-        extra: dict[str, tuple[list[int], list[int]]] = {}
+        extra: dict[tuple[str, str], tuple[list[int], list[int]]] = {}
         for col, port in enumerate(system.wiring.record, start=1):
             node = nodes[port.component]
-            if port.var.causality == "output":
+            if port.var.causality == "output" and port.var.type == "Real":
                 idx, cols = by_node.setdefault(port.component, ([], []))
                 idx.append(node.out_names.index(port.var.name))
             else:
-                idx, cols = extra.setdefault(port.component, ([], []))
+                kind = "Integer" if port.var.type == "Enumeration" else port.var.type
+                idx, cols = extra.setdefault((port.component, kind), ([], []))
                 idx.append(port.var.valueReference)
             cols.append(col)
-        self._views = {}
+        self._views: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         for comp, (idx, cols) in by_node.items():
             node = nodes[comp]
             self._plan.append((node, np.array(idx), np.array(cols)))
-        for comp, (vrs, cols) in extra.items():
-            self._extra.append((nodes[comp].slave, vrs, np.array(cols)))
+        for (comp, kind), (vrs, cols) in extra.items():
+            self._extra.append((nodes[comp].slave, kind, vrs, np.array(cols)))
 
     def bind(self) -> None:
         """Take numpy views of the output buffers (they exist once the slaves are bound)."""
-        self._plan = [(np.ctypeslib.as_array(node.slave.out_buf), idx, cols)
-                      if not isinstance(node, np.ndarray) else (node, idx, cols)
-                      for node, idx, cols in self._plan]
+        self._views = [(np.ctypeslib.as_array(node.slave.out_buf), idx, cols)
+                       for node, idx, cols in self._plan]
 
     def sample(self, k: int, t: float, final: bool = False) -> None:
         if k % self.every and not final:
@@ -79,10 +80,10 @@ class Recorder:
             return
         row = self.buf[self.n]
         row[0] = t
-        for view, idx, cols in self._plan:
+        for view, idx, cols in self._views:
             row[cols] = view[idx]
-        for slave, vrs, cols in self._extra:
-            row[cols] = slave.get_typed("Real", vrs)
+        for slave, kind, vrs, cols in self._extra:
+            row[cols] = slave.get_typed(kind, vrs)
         self.n += 1
 
     def array(self) -> np.ndarray:

@@ -56,6 +56,8 @@ class Slave(ABC):
         self.logger = logging.getLogger(f"ftcosim.fmu.{name}")
         self.in_buf: Any = None
         self.out_buf: Any = None
+        self.fatal = False
+        """After fmi2Fatal no FMI function may be called, fmi2FreeInstance included."""
 
     def record_log(self, status: int, category: str, message: str) -> None:
         label = STATUS_NAMES[status] if 0 <= status < 6 else str(status)
@@ -64,6 +66,8 @@ class Slave(ABC):
                         "[%s] %s", category, message)
 
     def failure(self, function: str, status: int | str) -> FmiCallFailed:
+        if status == 4:
+            self.fatal = True
         return FmiCallFailed(self.name, function, status, list(self.log_tail))
 
     @abstractmethod
@@ -233,10 +237,11 @@ class Fmi2Slave(Slave):
 
     def free(self) -> None:
         try:
-            if self._fmu is not None and self._instantiated:
-                self._fmu.freeInstance()  # also unloads the shared library
-            elif self._fmu is not None:
-                self._fmu.freeLibrary()
+            if self._fmu is not None and self._instantiated and not self.fatal:
+                # fmpy's freeInstance() would also dlclose the library: a pythonfmu binary
+                # then leaves Python objects pointing into unmapped code (segfault at the
+                # next garbage collection), so the library stays loaded.
+                self._fmu.fmi2FreeInstance(self._fmu.component)
         finally:
             if _LIVE.get(self.name) is self:
                 del _LIVE[self.name]

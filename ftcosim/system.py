@@ -141,7 +141,7 @@ def build_system(wiring: Wiring) -> System:
     for port, ev in wiring.events:
         need(driven if ev.is_input else needed, port.component, port.var.name)
     for port in wiring.record:
-        if port.var.causality == "output":
+        if port.var.causality == "output" and port.var.type == "Real":
             need(needed, port.component, port.var.name)
 
     nodes: dict[str, Node] = {}

@@ -25,6 +25,7 @@ from .signals import make_sources
 
 __all__ = ["Port", "Wiring", "check", "resolve_names", "read_fmu", "feedthrough_map"]
 
+_RECORDABLE = ("Real", "Integer", "Boolean", "Enumeration")
 _INDEXED = re.compile(r"^(.*)\[(\d+)\]$")
 
 
@@ -309,7 +310,7 @@ def _check_record(c: _Ctx, wiring: Wiring) -> None:
     if names is None:
         for comp, md in c.models.items():
             wiring.record.extend(Port(comp, v) for v in md.modelVariables
-                                 if v.causality == "output" and v.type == "Real")
+                                 if v.causality == "output" and v.type in _RECORDABLE)
         return
     seen = set()
     for ref in names:
@@ -318,9 +319,9 @@ def _check_record(c: _Ctx, wiring: Wiring) -> None:
             continue
         comp, vars_ = found
         for var in vars_:
-            if var.type != "Real":
-                c.add(f"[record] variables: '{comp}.{var.name}' is {var.type}; only Real "
-                      f"variables are recorded")
+            if var.type not in _RECORDABLE:
+                c.add(f"[record] variables: '{comp}.{var.name}' is {var.type}; only "
+                      f"numeric variables are recorded")
             elif (comp, var.name) not in seen:
                 seen.add((comp, var.name))
                 wiring.record.append(Port(comp, var))

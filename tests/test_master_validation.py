@@ -74,7 +74,7 @@ def test_fmu_without_cosimulation(tmp_path, mocks, capsys):
     path = write(tmp_path, mocks, '[components.x]\nfmu = "{m}/GainME.fmu"\n')
     assert errors_of(path, capsys) == [
         "s.toml: component 'x': GainME.fmu has no CoSimulation interface "
-        "(FMI 2.0 CS required)"]
+        "(FMI 2.0/3.0 CS required)"]
 
 
 def test_variable_not_found_suggests(tmp_path, mocks, capsys):
