@@ -373,6 +373,10 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
     :class:`ScenarioError` with every schema problem found.
     """
     path = Path(path)
+    if path.suffix.lower() == ".ssp":  # an SSP archive (ftcosim.ssp reads it)
+        from .ssp import load_ssp
+
+        return load_ssp(path, stop=stop, step=step, algorithm=algorithm, sets=sets)
     label = path.name
     doc = _load_document(path, label, [])
     problems = _apply_overrides(doc, label, stop, step, algorithm, sets)
