@@ -1,0 +1,270 @@
+"""``ftcosim campaign-report DIR``: summary plots and the worst cases of a campaign.
+
+Reads what :mod:`ftcosim.campaign` wrote (``campaign.json``, ``plan.json``,
+``results.csv``) and writes into the same folder:
+
+* ``distributions.png``: each kept metric's distribution per group (controller mode);
+* ``heatmap.png``: one metric over two axes, one panel per group (grid axes: mean over the
+  other axes; random variables: a scatter coloured by the metric);
+* ``violations.png``: where the constraint |e1| < b1 was violated or the run failed;
+* ``report.md``: counts per group, the worst runs with their parameters and the exact
+  ``ftcosim run ... --set ...`` command that reproduces each, and every failed run.
+"""
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+from .campaign import MANIFEST, PLAN, CampaignError, read_results, reproduce_command
+from .campaign_metrics import METRICS, STATUS_FAILED, STATUS_OK, STATUS_VIOLATED
+
+__all__ = ["write_report", "load_report_data"]
+
+#: Metrics where small is bad (ranked ascending); all others rank descending.
+_ASCENDING = {"margin_min"}
+
+
+def _num(text: str) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def load_report_data(folder: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]],
+                                                  list[dict[str, str]]]:
+    """(manifest, plan, result rows) of a campaign folder; CampaignError when incomplete."""
+    folder = Path(folder)
+    if not (folder / MANIFEST).is_file():
+        raise CampaignError(f"{folder}: no {MANIFEST}; is this a folder written by "
+                            "ftcosim campaign?")
+    manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+    plan = json.loads((folder / PLAN).read_text(encoding="utf-8"))
+    _columns, rows = read_results(folder)
+    if not rows:
+        raise CampaignError(f"{folder}: results.csv has no finished run yet")
+    return manifest, plan, rows
+
+
+def _default_by(manifest: dict[str, Any]) -> str | None:
+    for v in manifest["variables"]:
+        if any(t.endswith(".mode") for t in v["targets"]):
+            return v["name"]
+    return None
+
+
+def _numeric_vars(manifest: dict[str, Any], rows: list[dict[str, str]],
+                  exclude: set[str]) -> list[str]:
+    out = []
+    for v in manifest["variables"]:
+        name = v["name"]
+        if name in exclude:
+            continue
+        values = {r[name] for r in rows}
+        if len(values) > 1 and all(not math.isnan(_num(x)) for x in values):
+            out.append(name)
+    # Grid axes first: they give proper heat maps.
+    kinds = {v["name"]: v["kind"] for v in manifest["variables"]}
+    return sorted(out, key=lambda n: kinds[n] != "grid")
+
+
+def _groups(rows: list[dict[str, str]], by: str | None) -> dict[str, list[dict[str, str]]]:
+    groups: dict[str, list[dict[str, str]]] = defaultdict(list)
+    for r in rows:
+        groups[r[by] if by else "all"].append(r)
+    return dict(groups)
+
+
+def _plot_distributions(plt: Any, groups: dict[str, list[dict[str, str]]], keep: list[str],
+                        path: Path) -> None:
+    fig, axes = plt.subplots(len(keep), 1, figsize=(8, 2.2 * len(keep)), squeeze=False)
+    names = list(groups)
+    for ax, metric in zip(axes[:, 0], keep):
+        data = [[x for x in (_num(r[metric]) for r in groups[g]) if math.isfinite(x)]
+                for g in names]
+        ax.boxplot([d if d else [math.nan] for d in data], showfliers=True)
+        ax.set_xticks(range(1, len(names) + 1), names)
+        ax.set_ylabel(metric, fontsize=8)
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].set_title("metric distributions per group (failed runs left out)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _grid_cells(rows: list[dict[str, str]], x: str, y: str,
+                value: Any) -> tuple[list[float], list[float], list[list[float]]]:
+    xs = sorted({_num(r[x]) for r in rows})
+    ys = sorted({_num(r[y]) for r in rows})
+    cells: dict[tuple[float, float], list[float]] = defaultdict(list)
+    for r in rows:
+        v = value(r)
+        if not math.isnan(v):
+            cells[(_num(r[x]), _num(r[y]))].append(v)
+    grid = [[sum(cells[(a, b)]) / len(cells[(a, b)]) if cells.get((a, b)) else math.nan
+             for a in xs] for b in ys]
+    return xs, ys, grid
+
+
+def _panels(plt: Any, n: int) -> tuple[Any, list[Any]]:
+    cols = min(n, 3)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
+    flat = list(axes.ravel())
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    return fig, flat[:n]
+
+
+def _plot_map(plt: Any, groups: dict[str, list[dict[str, str]]], x: str, y: str,
+              grid_axes: bool, value: Any, label: str, title: str, path: Path,
+              cmap: str = "viridis", vmin: float | None = None,
+              vmax: float | None = None) -> None:
+    import numpy as np
+
+    fig, axes = _panels(plt, len(groups))
+    for ax, (g, rows) in zip(axes, groups.items()):
+        # Grid axes are drawn by level index (ticks show the values), so uneven levels
+        # still get one equal cell each.
+        xs = ys = None
+        if grid_axes:
+            xs, ys, grid = _grid_cells(rows, x, y, value)
+            im = ax.imshow(np.array(grid), origin="lower", aspect="auto", cmap=cmap, vmin=vmin,
+                           vmax=vmax, extent=(-0.5, len(xs) - 0.5, -0.5, len(ys) - 0.5))
+            ax.set_xticks(range(len(xs)), [f"{v:.3g}" for v in xs], fontsize=7)
+            ax.set_yticks(range(len(ys)), [f"{v:.3g}" for v in ys], fontsize=7)
+        else:
+            im = ax.scatter(*_positions(rows, x, y, xs, ys), c=[value(r) for r in rows],
+                            cmap=cmap, vmin=vmin, vmax=vmax, s=18)
+        failed = [r for r in rows if r["status"] == STATUS_FAILED]
+        if failed:
+            ax.scatter(*_positions(failed, x, y, xs, ys), marker="x", color="red", s=30,
+                       label="failed")
+            ax.legend(fontsize=7, loc="upper right")
+        ax.set_title(g, fontsize=9)
+        ax.set_xlabel(x, fontsize=8)
+        ax.set_ylabel(y, fontsize=8)
+        fig.colorbar(im, ax=ax, label=label)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _positions(rows: list[dict[str, str]], x: str, y: str, xs: list[float] | None,
+               ys: list[float] | None) -> tuple[list[float], list[float]]:
+    """Plot coordinates: the values, or level indices on a grid (xs, ys = the levels)."""
+    px = [_num(r[x]) for r in rows]
+    py = [_num(r[y]) for r in rows]
+    if xs is not None and ys is not None:
+        px = [float(xs.index(v)) for v in px]
+        py = [float(ys.index(v)) for v in py]
+    return px, py
+
+
+def _fmt(value: str) -> str:
+    x = _num(value)
+    return value if math.isnan(x) and value not in ("nan", "NaN") else f"{x:.4g}"
+
+
+def _worst_table(manifest: dict[str, Any], plan: dict[str, dict[str, Any]],
+                 rows: list[dict[str, str]], metric: str, n: int) -> list[str]:
+    names = [v["name"] for v in manifest["variables"]]
+    ranked = [r for r in rows if r["status"] != STATUS_FAILED and
+              not math.isnan(_num(r.get(metric, "nan")))]
+    ranked.sort(key=lambda r: _num(r[metric]), reverse=metric not in _ASCENDING)
+    lines = [f"## Worst {min(n, len(ranked))} runs by {metric}", "",
+             f"| rank | id | status | {metric} | " + " | ".join(names) + " | reproduce |",
+             "|---|---|---|---|" + "---|" * len(names) + "---|"]
+    for k, r in enumerate(ranked[:n], start=1):
+        cmd = reproduce_command(manifest, plan[r["id"]]["sets"])
+        lines.append(f"| {k} | {r['id']} | {r['status']} | {_fmt(r[metric])} | "
+                     + " | ".join(_fmt(r[v]) for v in names) + f" | `{cmd}` |")
+    return lines
+
+
+def _failed_table(manifest: dict[str, Any], plan: dict[str, dict[str, Any]],
+                  rows: list[dict[str, str]]) -> list[str]:
+    failed = [r for r in rows if r["status"] == STATUS_FAILED]
+    if not failed:
+        return ["## Failed runs", "", "None."]
+    lines = ["## Failed runs", "", "| id | t_end | error | reproduce |", "|---|---|---|---|"]
+    for r in failed:
+        cmd = reproduce_command(manifest, plan[r["id"]]["sets"])
+        err = r["error"].replace("|", "\\|")
+        lines.append(f"| {r['id']} | {_fmt(r['t_end'])} | {err} | `{cmd}` |")
+    return lines
+
+
+def _counts(groups: dict[str, list[dict[str, str]]], by: str | None) -> list[str]:
+    lines = [f"| {by or 'group'} | runs | ok | violated | failed |", "|---|---|---|---|---|"]
+    for g, rows in groups.items():
+        c = {s: sum(r["status"] == s for r in rows) for s in (STATUS_OK, STATUS_VIOLATED,
+                                                              STATUS_FAILED)}
+        lines.append(f"| {g} | {len(rows)} | {c[STATUS_OK]} | {c[STATUS_VIOLATED]} | "
+                     f"{c[STATUS_FAILED]} |")
+    return lines
+
+
+def write_report(folder: str | Path, *, x: str | None = None, y: str | None = None,
+                 metric: str = "e1_fault_max", by: str | None = None,
+                 worst: int = 10) -> list[Path]:
+    """Write the plots and report.md into ``folder``; returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    manifest, plan_list, rows = load_report_data(folder)
+    plan = {p["id"]: p for p in plan_list}
+    names = {v["name"] for v in manifest["variables"]}
+    keep = [m for m in manifest["metrics"]["keep"] if m in rows[0]]
+    problems = [f"--{k} {v}: no such axis; axes: {', '.join(sorted(names))}"
+                for k, v in (("x", x), ("y", y), ("by", by)) if v and v not in names]
+    if metric not in rows[0]:
+        problems.append(f"--metric {metric}: not in results.csv; kept: {', '.join(keep)}")
+    if problems:
+        raise CampaignError(problems)
+    by = by or _default_by(manifest)
+    groups = _groups(rows, by)
+    written = []
+    if keep:
+        path = folder / "distributions.png"
+        _plot_distributions(plt, groups, keep, path)
+        written.append(path)
+    numeric = _numeric_vars(manifest, rows, {by} if by else set())
+    x = x or (numeric[0] if numeric else None)
+    y = y or next((n for n in numeric if n != x), None)
+    if x and y:
+        kinds = {v["name"]: v["kind"] for v in manifest["variables"]}
+        grid_axes = kinds[x] == "grid" and kinds[y] == "grid"
+        path = folder / "heatmap.png"
+        _plot_map(plt, groups, x, y, grid_axes, lambda r: _num(r[metric]), metric,
+                  f"{metric} over {x} and {y}" + (" (mean over the other axes)"
+                                                  if grid_axes else ""), path)
+        written.append(path)
+        path = folder / "violations.png"
+        _plot_map(plt, groups, x, y, grid_axes,
+                  lambda r: math.nan if r["status"] == STATUS_FAILED
+                  else float(r["status"] == STATUS_VIOLATED),
+                  "fraction violated", "constraint |e1| < b1 violated (1) or kept (0); "
+                  "x = failed", path, cmap="Reds", vmin=0.0, vmax=1.0)
+        written.append(path)
+    lines = [f"# Campaign report: {Path(manifest['campaign']).name}", "",
+             manifest.get("description", ""), "",
+             f"{len(rows)} of {manifest['runs']} runs recorded; base scenario "
+             f"`{manifest['scenario']}`; seed {manifest.get('seed')}.", "",
+             *_counts(groups, by), "",
+             *_worst_table(manifest, plan, rows, metric, worst), "",
+             *_failed_table(manifest, plan, rows), "",
+             "Metrics: " + "; ".join(f"`{m}` ({METRICS[m][1]} over joints)" for m in keep)
+             + f". Saturation threshold {manifest['metrics']['saturation']} u_M. "
+             "See docs/campaigns.md.", ""]
+    path = folder / "report.md"
+    path.write_text("\n".join(lines), encoding="utf-8")
+    written.append(path)
+    return written
