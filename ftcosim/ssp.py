@@ -163,6 +163,12 @@ def export_ssp(scenario: str | Path, out: str | Path, *,
                              source=arc)
         _connectors(comp, md, units, report, name)
         settings = wiring.settings.get(name, [])
+        for var, value in settings:
+            if var.type == "Enumeration":
+                report.notes.append(
+                    f"{name}.{var.name} = {value} is an Enumeration: written as ssv:Integer; "
+                    "libcosim ignores FMI 2.0 Enumeration variables and keeps the FMU's "
+                    f"start value {var.start}")
         if settings:
             ssv = f"resources/{name}.ssv"
             files[ssv] = _ssv(f"{name} parameters", settings)
