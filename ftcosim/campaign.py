@@ -57,7 +57,8 @@ DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
 }
 _DIST_OPTIONAL = {"choice": {"p"}}
 _TOP_KEYS = {"description", "scenario", "seed", "samples", "out", "experiment", "set", "axes",
-             "random", "metrics"}
+             "random", "metrics", "report"}
+_REPORT_KEYS = {"x", "y", "by", "metric"}
 _VAR_KEYS = {"name", "target", "targets", "plus", "description"}
 _AXIS_KEYS = _VAR_KEYS | {"values", "range"}
 _RANDOM_KEYS = _VAR_KEYS | {"dist", "clip"} | {k for v in DISTRIBUTIONS.values() for k in v} \
@@ -106,6 +107,7 @@ class Campaign:
     every: int
     out: Path | None
     runs: list[Run]
+    report: dict[str, str] = field(default_factory=dict)  # campaign-report defaults
 
     @property
     def label(self) -> str:
@@ -183,9 +185,10 @@ def _range_values(p: _Problems, spec: Any, where: str) -> list[float]:
     if not _is_number(step) or step <= 0 or stop < start:
         p.add(f"{where}: range step must be > 0 with stop >= start")
         return []
-    # Integer multiples of step (no accumulated rounding); stop is kept when it lies on the grid.
+    # Integer multiples of step (no accumulated rounding), rounded to 12 decimals so that
+    # 0.1 * 3 is 0.3 as a user would type it; stop is kept when it lies on the grid.
     n = int(math.floor((stop - start) / step + 1e-9)) + 1
-    return [float(start + k * step) for k in range(n)]
+    return [round(float(start + k * step), 12) for k in range(n)]
 
 
 def _axis(p: _Problems, spec: dict[str, Any], i: int) -> Variable | None:
@@ -363,17 +366,8 @@ def _expand(p: _Problems, variables: list[Variable], fixed: dict[str, Any],
     return runs
 
 
-def load_campaign(path: str | Path) -> Campaign:
-    """Read, check and expand a campaign file; CampaignError lists every problem."""
-    path = Path(path)
-    p = _Problems(path.name)
-    if not path.is_file():
-        raise CampaignError(f"{path}: campaign file not found")
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{path.name}: invalid TOML: {exc}") from None
-    p.keys(doc, _TOP_KEYS, "the top level")
+def _header(p: _Problems, doc: dict[str, Any], path: Path) -> tuple[Path, int | None, int]:
+    """Base scenario, seed and number of random samples."""
     scen = doc.get("scenario")
     if not isinstance(scen, str):
         p.add("scenario must name the base scenario file (relative to this file)")
@@ -392,6 +386,22 @@ def load_campaign(path: str | Path) -> Campaign:
     if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
         p.add(f"samples = {samples!r} must be an integer >= 1 (the number of random draws)")
         samples = 1
+    return scenario, seed, samples
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Read, check and expand a campaign file; CampaignError lists every problem."""
+    path = Path(path)
+    p = _Problems(path.name)
+    if not path.is_file():
+        raise CampaignError(f"{path}: campaign file not found")
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"{path.name}: invalid TOML: {exc}") from None
+    p.keys(doc, _TOP_KEYS, "the top level")
+    scenario, seed, samples = _header(p, doc, path)
+    randoms = doc.get("random", [])
     experiment = p.keys(doc.get("experiment", {}), {"stop", "step", "algorithm"}, "[experiment]")
     fixed = doc.get("set", {})
     if not isinstance(fixed, dict):
@@ -419,12 +429,16 @@ def load_campaign(path: str | Path) -> Campaign:
     if out is not None and not isinstance(out, str):
         p.add("out must be a folder path (relative to this file)")
         out = None
+    report = p.keys(doc.get("report", {}), _REPORT_KEYS, "[report]")
+    for key, value in report.items():
+        if key != "metric" and value not in names:
+            p.add(f"[report] {key} = {value!r}: no such axis or random variable")
     runs = _expand(p, variables, dict(fixed), samples) if not p.items else []
     if p.items:
         raise CampaignError(p.items)
     return Campaign(path.resolve(), str(doc.get("description", "")), scenario, seed, samples,
                     dict(experiment), dict(fixed), variables, metrics, every,
-                    (path.parent / out).resolve() if out else None, runs)
+                    (path.parent / out).resolve() if out else None, runs, dict(report))
 
 
 # -- results table ----------------------------------------------------------------------
@@ -656,7 +670,7 @@ def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...]]:
                            "plus": v.plus, "levels": len(v.values) if v.kind == "grid" else None}
                           for v in c.variables],
             "metrics": {"keep": list(c.metrics.keep), "saturation": c.metrics.saturation,
-                        "settle_time": c.metrics.settle_time}}
+                        "settle_time": c.metrics.settle_time}, "report": c.report}
     manifest.write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
     plan = [{"index": r.index, "id": r.id, "values": r.values, "sets": r.sets} for r in c.runs]
     (out / PLAN).write_text(json.dumps(plan, indent=1) + "\n", encoding="utf-8")
@@ -824,8 +838,8 @@ def add_campaign_parsers(subparsers: Any) -> None:
     p.add_argument("--y", help="axis for the heat maps' y (default: second numeric axis)")
     p.add_argument("--by", help="axis that groups the distributions (default: the one "
                    "setting controller.mode, else none)")
-    p.add_argument("--metric", default="e1_fault_max", help="metric of the heat map and the "
-                   "worst-case ranking (default: e1_fault_max)")
+    p.add_argument("--metric", help="metric of the heat map and the worst-case ranking "
+                   "(default: the file's [report] metric, else e1_fault_max)")
     p.add_argument("--worst", type=int, default=10, help="rows in the worst-case table")
     p.set_defaults(func=cmd_campaign_report)
 

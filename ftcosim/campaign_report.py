@@ -210,9 +210,12 @@ def _counts(groups: dict[str, list[dict[str, str]]], by: str | None) -> list[str
 
 
 def write_report(folder: str | Path, *, x: str | None = None, y: str | None = None,
-                 metric: str = "e1_fault_max", by: str | None = None,
+                 metric: str | None = None, by: str | None = None,
                  worst: int = 10) -> list[Path]:
-    """Write the plots and report.md into ``folder``; returns the files written."""
+    """Write the plots and report.md into ``folder``; returns the files written.
+
+    Arguments left ``None`` take the campaign file's ``[report]`` values, else defaults.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -221,6 +224,9 @@ def write_report(folder: str | Path, *, x: str | None = None, y: str | None = No
     folder = Path(folder)
     manifest, plan_list, rows = load_report_data(folder)
     plan = {p["id"]: p for p in plan_list}
+    defaults = manifest.get("report", {})
+    x, y, by = x or defaults.get("x"), y or defaults.get("y"), by or defaults.get("by")
+    metric = metric or defaults.get("metric", "e1_fault_max")
     names = {v["name"] for v in manifest["variables"]}
     keep = [m for m in manifest["metrics"]["keep"] if m in rows[0]]
     problems = [f"--{k} {v}: no such axis; axes: {', '.join(sorted(names))}"
