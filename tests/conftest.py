@@ -154,8 +154,13 @@ def open_instance(fmus: FmuBuilds, name: str, instance_name: str | None = None) 
 def instantiate(fmus: FmuBuilds) -> Iterator[Callable[..., Instance]]:
     """Factory ``instantiate(name, start_values=None, initialize=True, instance_name=None)``.
 
-    Instances are freed at teardown, after a terminate when they were initialised; an
-    instance pythonfmu already dropped (after fmi2Fatal) is only freed.
+    Instances are freed at teardown, after a terminate when they were initialised. An
+    instance that reported fmi2Fatal is leaked on purpose: FMI 2.0 allows no further call
+    after fmi2Fatal, and pythonfmu 0.7.0 already released the slave's Python objects
+    (``handle_py_exception`` -> ``cleanPyObject``) without clearing its pointers, so
+    fmi2FreeInstance would release them a second time. That double Py_DECREF corrupts the
+    interpreter's heap and crashes a later garbage collection (measured: segfaults in
+    about 1 run in 4 of this suite before the leak).
     """
     opened: list[tuple[Instance, list[bool]]] = []
 
@@ -175,6 +180,8 @@ def instantiate(fmus: FmuBuilds) -> Iterator[Callable[..., Instance]]:
 
     yield make
     for inst, (initialised,) in reversed(opened):
+        if any(status == "FATAL" for status, _ in inst.messages):
+            continue  # see the docstring: leak, never free after fmi2Fatal
         try:
             if initialised:
                 inst.fmu.terminate()
