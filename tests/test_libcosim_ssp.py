@@ -1,0 +1,166 @@
+"""The paper loop exported as SSP, run by libcosim and by our master (Jacobi), compared.
+
+libcosim's fixed-step algorithm and our Jacobi both step every FMU from the same
+communication point; they differ in two ways, and only these:
+
+1. Direct feedthrough at a communication point. After the steps, our master re-reads the
+   outputs of a consumer whose feedthrough inputs just changed (actuator ``tau`` from the
+   new ``v``, controller ``e1`` from the new ``q``) before the next step. libcosim transfers
+   the outputs read right after the step, computed from the previous inputs: on a
+   feedthrough path (controller.v -> actuator.tau -> plant) it delivers values one step
+   late. In the paper loop this is large (measured over 1 s, h = 1 ms: |dq| up to 6e-2
+   rad, |d tau| up to 26 N.m where one run saturates and the other does not).
+2. Time doubles. libcosim keeps integer nanoseconds and gives the FMU t_k = k h_ns / 1e9
+   and h_k = t_(k+1) - t_k, which differ from our t0 + k h and h by an ulp on some steps;
+   the high-gain loop amplifies that to about 1e-8 rad in q over 1 s.
+
+The test runs libcosim, our Jacobi, and our Jacobi with both differences switched off
+(no feedthrough refresh, libcosim's time doubles): the last one matches libcosim exactly.
+The libcosim run happens in a child process (this file as a script), so a crash in the
+C++ host fails this test instead of killing pytest.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import FmuBuilds, available
+
+from ftcosim.algorithms import Stepper
+from ftcosim.recorder import Recorder
+from ftcosim.runner import check_scenario, run
+from ftcosim.ssp import export_ssp
+from ftcosim.system import build_system
+
+pytest.importorskip("libcosimpy", reason="libcosimpy (extra 'interop') is not installed")
+
+PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+H_NS = 1_000_000  # paper.toml: h = 1 ms
+STOP = 1.0
+VARIABLES = ["plant.q[1]", "plant.q[2]", "plant.dq[1]", "plant.dq[2]", "actuator.tau[1]",
+             "actuator.tau[2]", "controller.v[1]", "controller.v[2]", "controller.e1[1]",
+             "controller.e1[2]", "controller.norm_W", "reference.yd[1]"]
+COMPONENTS = ("Reference", "Controller", "Actuator", "Plant")
+
+pytestmark = pytest.mark.skipif(
+    not (PAPER.is_file() and all(available(n) for n in COMPONENTS)),
+    reason="the paper loop needs scenarios/paper.toml and every component wrapper")
+
+
+def libcosim_run(ssp: str, variables: list[str], steps: int) -> dict[str, Any]:
+    """Child side: ``CosimExecution.from_ssp_file``, the values after each step."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.ERROR)  # it warns about every Enumeration it ignores
+    execution = CosimExecution.from_ssp_file(ssp)
+    observer = CosimObserver.create_last_value()
+    assert execution.add_observer(observer=observer)
+    where = []
+    for name in variables:
+        comp, var = name.split(".", 1)
+        i = execution.slave_index_from_instance_name(comp)
+        refs = {v.name.decode(): v.reference for v in execution.slave_variables(i)}
+        where.append((i, refs[var]))
+    rows = []
+    for _ in range(steps):
+        assert execution.step(), str(execution.status())
+        rows.append([observer.last_real_values(i, [r])[0] for i, r in where])
+    return {"rows": rows, "time_ns": execution.status().current_time}
+
+
+class LibcosimLikeJacobi(Stepper):
+    """Our Jacobi with libcosim's two differences: no feedthrough refresh, ns time doubles."""
+
+    def step_jacobi(self, k: int) -> None:
+        t = (k * H_NS) / 1e9
+        h = ((k + 1) * H_NS) / 1e9 - t
+        nodes = self.system.order
+        for node in nodes:
+            self.set_inputs(node, k)
+        for node in nodes:
+            node.slave.do_step(t, h)
+        for node in nodes:
+            node.stepped = False  # propagate() then refreshes nobody
+            self.get_outputs(node, k + 1)
+        for node in nodes:
+            self.propagate(node, k + 1)
+
+
+def run_libcosim_like(ssp: Path) -> np.ndarray:
+    wiring = check_scenario(ssp)
+    system = build_system(wiring)
+    stepper = LibcosimLikeJacobi(system, Recorder(system, 0, 1))
+    stepper.recorder = Recorder(system, stepper.n_steps, 1)
+    try:
+        stepper.initialise()
+        stepper.advance()
+    finally:
+        system.free()
+    return stepper.recorder.array()
+
+
+@pytest.fixture(scope="module")
+def paper_ssp(fmus: FmuBuilds, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("paper_ssp")
+    lines = [f'extends = "{PAPER}"', "[experiment]", f"stop = {STOP}",
+             'algorithm = "jacobi"', "[record]", "every = 1",
+             f"variables = {json.dumps(VARIABLES)}"]
+    for name in COMPONENTS:
+        lines += [f"[components.{name.lower()}]", f'fmu = "{fmus.path(name)}"']
+    toml = folder / "paper_short.toml"
+    toml.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    ssp = folder / "paper_short.ssp"
+    report = export_ssp(toml, ssp)
+    assert report.signals_fmu == "signals" and report.left_out == []
+    return ssp
+
+
+@pytest.fixture(scope="module")
+def libcosim_rows(paper_ssp: Path) -> np.ndarray:
+    steps = round(STOP * 1e9 / H_NS)
+    proc = subprocess.run([sys.executable, __file__, str(paper_ssp), json.dumps(VARIABLES),
+                           str(steps)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, f"libcosim child failed ({proc.returncode}):\n{proc.stderr}"
+    out = json.loads(proc.stdout.splitlines()[-1])
+    assert out["time_ns"] == steps * H_NS
+    return np.array(out["rows"])
+
+
+def columns(data: np.ndarray) -> np.ndarray:
+    # Our rows start at t0; libcosim's observer gives the values after each step.
+    return np.column_stack([data[name][1:] for name in VARIABLES])
+
+
+def test_libcosim_equals_our_jacobi_with_libcosim_semantics(paper_ssp: Path,
+                                                            libcosim_rows: np.ndarray) -> None:
+    ours = columns(run_libcosim_like(paper_ssp))
+    assert ours.shape == libcosim_rows.shape
+    worst = np.max(np.abs(ours - libcosim_rows))
+    assert worst <= 1e-12, f"libcosim and the emulation differ by {worst:.3g}"
+    assert np.ptp(libcosim_rows[:, 0]) > 0.1  # the loop really moves
+
+
+def test_libcosim_vs_our_jacobi_differs_by_feedthrough_delay(paper_ssp: Path,
+                                                              libcosim_rows: np.ndarray) -> None:
+    result = run(paper_ssp)  # algorithm from the archive's annotation: jacobi
+    assert result.meta["algorithm"] == "jacobi"
+    ours = columns(result.data)
+    diff = np.max(np.abs(ours - libcosim_rows), axis=0)
+    q = diff[:2]
+    # Same first step (consistent initialisation in both), then the one-step feedthrough
+    # delay: visible, but both runs track the same reference (|e1| ~ 1e-2 rad scale).
+    np.testing.assert_allclose(ours[0, :4], libcosim_rows[0, :4], rtol=0, atol=1e-12)
+    assert np.all(q > 1e-6), f"expected a feedthrough-delay difference, got {q}"
+    assert np.all(q < 0.2), f"q differs by {q} rad: more than a one-step delay explains"
+
+
+if __name__ == "__main__":
+    result = libcosim_run(sys.argv[1], json.loads(sys.argv[2]), int(sys.argv[3]))
+    print(json.dumps(result))
