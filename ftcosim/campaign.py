@@ -753,15 +753,23 @@ def _cli_value(value: Any) -> str:
 
 
 def reproduce_command(manifest: dict[str, Any], sets: dict[str, Any],
-                      cwd: Path | None = None) -> str:
-    """The ``ftcosim run ... --set ...`` command line that repeats one run exactly."""
-    scenario = Path(manifest["scenario"])
+                      folder: str | Path | None = None, cwd: Path | None = None) -> str:
+    """The ``ftcosim run ... --set ...`` command line that repeats one run exactly.
+
+    With the campaign's ``folder``, the command runs its ``scenario.toml`` (the base scenario
+    plus the campaign's experiment and record settings), so the metrics of the rerun's CSV
+    equal the table's to the last bit; without it, the base scenario with ``--stop`` etc.
+    (the same simulation, recorded as the base scenario records).
+    """
+    derived = Path(folder) / SCENARIO if folder is not None else None
+    use_derived = derived is not None and derived.is_file()
+    scenario = derived.resolve() if use_derived else Path(manifest["scenario"])
     try:
         scenario = scenario.relative_to((cwd or Path.cwd()).resolve())
     except ValueError:
         pass
     args = ["ftcosim", "run", str(scenario)]
-    for key in ("stop", "step", "algorithm"):
+    for key in () if use_derived else ("stop", "step", "algorithm"):
         if key in manifest.get("experiment", {}):
             args += [f"--{key}", _cli_value(manifest["experiment"][key])]
     for target, value in sets.items():

@@ -170,7 +170,7 @@ def _fmt(value: str) -> str:
     return value if math.isnan(x) and value not in ("nan", "NaN") else f"{x:.4g}"
 
 
-def _worst_table(manifest: dict[str, Any], plan: dict[str, dict[str, Any]],
+def _worst_table(folder: Path, manifest: dict[str, Any], plan: dict[str, dict[str, Any]],
                  rows: list[dict[str, str]], metric: str, n: int) -> list[str]:
     names = [v["name"] for v in manifest["variables"]]
     ranked = [r for r in rows if r["status"] != STATUS_FAILED and
@@ -180,20 +180,20 @@ def _worst_table(manifest: dict[str, Any], plan: dict[str, dict[str, Any]],
              f"| rank | id | status | {metric} | " + " | ".join(names) + " | reproduce |",
              "|---|---|---|---|" + "---|" * len(names) + "---|"]
     for k, r in enumerate(ranked[:n], start=1):
-        cmd = reproduce_command(manifest, plan[r["id"]]["sets"])
+        cmd = reproduce_command(manifest, plan[r["id"]]["sets"], folder)
         lines.append(f"| {k} | {r['id']} | {r['status']} | {_fmt(r[metric])} | "
                      + " | ".join(_fmt(r[v]) for v in names) + f" | `{cmd}` |")
     return lines
 
 
-def _failed_table(manifest: dict[str, Any], plan: dict[str, dict[str, Any]],
+def _failed_table(folder: Path, manifest: dict[str, Any], plan: dict[str, dict[str, Any]],
                   rows: list[dict[str, str]]) -> list[str]:
     failed = [r for r in rows if r["status"] == STATUS_FAILED]
     if not failed:
         return ["## Failed runs", "", "None."]
     lines = ["## Failed runs", "", "| id | t_end | error | reproduce |", "|---|---|---|---|"]
     for r in failed:
-        cmd = reproduce_command(manifest, plan[r["id"]]["sets"])
+        cmd = reproduce_command(manifest, plan[r["id"]]["sets"], folder)
         err = r["error"].replace("|", "\\|")
         lines.append(f"| {r['id']} | {_fmt(r['t_end'])} | {err} | `{cmd}` |")
     return lines
@@ -265,8 +265,10 @@ def write_report(folder: str | Path, *, x: str | None = None, y: str | None = No
              f"{len(rows)} of {manifest['runs']} runs recorded; base scenario "
              f"`{manifest['scenario']}`; seed {manifest.get('seed')}.", "",
              *_counts(groups, by), "",
-             *_worst_table(manifest, plan, rows, metric, worst), "",
-             *_failed_table(manifest, plan, rows), "",
+             *_worst_table(folder, manifest, plan, rows, metric, worst), "",
+             *_failed_table(folder, manifest, plan, rows), "",
+             "The commands run this folder's scenario.toml: the base scenario with the "
+             "campaign's [experiment] and the signals its metrics need.", "",
              "Metrics: " + "; ".join(f"`{m}` ({METRICS[m][1]} over joints)" for m in keep)
              + f". Saturation threshold {manifest['metrics']['saturation']} u_M. "
              "See docs/campaigns.md.", ""]

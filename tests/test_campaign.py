@@ -1,0 +1,217 @@
+"""Campaigns on the paper's closed loop: executors agree, kill + rerun resumes, failures recorded.
+
+One 8-run campaign (2 modes x 2 D x 2 plant masses, 0.5 s with a fault window inside) on the
+four FMUs built for this session. Skipped only while a component's wrapper is missing.
+"""
+from __future__ import annotations
+
+import csv
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from ftcosim.build import COMPONENTS, COMPONENTS_DIR
+from ftcosim.campaign import (
+    RESULTS,
+    load_campaign,
+    main,
+    read_results,
+    run_campaign,
+)
+from ftcosim.campaign_metrics import compute_metrics
+
+ROOT = Path(__file__).resolve().parents[1]
+LOOP = ("Reference", "Controller", "Actuator", "Plant")
+MISSING = [n for n in LOOP
+           if not (COMPONENTS_DIR / COMPONENTS[n].folder / COMPONENTS[n].script).is_file()]
+pytestmark = pytest.mark.skipif(bool(MISSING), reason=f"FMU sources missing: {MISSING}")
+
+CAMPAIGN = """
+description = "test: 8 short runs"
+scenario = "loop.toml"
+[experiment]
+stop = 0.5
+[set]
+"actuator.fault[1].start" = 0.1
+"actuator.fault[1].stop" = 0.4
+[[axes]]
+name = "mode"
+target = "controller.mode"
+values = ["ffdsc", "pd"]
+[[axes]]
+name = "D"
+targets = ["actuator.fault[1].D[1]", "actuator.fault[1].D[2]"]
+values = [0.2, 0.6]
+[[axes]]
+name = "m2"
+target = "plant.m2"
+values = [0.85, 1.1]
+[metrics]
+settle_time = 0.2
+[report]
+x = "D"
+y = "m2"
+"""
+
+
+@pytest.fixture(scope="module")
+def loop(fmus, tmp_path_factory) -> Path:
+    """Folder with loop.toml (scenarios/paper.toml on this session's FMUs) and eight.toml."""
+    folder = tmp_path_factory.mktemp("campaign")
+    lines = [f'extends = "{ROOT / "scenarios" / "paper.toml"}"']
+    for name in LOOP:
+        lines += [f"[components.{name.lower()}]", f'fmu = "{fmus.path(name)}"']
+    (folder / "loop.toml").write_text("\n".join(lines) + "\n")
+    (folder / "eight.toml").write_text(CAMPAIGN)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def reference(loop: Path) -> Path:
+    """The 8-run campaign on the default executor (a local process pool, 2 workers)."""
+    summary = run_campaign(loop / "eight.toml", out=loop / "pool", workers=2, progress=False)
+    assert summary.total == 8 and summary.failed == 0
+    return loop / "pool"
+
+
+def _env() -> dict[str, str]:
+    # The child must import this checkout's ftcosim whatever the installed copy says.
+    return {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+
+
+def test_table_has_every_run_once_in_plan_order(loop: Path, reference: Path) -> None:
+    plan = load_campaign(loop / "eight.toml")
+    _cols, rows = read_results(reference)
+    assert [r["id"] for r in rows] == [r.id for r in plan.runs]
+    assert {r["mode"] for r in rows} == {"ffdsc", "pd"}
+    # Table 2's ordering holds even on this short run: the fault-tolerant controller beats PD.
+    worst = {m: max(float(r["e1_fault_max"]) for r in rows if r["mode"] == m)
+             for m in ("ffdsc", "pd")}
+    assert worst["ffdsc"] < worst["pd"]
+
+
+def test_process_pool_dask_and_in_process_give_identical_tables(loop: Path,
+                                                                reference: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    run_campaign(loop / "eight.toml", out=loop / "inproc", workers=0, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        summary = run_campaign(loop / "eight.toml", out=loop / "dask",
+                               scheduler=cluster.scheduler_address, progress=False)
+    assert summary.executor == "dask" and summary.workers == 2
+    table = (reference / RESULTS).read_bytes()
+    assert (loop / "dask" / RESULTS).read_bytes() == table
+    assert (loop / "inproc" / RESULTS).read_bytes() == table
+
+
+def _data_rows(path: Path) -> int:
+    if not path.is_file():
+        return 0
+    return max(0, path.read_text().count("\n") - 1)
+
+
+def test_killed_campaign_resumes_without_duplicates_or_losses(loop: Path,
+                                                              reference: Path) -> None:
+    out = loop / "killed"
+    cmd = [sys.executable, "-m", "ftcosim.campaign", str(loop / "eight.toml"), "--out",
+           str(out), "--workers", "1", "--quiet"]
+    proc = subprocess.Popen(cmd, env=_env(), start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while _data_rows(out / RESULTS) < 3 and proc.poll() is None:
+            assert time.monotonic() < deadline, "no 3 rows within 60 s"
+            time.sleep(0.05)
+    finally:
+        # Kill the campaign and its pool worker at once (its own process group).
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    before = _data_rows(out / RESULTS)
+    assert 3 <= before < 8, "the campaign finished before it could be killed"
+    rerun = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=120)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"({before} already done)" in rerun.stdout
+    _cols, rows = read_results(out)
+    ids = [r["id"] for r in rows]
+    assert len(ids) == len(set(ids)) == 8
+    assert (out / RESULTS).read_bytes() == (reference / RESULTS).read_bytes()
+
+
+def test_failing_run_is_recorded_and_the_others_finish(loop: Path, capsys) -> None:
+    # plant.m1 = -1 passes the master's checks (a finite Real) and fails the FMU's
+    # initialisation: one genuinely failing co-simulation among good ones.
+    text = CAMPAIGN.replace('values = [0.85, 1.1]', 'values = [0.85]').replace(
+        '[metrics]', '[[axes]]\nname = "m1"\ntarget = "plant.m1"\nvalues = [2.0, -1.0]\n'
+        '[metrics]')
+    (loop / "failing.toml").write_text(text)
+    code = main([str(loop / "failing.toml"), "--out", str(loop / "failing"), "--workers", "2",
+                 "--quiet"])
+    assert code == 1
+    assert "4 failed" in capsys.readouterr().out
+    _cols, rows = read_results(loop / "failing")
+    assert len(rows) == 8
+    for r in rows:
+        if r["m1"] == "-1.0":
+            assert r["status"] == "failed"
+            assert "parameter m1 = -1.0 must be finite and > 0" in r["error"]
+            assert r["e1_rms"] == "nan"
+        else:
+            assert r["status"] in ("ok", "violated") and r["error"] == ""
+            assert float(r["e1_rms"]) > 0
+
+
+def test_report_files_and_worst_case_command_reproduces_the_row(loop: Path,
+                                                                 reference: Path) -> None:
+    from ftcosim.campaign_report import write_report
+    from ftcosim.cli import _parse_sets, build_parser
+    from ftcosim.runner import run
+
+    written = {p.name for p in write_report(reference)}
+    assert written == {"distributions.png", "heatmap.png", "violations.png", "report.md"}
+    report = (reference / "report.md").read_text()
+    assert "| ffdsc | 4 |" in report and "| pd | 4 |" in report
+    first = next(line for line in report.splitlines() if line.startswith("| 1 |"))
+    rid = first.split("|")[2].strip()
+    command = first.rsplit("`", 2)[1]
+    args = build_parser(plugins=[]).parse_args(shlex.split(command)[1:])
+    result = run(args.scenario, stop=args.stop, step=args.step, algorithm=args.algorithm,
+                 sets=_parse_sets(args.set))
+    spec = load_campaign(loop / "eight.toml").metrics
+    metrics = compute_metrics(result.data, spec, limits=(13.0, 10.0))
+    _cols, rows = read_results(reference)
+    row = next(r for r in rows if r["id"] == rid)
+    assert repr(metrics["e1_fault_max"]) == row["e1_fault_max"]
+    assert repr(metrics["energy"]) == row["energy"]
+
+
+def test_campaign_help_and_bad_file_exit_codes(tmp_path: Path, capsys) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["campaign", "--help"])
+    assert info.value.code == 0
+    assert "ftcosim campaign campaigns/monte_carlo.toml --scheduler" in capsys.readouterr().out
+    bad = tmp_path / "bad.toml"
+    bad.write_text(textwrap.dedent("""
+        scenario = "nowhere.toml"
+        colour = "red"
+        [[axes]]
+        target = "plant.m1"
+    """))
+    assert main([str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and all(line.startswith("ftcosim: error: bad.toml: ") for line in err)
+    assert "unknown key 'colour'" in err[0] or any("colour" in e for e in err)
+
+
+def test_rows_are_csv_readable_with_numbers_round_tripping(reference: Path) -> None:
+    with open(reference / RESULTS, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        value = float(r["energy[1]"])
+        assert repr(value) == r["energy[1]"]
