@@ -1,0 +1,255 @@
+"""Campaign files without FMUs: expansion, seeded draws, ids, schema errors, metrics, table.
+
+Also checks the shipped campaigns/*.toml against the components' interface tables, so a
+renamed parameter breaks a test rather than a 200-run campaign an hour in.
+"""
+from __future__ import annotations
+
+import math
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tomllib
+
+from ftcosim.campaign import CampaignError, _repair_tail, _Table, load_campaign, read_results
+from ftcosim.campaign_metrics import MetricSpec, compute_metrics, metric_columns
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def write(tmp_path: Path, body: str, name: str = "c.toml") -> Path:
+    (tmp_path / "base.toml").write_text("[components.plant]\nfmu = \"Plant.fmu\"\n")
+    path = tmp_path / name
+    path.write_text('scenario = "base.toml"\n' + textwrap.dedent(body))
+    return path
+
+
+def test_grid_is_a_product_in_declaration_order_with_tied_targets(tmp_path: Path) -> None:
+    c = load_campaign(write(tmp_path, """
+        [set]
+        "plant.g" = 9.81
+        [[axes]]
+        name = "mode"
+        target = "controller.mode"
+        values = ["ffdsc", "pd"]
+        [[axes]]
+        name = "D"
+        targets = ["actuator.fault[1].D[1]", "actuator.fault[1].D[2]"]
+        range = { start = 0.0, stop = 0.8, step = 0.1 }
+    """))
+    assert len(c.runs) == 18
+    assert c.grid[1].values == (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+    assert [r.values["mode"] for r in c.runs[:2]] == ["ffdsc", "ffdsc"]
+    r = c.runs[12]
+    assert r.values == {"mode": "pd", "D": 0.3}
+    assert r.sets == {"plant.g": 9.81, "controller.mode": "pd", "actuator.fault[1].D[1]": 0.3,
+                      "actuator.fault[1].D[2]": 0.3}
+    assert r.id.startswith("0012-")
+    assert len({x.id for x in c.runs}) == 18
+
+
+def test_range_with_num_includes_both_ends(tmp_path: Path) -> None:
+    c = load_campaign(write(tmp_path, """
+        [[axes]]
+        target = "plant.m2"
+        range = { start = 0.5, stop = 1.0, num = 3 }
+    """))
+    assert [r.values["plant.m2"] for r in c.runs] == [0.5, 0.75, 1.0]
+
+
+RANDOM = """
+    seed = {seed}
+    samples = 5
+    [[axes]]
+    name = "mode"
+    target = "controller.mode"
+    values = ["ffdsc", "pd"]
+    [[random]]
+    name = "start"
+    target = "actuator.fault[1].start"
+    dist = "uniform"
+    low = 2.0
+    high = 6.0
+    [[random]]
+    name = "length"
+    target = "actuator.fault[1].stop"
+    plus = "start"
+    dist = "uniform"
+    low = 1.0
+    high = 4.0
+    [[random]]
+    name = "kind"
+    target = "actuator.fault[1].kind"
+    dist = "choice"
+    values = ["abrupt", "incipient"]
+"""
+
+
+def test_random_draws_are_seeded_shared_across_the_grid_and_plus_adds(tmp_path: Path) -> None:
+    a = load_campaign(write(tmp_path, RANDOM.format(seed=7)))
+    b = load_campaign(write(tmp_path, RANDOM.format(seed=7), "again.toml"))
+    other = load_campaign(write(tmp_path, RANDOM.format(seed=8), "other.toml"))
+    assert [r.id for r in a.runs] == [r.id for r in b.runs]
+    assert [r.sets for r in a.runs] != [r.sets for r in other.runs]
+    assert len(a.runs) == 10
+    # Common random numbers: both modes see the same five draws.
+    first, second = a.runs[:5], a.runs[5:]
+    assert [r.values["start"] for r in first] == [r.values["start"] for r in second]
+    rng = np.random.default_rng(7)
+    assert [r.values["start"] for r in first] == list(rng.uniform(2.0, 6.0, 5))
+    for r in a.runs:
+        s = r.sets
+        assert 2.0 <= s["actuator.fault[1].start"] < 6.0
+        assert s["actuator.fault[1].stop"] == r.values["start"] + r.values["length"]
+        assert s["actuator.fault[1].kind"] in ("abrupt", "incipient")
+
+
+def test_a_variable_added_last_leaves_earlier_draws_alone(tmp_path: Path) -> None:
+    a = load_campaign(write(tmp_path, RANDOM.format(seed=3)))
+    extra = RANDOM.format(seed=3) + textwrap.dedent("""
+        [[random]]
+        name = "m1"
+        target = "plant.m1"
+        dist = "normal"
+        mean = 2.0
+        std = 0.2
+        clip = [1.8, 2.2]
+    """)
+    b = load_campaign(write(tmp_path, extra, "b.toml"))
+    assert [r.values["start"] for r in a.runs] == [r.values["start"] for r in b.runs]
+    assert all(1.8 <= r.values["m1"] <= 2.2 for r in b.runs)
+
+
+def test_every_schema_problem_is_reported_at_once(tmp_path: Path) -> None:
+    path = write(tmp_path, """
+        colour = "red"
+        samples = 3
+        [[axes]]
+        target = "m1"
+        values = [1]
+        [[axes]]
+        target = "plant.m2"
+        values = [1]
+        range = { start = 0, stop = 1, num = 2 }
+        [[random]]
+        target = "plant.m1"
+        dist = "gamma"
+        [[random]]
+        target = "plant.g"
+        dist = "uniform"
+        low = 1.0
+        [metrics]
+        keep = ["e1_rms", "happiness"]
+    """)
+    with pytest.raises(CampaignError) as info:
+        load_campaign(path)
+    text = "\n".join(info.value.problems)
+    for needle in ("unknown key 'colour'", "[[axes]] #1: 'target' must be", "[[axes]] #2: give "
+                   "exactly one of", "dist = 'gamma' unknown", "takes low, high; missing high",
+                   "random variables need a seed", "happiness"):
+        assert needle in text, text
+    assert all(p.startswith("c.toml: ") for p in info.value.problems)
+
+
+def test_plus_must_name_another_variable(tmp_path: Path) -> None:
+    with pytest.raises(CampaignError, match="plus = 'nope' must name another axis"):
+        load_campaign(write(tmp_path, """
+            [[axes]]
+            target = "plant.m2"
+            plus = "nope"
+            values = [1.0]
+        """))
+
+
+def _data(t: np.ndarray, **cols: np.ndarray) -> np.ndarray:
+    names = ["time", *cols]
+    out = np.zeros(t.size, dtype=[(n, "f8") for n in names])
+    out["time"] = t
+    for k, v in cols.items():
+        out[k] = v
+    return out
+
+
+def test_metrics_on_signals_with_known_answers() -> None:
+    t = np.linspace(0.0, 2.0, 2001)  # h = 1 ms
+    e1 = np.where((t >= 0.5) & (t < 1.5), 0.1, 0.01)
+    e2 = -0.5 * np.sin(np.pi * t)
+    tau1 = np.full(t.size, 12.5)  # >= 0.95 * 13 = 12.35: saturated all the time
+    tau2 = np.where(t < 1.0, 9.6, 1.0)  # >= 9.5 until t = 1
+    active = ((t >= 0.5) & (t < 1.0)).astype(float)
+    data = _data(t, **{"c.e1[1]": e1, "c.e1[2]": e2, "c.b1[1]": np.full(t.size, 0.2),
+                       "c.b1[2]": np.full(t.size, 0.4), "a.tau_sd[1]": tau1,
+                       "a.tau_sd[2]": tau2, "a.fault_active": active})
+    spec = MetricSpec(error="c.e1[{i}]", barrier="c.b1[{i}]", torque="a.tau_sd[{i}]",
+                      fault_active="a.fault_active", settle_time=1.0)
+    m = compute_metrics(data, spec, limits=(13.0, 10.0))
+    assert list(m) == metric_columns(spec)
+    assert m["e1_fault_max[1]"] == 0.1
+    assert m["e1_fault_max[2]"] == pytest.approx(0.5)  # |e2| peaks at t = 0.5, inside
+    assert m["e1_max_settled[1]"] == 0.1 and m["e1_max_settled[2]"] == pytest.approx(0.5)
+    assert m["margin_min[2]"] == pytest.approx(-0.1)  # 0.4 - 0.5 < 0: violated
+    assert m["margin_min"] == m["margin_min[2]"]
+    assert m["sat_time[1]"] == pytest.approx(2.0)
+    assert m["sat_time[2]"] == pytest.approx(1.0)
+    assert m["energy[1]"] == pytest.approx(12.5**2 * 2.0)
+    assert m["energy"] == pytest.approx(m["energy[1]"] + m["energy[2]"])
+    assert m["e1_rms[2]"] == pytest.approx(0.5 / math.sqrt(2), rel=1e-3)
+    # Without fault_active, the configured windows decide.
+    spec2 = MetricSpec(error="c.e1[{i}]", barrier="c.b1[{i}]", torque="a.tau_sd[{i}]",
+                       fault_active="", windows=((1.6, 2.0),))
+    assert compute_metrics(data, spec2, (13.0, 10.0))["e1_fault_max[1]"] == 0.01
+
+
+def test_table_drops_a_half_written_last_line_and_keeps_the_last_row_per_id(
+        tmp_path: Path) -> None:
+    path = tmp_path / "results.csv"
+    table = _Table(path, ["id", "index", "status", "x"])
+    assert table.open() == {}
+    table.append({"id": "a", "index": 0, "status": "failed", "x": math.nan})
+    table.append({"id": "a", "index": 0, "status": "ok", "x": 0.1})
+    table.close()
+    with open(path, "a") as fh:
+        fh.write("b,1,o")  # killed inside a write
+    _repair_tail(path)
+    cols, rows = read_results(tmp_path)
+    assert cols == ["id", "index", "status", "x"]
+    assert rows == [{"id": "a", "index": "0", "status": "ok", "x": "0.1"}]
+    with pytest.raises(CampaignError, match="columns differ"):
+        _Table(path, ["id", "other"]).open()
+
+
+def _interface_names() -> dict[str, set[str]]:
+    from ftcosim.build import COMPONENTS, COMPONENTS_DIR, load_interface
+
+    out = {}
+    for name, comp in COMPONENTS.items():
+        if (COMPONENTS_DIR / comp.folder / f"{comp.interface_module}.py").is_file():
+            itf = load_interface(name)
+            out[name] = {v["name"] for v in itf.VARIABLES}
+    return out
+
+
+@pytest.mark.parametrize(("file", "runs"), [("fault_severity.toml", 225),
+                                            ("monte_carlo.toml", 200), ("smoke.toml", 8)])
+def test_shipped_campaigns_expand_and_name_real_parameters(file: str, runs: int) -> None:
+    c = load_campaign(ROOT / "campaigns" / file)
+    assert len(c.runs) == runs
+    base = tomllib.loads(c.scenario.read_text())
+    fmu_of = {k: Path(v["fmu"]).stem for k, v in base["components"].items()}
+    names = _interface_names()
+    for target in {t for r in c.runs for t in r.sets}:
+        comp, _, var = target.partition(".")
+        fmu = fmu_of[comp]
+        if fmu not in names:
+            pytest.skip(f"{fmu} interface table missing")
+        assert var in names[fmu], f"{file}: {target} is no variable of {fmu}"
+
+
+def test_monte_carlo_windows_never_overlap_and_close_before_the_end() -> None:
+    c = load_campaign(ROOT / "campaigns" / "monte_carlo.toml")
+    for r in c.runs:
+        s = r.sets
+        assert s["actuator.fault[1].start"] < s["actuator.fault[1].stop"] \
+            < s["actuator.fault[2].start"] < s["actuator.fault[2].stop"] < 20.0
