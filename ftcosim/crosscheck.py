@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import sys
 import tempfile
 from collections.abc import Callable
@@ -40,14 +41,17 @@ __all__ = ["CASES", "CrossCheck", "input_signals", "simulate", "write_reference"
 #: integrates on a fixed grid (RK4 substeps of at most h_max), so the FMUs ignore it.
 REL_TOL = 1e-6
 
-Signals = Callable[[np.ndarray], dict[str, np.ndarray]]
+#: Input signals of one case: ``f(t, fmu_of)``, ``fmu_of(name)`` giving the path of another
+#: component's FMU built from the same sources (the Controller's inputs come from a loop).
+FmuOf = Callable[[str], Path]
+Signals = Callable[[np.ndarray, FmuOf], dict[str, np.ndarray]]
 
 
 def _ramp(t: np.ndarray, t0: float, t1: float, y0: float, y1: float) -> np.ndarray:
     return y0 + (y1 - y0) * np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
 
 
-def plant_inputs(t: np.ndarray) -> dict[str, np.ndarray]:
+def plant_inputs(t: np.ndarray, _fmu_of: FmuOf) -> dict[str, np.ndarray]:
     """A torque profile near what holds the arm up, plus the paper's disturbance Lambda."""
     return {
         "tau[1]": 6.0 + 2.0 * np.sin(2.0 * t),         # about the gravity torque of joint 1
@@ -57,31 +61,79 @@ def plant_inputs(t: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
-def actuator_inputs(t: np.ndarray) -> dict[str, np.ndarray]:
+def actuator_inputs(t: np.ndarray, _fmu_of: FmuOf) -> dict[str, np.ndarray]:
     """Slow ramps of v through saturation, the dead zone and into the other saturation,
     crossing the default fault window [5, 10) s (eq. 52: D = 0.4) on the way."""
     return {"v[1]": _ramp(t, 0.0, 12.0, -30.0, 30.0),  # band [-2, 10], u_M = 13
             "v[2]": _ramp(t, 0.0, 12.0, 25.0, -25.0)}  # band [-1, 3], u_M = 10
 
 
-def controller_inputs(t: np.ndarray) -> dict[str, np.ndarray]:
-    """A synthetic tracking run: yd = (sin t, cos t), q = yd + a decaying error, healthy
-    actuator output near the gravity torque, fault torque -0.4 tau_sd from t = 1 s."""
-    e = np.exp(-2.0 * t)
-    yd = (np.sin(t), np.cos(t))
-    dyd = (np.cos(t), -np.sin(t))
-    ddyd = (-np.sin(t), -np.cos(t))
-    q = (yd[0] + 0.3 * e, yd[1] - 0.2 * e)
-    dq = (dyd[0] - 0.6 * e, dyd[1] + 0.4 * e)
-    tau_sd = (6.0 + np.sin(t), 1.0 + 0.5 * np.cos(t))
-    fault = (t >= 1.0).astype(float)
-    out: dict[str, np.ndarray] = {}
-    for j in (0, 1):
-        i = j + 1
-        out |= {f"q[{i}]": q[j], f"dq[{i}]": dq[j], f"yd[{i}]": yd[j], f"dyd[{i}]": dyd[j],
-                f"ddyd[{i}]": ddyd[j], f"tau_sd[{i}]": tau_sd[j],
-                f"phi[{i}]": -0.4 * tau_sd[j] * fault}
-    return out
+def disturbance(t: np.ndarray | float) -> tuple[Any, Any]:
+    """Lambda of Section 4: (0.5 sin t + 1, 0.5 cos t + 0.5)."""
+    return 0.5 * np.sin(t) + 1.0, 0.5 * np.cos(t) + 0.5
+
+
+def controller_inputs(t: np.ndarray, fmu_of: FmuOf) -> dict[str, np.ndarray]:
+    """The Controller's inputs in one closed-loop run of the four default FMUs.
+
+    Gauss-Seidel on the grid ``t``: at each t_k the Reference and Plant outputs (states,
+    no feedthrough) and the Controller's ``v`` (a state) are read, ``v`` goes into the
+    Actuator, whose direct-feedthrough ``tau_sd``, ``phi``, ``tau`` are then read; the
+    Controller gets (q, dq, yd, dyd, ddyd, tau_sd, phi) at t_k (recorded here), the Plant
+    ``tau`` and ``tau_ext = Lambda(t_k)``; then every FMU steps to t_(k+1). An open-loop
+    synthetic profile would not do: the Controller's ``v`` integrates (eq. 13) and runs
+    away when tau_sd does not answer it.
+    """
+    from fmpy import extract, instantiate_fmu, read_model_description
+
+    names = ("Reference", "Controller", "Actuator", "Plant")
+    fmus, vrs, dirs = {}, {}, []
+    for name in names:
+        path = fmu_of(name)
+        md = read_model_description(str(path))
+        dirs.append(extract(str(path)))
+        fmus[name] = instantiate_fmu(dirs[-1], md, fmi_type="CoSimulation")
+        vrs[name] = {v.name: v.valueReference for v in md.modelVariables}
+    joints = ("[1]", "[2]")
+
+    def refs(name: str, base: tuple[str, ...]) -> list[int]:
+        return [vrs[name][b + j] for b in base for j in joints]
+
+    ref_out = refs("Reference", ("yd", "dyd", "ddyd"))
+    plant_out, plant_in = refs("Plant", ("q", "dq")), refs("Plant", ("tau", "tau_ext"))
+    act_in, act_out = refs("Actuator", ("v",)), refs("Actuator", ("tau_sd", "phi", "tau"))
+    ctl_v = refs("Controller", ("v",))
+    ctl_in = refs("Controller", ("q", "dq", "yd", "dyd", "ddyd", "tau_sd", "phi"))
+    labels = [b + j for b in ("q", "dq", "yd", "dyd", "ddyd", "tau_sd", "phi") for j in joints]
+    try:
+        for fmu in fmus.values():
+            fmu.setupExperiment(startTime=float(t[0]))
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+        rows = []
+        for k, tk in enumerate(t):
+            ref = fmus["Reference"].getReal(ref_out)
+            plant = fmus["Plant"].getReal(plant_out)
+            fmus["Actuator"].setReal(act_in, fmus["Controller"].getReal(ctl_v))
+            tau_sd_phi_tau = fmus["Actuator"].getReal(act_out)
+            row = plant + ref + tau_sd_phi_tau[:4]
+            rows.append(row)
+            if k == len(t) - 1:
+                break
+            fmus["Controller"].setReal(ctl_in, row)
+            lam = disturbance(float(tk))
+            fmus["Plant"].setReal(plant_in, tau_sd_phi_tau[4:] + [float(lam[0]), float(lam[1])])
+            h = float(t[k + 1] - tk)
+            for fmu in fmus.values():
+                fmu.doStep(currentCommunicationPoint=float(tk), communicationStepSize=h)
+    finally:
+        for fmu in fmus.values():
+            fmu.terminate()
+            fmu.freeInstance()
+        for d in dirs:
+            shutil.rmtree(d, ignore_errors=True)
+    data = np.array(rows)
+    return {label: data[:, i] for i, label in enumerate(labels)}
 
 
 @dataclass(frozen=True)
@@ -105,7 +157,7 @@ CASES: dict[str, CrossCheck] = {
     "Plant": CrossCheck(0.0, 2.0, 1e-3, plant_inputs),
     "Actuator": CrossCheck(0.0, 12.0, 1e-2, actuator_inputs),
     "Reference": CrossCheck(0.0, 10.0, 1e-2),
-    "Controller": CrossCheck(0.0, 2.0, 1e-3, controller_inputs),
+    "Controller": CrossCheck(0.0, 1.0, 1e-3, controller_inputs),
 }
 
 
@@ -113,7 +165,7 @@ def documentation_dir(name: str) -> Path:
     return COMPONENTS_DIR / COMPONENTS[name].folder / "documentation"
 
 
-def input_signals(name: str, fmu: Path) -> np.ndarray | None:
+def input_signals(name: str, fmu_of: FmuOf) -> np.ndarray | None:
     """The structured input array (time first) for ``name``, or None without inputs.
 
     Raises ValueError naming every FMU input the case gives no signal for (and every signal
@@ -122,14 +174,14 @@ def input_signals(name: str, fmu: Path) -> np.ndarray | None:
     from fmpy import read_model_description
 
     case = CASES[name]
-    md = read_model_description(str(fmu))
+    md = read_model_description(str(fmu_of(name)))
     inputs = [v.name for v in md.modelVariables if v.causality == "input"]
     if not inputs:
         return None
     if case.inputs is None:
         raise ValueError(f"{name}: the FMU has inputs {inputs} but CASES[{name!r}] no signals")
     t = case.times
-    signals = case.inputs(t)
+    signals = case.inputs(t, fmu_of)
     missing = [n for n in inputs if n not in signals]
     extra = [n for n in signals if n not in inputs]
     if missing or extra:
@@ -187,14 +239,18 @@ def read_opt(path: Path) -> dict[str, float]:
     return out
 
 
-def write_reference(name: str, fmu: Path, dest: Path | None = None) -> list[Path]:
-    """Write the opt, input and reference files of ``name``; return the paths written."""
+def write_reference(name: str, fmu_of: FmuOf, dest: Path | None = None) -> list[Path]:
+    """Write the opt, input and reference files of ``name``; return the paths written.
+
+    ``fmu_of(name)`` gives the path of a component's FMU (built from the current sources).
+    """
+    fmu = fmu_of(name)
     dest = documentation_dir(name) if dest is None else Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     case = CASES[name]
     written = [dest / f"{name}_ref.opt"]
     write_opt(written[0], case)
-    inputs = input_signals(name, fmu)
+    inputs = input_signals(name, fmu_of)
     if inputs is not None:
         written.append(dest / f"{name}_in.csv")
         write_csv(written[-1], inputs)
@@ -223,16 +279,22 @@ def main(argv: list[str] | None = None) -> int:
     names = args.only or available()
     problems = 0
     with tempfile.TemporaryDirectory() as tmp:
-        for name in names:
-            try:
+        built: dict[str, Path] = {}
+
+        def fmu_of(name: str) -> Path:
+            if name not in built:
                 if args.fmu_dir is not None:
                     if is_stale(name, args.fmu_dir):
                         raise BuildError(f"{args.fmu_dir / (name + '.fmu')} is missing or "
                                          "stale; run build_fmus.py first")
-                    fmu = args.fmu_dir / f"{name}.fmu"
+                    built[name] = args.fmu_dir / f"{name}.fmu"
                 else:
-                    fmu = build_one(name, Path(tmp))
-                for path in write_reference(name, fmu):
+                    built[name] = build_one(name, Path(tmp))
+            return built[name]
+
+        for name in names:
+            try:
+                for path in write_reference(name, fmu_of):
                     print(f"wrote {path.relative_to(COMPONENTS_DIR.parent)}")
             except (BuildError, ValueError, OSError) as exc:
                 print(f"crosscheck: {name}: error: {exc}", file=sys.stderr)
