@@ -145,10 +145,10 @@ def test_killed_campaign_resumes_without_duplicates_or_losses(loop: Path,
 
 
 def test_failing_run_is_recorded_and_the_others_finish(loop: Path, capsys) -> None:
-    # plant.m1 = -1 passes the master's checks (a finite Real) and fails the FMU's
-    # initialisation: one genuinely failing co-simulation among good ones.
+    # plant.g = 1e300 passes every check (a finite Real) and makes the plant's state overflow
+    # in the first step, which it refuses (fmi2Discard): a genuinely failing co-simulation.
     text = CAMPAIGN.replace('values = [0.85, 1.1]', 'values = [0.85]').replace(
-        '[metrics]', '[[axes]]\nname = "m1"\ntarget = "plant.m1"\nvalues = [2.0, -1.0]\n'
+        '[metrics]', '[[axes]]\nname = "g"\ntarget = "plant.g"\nvalues = [9.81, 1e300]\n'
         '[metrics]')
     (loop / "failing.toml").write_text(text)
     code = main([str(loop / "failing.toml"), "--out", str(loop / "failing"), "--workers", "2",
@@ -158,13 +158,14 @@ def test_failing_run_is_recorded_and_the_others_finish(loop: Path, capsys) -> No
     _cols, rows = read_results(loop / "failing")
     assert len(rows) == 8
     for r in rows:
-        if r["m1"] == "-1.0":
+        if r["g"] == "1e+300":
             assert r["status"] == "failed"
-            assert "parameter m1 = -1.0 must be finite and > 0" in r["error"]
-            assert r["e1_rms"] == "nan"
+            assert "component 'plant' failed at t = 0 s: fmi2DoStep returned Discard" in r["error"]
+            assert "state (q, dq) is not finite" in r["error"]
+            assert r["e1_rms"] == "nan" and r["t_end"] == "0.0"
         else:
             assert r["status"] in ("ok", "violated") and r["error"] == ""
-            assert float(r["e1_rms"]) > 0
+            assert float(r["e1_rms"]) > 0 and r["t_end"] == "0.5"
 
 
 def test_report_files_and_worst_case_command_reproduces_the_row(loop: Path,
