@@ -43,8 +43,9 @@ class Stepper:
         return self.t0 + j * self.h
 
     def set_inputs(self, node: Node, j: int) -> None:
-        if not node.in_names:
-            return
+        if not node.in_names or not (node.in_dirty or node.always_set):
+            return  # the FMU holds exactly these values already: skip an FMI call
+        node.in_dirty = False
         raw = node.in_raw
         if node.signals:
             t = self.t0 + j * self.h
@@ -83,6 +84,7 @@ class Stepper:
                 v = out[si]
                 if raw[di] != v:
                     raw[di] = v
+                    dst.in_dirty = True
                     if di in ft:
                         changed = True
             if changed and dst.stepped:

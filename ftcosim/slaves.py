@@ -206,31 +206,30 @@ class Fmi2Slave(Slave):
         self._out_vr = (fmi2ValueReference * len(out_vrs))(*out_vrs)
         self.in_buf = (fmi2Real * len(in_vrs))()
         self.out_buf = (fmi2Real * len(out_vrs))()
-        self._set = self._fmu.fmi2SetReal
-        self._get = self._fmu.fmi2GetReal
-        self._step = self._fmu.fmi2DoStep
+        # The hot path calls the library's functions as fmpy loaded them (with fmpy's
+        # argtypes) but without fmpy's per-call Python wrapper, which costs more than the
+        # ctypes call itself; the status is checked here instead.
+        dll = self._fmu.dll
+        self._set = dll.fmi2SetReal
+        self._get = dll.fmi2GetReal
+        self._step = dll.fmi2DoStep
         self._c = self._fmu.component
 
-    # The three hot-path calls go straight to fmpy's typed fmi2* methods with the
-    # preallocated arrays: no list conversions, fmpy still checks every status.
     def set_inputs(self, values: Any = None) -> None:
-        try:
-            self._set(self._c, self._in_vr, self._n_in,
-                      self.in_buf if values is None else values)
-        except FMICallException as exc:
-            raise self.failure(exc.function, exc.status) from None
+        status = self._set(self._c, self._in_vr, self._n_in,
+                           self.in_buf if values is None else values)
+        if status > 1:
+            raise self.failure("fmi2SetReal", status)
 
     def get_outputs(self) -> None:
-        try:
-            self._get(self._c, self._out_vr, self._n_out, self.out_buf)
-        except FMICallException as exc:
-            raise self.failure(exc.function, exc.status) from None
+        status = self._get(self._c, self._out_vr, self._n_out, self.out_buf)
+        if status > 1:
+            raise self.failure("fmi2GetReal", status)
 
     def do_step(self, t: float, h: float) -> None:
-        try:
-            self._step(self._c, t, h, 1)
-        except FMICallException as exc:
-            raise self.failure(exc.function, exc.status) from None
+        status = self._step(self._c, t, h, 1)
+        if status > 1:
+            raise self.failure("fmi2DoStep", status)
 
     def terminate(self) -> None:
         self._call("terminate")

@@ -31,6 +31,10 @@ class Node:
     """Indices (in ``in_names``) of inputs that some output depends on directly."""
     stepped: bool = False
     ft_signals: bool = False
+    always_set: bool = False
+    """Signals or events drive some input: set the inputs at every exchange."""
+    in_dirty: bool = True
+    """An input value changed since the last set call."""
     """A signal drives an input that some output depends on directly."""
 
     @property
@@ -167,12 +171,14 @@ def build_system(wiring: Wiring) -> System:
                                               source))
     for node in nodes.values():
         node.ft_signals = any(i in node.ft_inputs for i, _ in node.signals)
+        node.always_set = bool(node.signals or node.in_events)
     for port, ev in wiring.events:
         table = driven if ev.is_input else needed
         placed = Event(ev.component, ev.variable, table[port.component].index(port.var.name),
                        ev.is_input, ev.action, ev.value, ev.j_start, ev.j_stop)
         node = nodes[port.component]
         (node.in_events if ev.is_input else node.out_events).append(placed)
+        node.always_set = node.always_set or ev.is_input
 
     return System(wiring, list(nodes.values()), [nodes[n] for n in step_order(wiring)],
                   [nodes[n] for n in init_order(wiring)])
