@@ -23,8 +23,9 @@ v (2), a2O (2), Lambda_hat (2), chi (2), W (256 x 2, row-major), W_tau (256 x 2)
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -86,6 +87,9 @@ class ControllerParams:
     # Nussbaum eq. 38 (open)
     gamma_chi: tuple[float, ...] = (1e-4, 1e-4)
     chi0: tuple[float, ...] = (-2.0 * math.pi, -2.0 * math.pi)
+    # projection of chi onto [chi_min, chi_max] (N > 0 there); +-1e300 switches it off
+    chi_min: tuple[float, ...] = (-7.5, -7.5)
+    chi_max: tuple[float, ...] = (-5.0, -5.0)
     # PD, Sec. 4.4
     Kp: tuple[float, ...] = (150.0, 20.0)
     Kd: tuple[float, ...] = (50.0, 20.0)
@@ -98,44 +102,67 @@ class ControllerParams:
     # barrier guard: b1^2 - e1^2 is floored at barrier_floor * b1^2
     barrier_floor: float = 1e-3
 
-    def check(self) -> None:
-        """Raise ValueError naming the first parameter that breaks its rule."""
+    def problems(self) -> list[str]:
+        """Every rule the parameters break, one message each (empty when valid)."""
+        found: list[str] = []
         if self.mode not in MODES:
-            raise ValueError(f"parameter mode = {self.mode!r} must be one of {', '.join(MODES)}")
-        positive = ("c", "p", "q", "alpha2", "b_inf", "Gamma", "Gamma_tau", "rbf_width",
-                    "rbf_centre", "rbf_tau_scale", "barrier_floor")  # noqa: E501
-        nonneg = ("beta2", "b_a", "b_l", "sgn_width")
+            found.append(f"parameter mode = {self.mode!r} must be one of {', '.join(MODES)}")
         for f in fields(self):
-            value = getattr(self, f.name)
             if f.name in ("mode", "a2O_from_a2I"):
                 continue
-            items = value if isinstance(value, tuple) else (value,)
-            if isinstance(value, tuple) and len(value) != N_JOINTS:
-                raise ValueError(f"parameter {f.name} = {value!r} must have {N_JOINTS} entries")
-            for i, x in enumerate(items, start=1):
-                name = f"{f.name}[{i}]" if isinstance(value, tuple) else f.name
-                if not math.isfinite(x):
-                    raise ValueError(f"parameter {name} = {x!r} must be finite")
-                if f.name in ("K1", "K2", "K3", "sigma", "sigma_tau", "Gamma_d", "Kp", "Kd") \
-                        and not x > 0.0 or f.name in positive and not x > 0.0:
-                    raise ValueError(f"parameter {name} = {x!r} must be > 0")
-                if (f.name in ("delta_d", "gamma_chi", "Lambda_bar") or f.name in nonneg) \
-                        and x < 0.0:
-                    raise ValueError(f"parameter {name} = {x!r} must be >= 0")
-                if f.name in ("leak_sign_d", "sign_W", "sign_Wtau") and x not in (-1.0, 1.0):
-                    raise ValueError(f"parameter {name} = {x!r} must be -1 or +1")
+            found += _field_problems(f.name, getattr(self, f.name))
         for name in ("p", "q"):
             x = getattr(self, name)
-            if x != int(x) or int(x) % 2 == 0:
-                raise ValueError(f"parameter {name} = {x!r} must be an odd integer (Lemma 2)")
+            if math.isfinite(x) and (x != int(x) or int(x) % 2 == 0):
+                found.append(f"parameter {name} = {x!r} must be an odd integer (Lemma 2)")
         if not self.q < self.p:
-            raise ValueError(f"parameter q = {self.q!r} must be < p = {self.p!r} (Lemma 2)")
+            found.append(f"parameter q = {self.q!r} must be < p = {self.p!r} (Lemma 2)")
+        if not found:
+            for i in range(N_JOINTS):
+                if not self.chi_min[i] <= self.chi0[i] <= self.chi_max[i]:
+                    found.append(f"parameter chi0[{i + 1}] = {self.chi0[i]!r} must lie in "
+                                 f"[chi_min, chi_max] = [{self.chi_min[i]!r}, "
+                                 f"{self.chi_max[i]!r}]")
         if self.barrier_floor >= 1.0:
-            raise ValueError(f"parameter barrier_floor = {self.barrier_floor!r} must be < 1")
+            found.append(f"parameter barrier_floor = {self.barrier_floor!r} must be < 1")
+        return found
 
-    def with_(self, **changes: Any) -> "ControllerParams":
+    def check(self) -> None:
+        """Raise ValueError naming every parameter that breaks its rule."""
+        found = self.problems()
+        if found:
+            raise ValueError(f"{len(found)} invalid controller parameter(s): "
+                             + "; ".join(found))
+
+    def with_(self, **changes: Any) -> ControllerParams:
         """A copy with some fields changed (unknown names raise TypeError)."""
         return replace(self, **changes)
+
+
+_POSITIVE = frozenset(("K1", "K2", "K3", "sigma", "sigma_tau", "Gamma_d", "Kp", "Kd", "c",
+                        "p", "q", "alpha2", "b_inf", "Gamma", "Gamma_tau", "rbf_width",
+                        "rbf_centre", "rbf_tau_scale", "barrier_floor"))
+_NONNEG = frozenset(("delta_d", "gamma_chi", "Lambda_bar", "beta2", "b_a", "b_l",
+                     "sgn_width"))
+_SIGNS = frozenset(("leak_sign_d", "sign_W", "sign_Wtau"))
+
+
+def _field_problems(name: str, value: Any) -> list[str]:
+    per_joint = isinstance(value, tuple)
+    if per_joint and len(value) != N_JOINTS:
+        return [f"parameter {name} = {value!r} must have {N_JOINTS} entries"]
+    found = []
+    for i, x in enumerate(value if per_joint else (value,), start=1):
+        label = f"{name}[{i}]" if per_joint else name
+        if not math.isfinite(x):
+            found.append(f"parameter {label} = {x!r} must be finite")
+        elif name in _POSITIVE and not x > 0.0:
+            found.append(f"parameter {label} = {x!r} must be > 0")
+        elif name in _NONNEG and x < 0.0:
+            found.append(f"parameter {label} = {x!r} must be >= 0")
+        elif name in _SIGNS and x not in (-1.0, 1.0):
+            found.append(f"parameter {label} = {x!r} must be -1 or +1")
+    return found
 
 
 @dataclass(frozen=True)
@@ -155,12 +182,21 @@ def make_nominal(plant_model: Any, actuator_model: Any, plant_params: Any,
     """Bind the plant module's M, C, G and the actuator module's p_sd to their parameters."""
     mm, cm, gv = plant_model.mass_matrix, plant_model.coriolis_matrix, plant_model.gravity
     psd = actuator_model.p_sd
+    psd1 = getattr(actuator_model, "p_sd_scalar", None)
 
     def mcg(q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return mm(q, plant_params), cm(q, dq, plant_params), gv(q, plant_params)
 
-    def p_sd(v: np.ndarray) -> np.ndarray:
-        return psd(v, actuator_params)
+    if psd1 is None:
+        def p_sd(v: np.ndarray) -> np.ndarray:
+            return psd(v, actuator_params)
+    else:  # the plain-float twin is ~10x cheaper on two joints
+        joints = list(zip(actuator_params.u_M, actuator_params.k, actuator_params.r,
+                          actuator_params.zeta_l, actuator_params.zeta_r))
+
+        def p_sd(v: np.ndarray) -> np.ndarray:
+            vv = v.tolist()
+            return np.array([psd1(vv[i], *joints[i]) for i in range(len(joints))])
 
     return Nominal(mcg=mcg, p_sd=p_sd)
 
@@ -248,6 +284,7 @@ class ControlLaw:
         self.sigma_t = np.asarray(params.sigma_tau, float)
         self.Gd, self.dd = list(map(float, params.Gamma_d)), list(map(float, params.delta_d))
         self.gchi = list(map(float, params.gamma_chi))
+        self.chi_min, self.chi_max = list(params.chi_min), list(params.chi_max)
         self.Lbar = list(map(float, params.Lambda_bar))
         del f
         self.qp = params.q / params.p
@@ -310,8 +347,29 @@ class ControlLaw:
         return {"e1": e1, "de1": de1, "b1": b1, "kb": kb, "a1": a1, "da1": da1, "e2": e2,
                 "reached": reached}
 
-    def stage12(self, t: float, x: np.ndarray, u: Inputs) -> dict[str, Any]:
-        """Steps 1-2: adds the virtual control a2I (eq. 23 or 27) and the activations."""
+    def activations(self, s: dict[str, Any], u: Inputs) -> np.ndarray:
+        """S(Z) and S(Z_tau) of eq. 3 as the two columns of a 256 x 2 array (one matmul).
+
+        Z = [x1, x2, a1, da1], Z_tau = [x1, x2, e1, tau_SD * rbf_tau_scale]; ``s`` is
+        the result of :meth:`stage1`.
+        """
+        k = self.p.rbf_tau_scale
+        qq, dqq, tsd = u.q.tolist(), u.dq.tolist(), u.tau_sd.tolist()
+        a1, da1, e1 = s["a1"], s["da1"], s["e1"]
+        zz = np.array([[qq[0], qq[0]], [qq[1], qq[1]], [dqq[0], dqq[0]],
+                       [dqq[1], dqq[1]], [a1[0], e1[0]], [a1[1], e1[1]],
+                       [da1[0], tsd[0] * k[0]], [da1[1], tsd[1] * k[1]]])
+        d2 = self._mu2 @ zz
+        d2 += (zz * zz).sum(axis=0) * self._inv_w2 + self._mu_sq
+        return np.exp(-d2)
+
+    def stage12(self, t: float, x: np.ndarray, u: Inputs,
+                SS: np.ndarray | None = None) -> dict[str, Any]:
+        """Steps 1-2: adds the virtual control a2I (eq. 23 or 27) and the activations.
+
+        ``SS`` are activations computed earlier (an FMU step freezes them over the step
+        with its held inputs); None computes them here.
+        """
         s = self.stage1(t, u)
         e2, kb = s["e2"], s["kb"]
         if self.mode == "mb":
@@ -329,16 +387,8 @@ class ControlLaw:
         lh = x[_SL_LH].tolist()
         a2I = [-self.K2[i] * e2[i] - kb[i] - lh[i] for i in range(2)]
         if self.use_W:
-            # One matmul for both networks: columns of zz are Z and Z_tau.
-            k = self.p.rbf_tau_scale
-            qq, dqq, tsd = u.q.tolist(), u.dq.tolist(), u.tau_sd.tolist()
-            zz = np.array([[qq[0], qq[0]], [qq[1], qq[1]], [dqq[0], dqq[0]],
-                           [dqq[1], dqq[1]], [s["a1"][0], s["e1"][0]],
-                           [s["a1"][1], s["e1"][1]], [s["da1"][0], tsd[0] * k[0]],
-                           [s["da1"][1], tsd[1] * k[1]]])
-            d2 = self._mu2 @ zz
-            d2 += np.sum(zz * zz, axis=0) * self._inv_w2 + self._mu_sq
-            SS = np.exp(-d2)                                        # 256 x 2
+            if SS is None:
+                SS = self.activations(s, u)
             ww = x[_SL_NN].reshape(2, _NODES, 2)
             f = (SS[:, 0] @ ww[0]).tolist()
             if self.use_Wt:
@@ -350,17 +400,17 @@ class ControlLaw:
         return s
 
     # -- right-hand side ---------------------------------------------------------------
-    def rhs(self, t: float, x: np.ndarray, u: Inputs,
-            psd: np.ndarray | None = None) -> np.ndarray:
+    def rhs(self, t: float, x: np.ndarray, u: Inputs, psd: np.ndarray | None = None,
+            SS: np.ndarray | None = None) -> np.ndarray:
         """d/dt of the state at (t, x) with inputs u.
 
-        ``psd`` is p_SD(v) of eq. 39; None evaluates it at the state's v (an FMU may
-        pass the value at the step start to save the call).
+        ``psd`` is p_SD(v) of eq. 39 and ``SS`` the activations of :meth:`activations`;
+        None evaluates them here (an FMU may pass the values of the step start).
         """
         dx = np.zeros(STATE_SIZE)
         if self.mode == "pd":
             return dx
-        s = self.stage12(t, x, u)
+        s = self.stage12(t, x, u, SS)
         e2 = s["e2"]
         if self.use_W:
             ww = x[_SL_NN].reshape(2, _NODES, 2)
@@ -385,11 +435,17 @@ class ControlLaw:
                 da2O -= beta2 * math.copysign(abs(y2) ** qp, y2)
             e3 = tsd[i] - a2O[i]
             wbar = -self.K3[i] * e3 - e2[i] + psd_l[i] * c * v[i] + da2O
-            out[i] = -c * v[i] + chi[i] * chi[i] * math.cos(chi[i]) * wbar
+            # N(chi) of eq. 38, evaluated at chi projected onto [chi_min, chi_max]
+            ch = min(max(chi[i], self.chi_min[i]), self.chi_max[i])
+            out[i] = -c * v[i] + ch * ch * math.cos(ch) * wbar
             out[2 + i] = da2O
             if self.mode != "mb":
                 out[4 + i] = self.Gd[i] * (e2[i] + leak * self.dd[i] * lh[i])
-            out[6 + i] = self.gchi[i] * e3 * wbar
+            dchi = self.gchi[i] * e3 * wbar
+            if (chi[i] <= self.chi_min[i] and dchi < 0.0) or \
+                    (chi[i] >= self.chi_max[i] and dchi > 0.0):
+                dchi = 0.0
+            out[6 + i] = dchi
         dx[:8] = out
         return dx
 
