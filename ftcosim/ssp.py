@@ -211,7 +211,14 @@ def export_ssp(scenario: str | Path, out: str | Path, *,
     if units:
         _unit_element(units, root)
     _default_experiment(root, exp)
-    _annotation(root, sc, report)
+    order = sc.experiment.order
+    if report.signals_fmu:
+        from .system import step_order
+
+        # Stepped last in Gauss-Seidel, the Signals FMU hands every consumer f(t_k) for the
+        # step from t_k, as the master's own sources do; stepped first it would be f(t_k+1).
+        order = [*step_order(wiring), report.signals_fmu]
+    _annotation(root, sc, report, order)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
@@ -265,15 +272,16 @@ def _default_experiment(root: ET.Element, exp: Any) -> None:
     ET.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=repr(exp.step))
 
 
-def _annotation(root: ET.Element, sc: Scenario, report: ExportReport) -> None:
+def _annotation(root: ET.Element, sc: Scenario, report: ExportReport,
+                order: list[str] | None) -> None:
     exp = sc.experiment
     ann = ET.SubElement(ET.SubElement(root, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
                         type=ANNOTATION_TYPE)
     node = ET.SubElement(ann, _q("ftc", "Scenario"), source=sc.path.name,
                          algorithm=exp.algorithm, step=repr(exp.step),
                          recordEvery=str(sc.record.every))
-    if exp.order:
-        node.set("order", " ".join(exp.order))
+    if order:
+        node.set("order", " ".join(order))
     for var in sc.record.variables or []:
         ET.SubElement(node, _q("ftc", "Record"), variable=var)
     for item in report.left_out:
@@ -411,8 +419,8 @@ def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None 
     label = path.name
     if not path.is_file():
         raise ScenarioError(f"{label}: SSP file not found: {path}")
-    _validate_archive(path)
     folder = _extract(path)
+    _validate_archive(path)
     root = ET.parse(folder / "SystemStructure.ssd").getroot()
     problems: list[str] = []
     system = root.find("ssd:System", NS)
