@@ -162,6 +162,9 @@ def export_ssp(scenario: str | Path, out: str | Path, *,
         comp = ET.SubElement(elements, _q("ssd", "Component"), name=name, type=FMU_TYPE,
                              source=arc)
         _connectors(comp, md, units, report, name)
+        if md.fmiVersion.startswith("3."):
+            report.notes.append(f"{name} is FMI {md.fmiVersion}: libcosim (libcosimpy 0.0.6) "
+                                "refuses it ('Unsupported FMI version'); ftcosim runs it")
         settings = wiring.settings.get(name, [])
         for var, value in settings:
             if var.type == "Enumeration":
