@@ -8,7 +8,7 @@ communication point; they differ in two ways, and only these:
    new ``v``, controller ``e1`` from the new ``q``) before the next step. libcosim transfers
    the outputs read right after the step, computed from the previous inputs: on a
    feedthrough path (controller.v -> actuator.tau -> plant) it delivers values one step
-   late. In the paper loop this is large (measured over 1 s, h = 1 ms: |dq| up to 6e-2
+   late. In the paper loop this is large (measured over 1 s, h = 1 ms: q apart by up to 6e-2
    rad, |d tau| up to 26 N.m where one run saturates and the other does not).
 2. Time doubles. libcosim keeps integer nanoseconds and gives the FMU t_k = k h_ns / 1e9
    and h_k = t_(k+1) - t_k, which differ from our t0 + k h and h by an ulp on some steps;
