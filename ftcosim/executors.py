@@ -26,9 +26,6 @@ Row = dict[str, Any]
 RunFn = Callable[[Task], Row]
 FailFn = Callable[[Task, str], Row]
 
-#: A run whose worker process died this many times is recorded as failed.
-MAX_CRASHES = 2
-
 
 class ExecutorError(ScenarioError):
     """The executor cannot start (no dask installed, scheduler unreachable, ...)."""
@@ -68,45 +65,60 @@ def _ignore_sigint() -> None:
 
 
 class ProcessPoolExecutorBackend(Executor):
-    """A pool of ``workers`` spawned processes (spawn: no FMU state inherited by fork)."""
+    """A pool of ``workers`` spawned processes (spawn: no FMU state inherited by fork).
+
+    Every ``recycle`` runs per worker the pool is replaced by a fresh one: each run loads
+    the FMU libraries anew and a process never unloads them (about 1.4 MB per run of the
+    paper loop, see benchmarks/RESULTS.md), so long campaigns would otherwise grow without
+    bound. The cost is one pool start (about a second) per ``workers * recycle`` runs.
+    """
 
     name = "process pool"
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, recycle: int = 25):
         self.workers = workers
+        self.recycle = recycle
         self._pool: ProcessPoolExecutor | None = None
 
-    def _new_pool(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+    def _new_pool(self, workers: int) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_ignore_sigint)
+
+    def _batch(self, fn: RunFn, batch: list[Task], workers: int,
+               failed: FailFn) -> Iterator[tuple[Task, Row | None]]:
+        """Run ``batch`` in a fresh pool; row None = the pool broke before the run finished."""
+        self._pool = self._new_pool(workers)
+        running: dict[Future, Task] = {self._pool.submit(fn, t): t for t in batch}
+        while running:
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in done:
+                task = running.pop(fut)
+                try:
+                    yield task, fut.result()
+                except BrokenProcessPool:
+                    yield task, None
+                except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable row
+                    yield task, failed(task, f"{type(exc).__name__}: {exc}")
+        self._pool.shutdown(wait=True)
+        self._pool = None
 
     def run(self, fn: RunFn, tasks: Iterable[Task], failed: FailFn) -> Iterator[tuple[Task, Row]]:
         queue = list(tasks)
-        crashes: dict[int, int] = {}
-        while queue:
-            self._pool = self._new_pool()
-            running: dict[Future, Task] = {self._pool.submit(fn, t): t for t in queue}
-            queue = []
-            while running:
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    task = running.pop(fut)
-                    try:
-                        yield task, fut.result()
-                    except BrokenProcessPool:
-                        # A worker died (segfault, OOM kill): every unfinished run of this
-                        # pool fails with it. Rerun them in a fresh pool; a run caught in
-                        # MAX_CRASHES deaths is recorded, so one bad FMU cannot loop forever.
-                        n = crashes[id(task)] = crashes.get(id(task), 0) + 1
-                        if n >= MAX_CRASHES:
-                            yield task, failed(task, f"worker process died {n} times "
-                                                     "while running this run")
-                        else:
-                            queue.append(task)
-                    except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable row
-                        yield task, failed(task, f"{type(exc).__name__}: {exc}")
-            self._pool.shutdown(wait=True)
-            self._pool = None
+        chunk = max(1, self.workers * self.recycle)
+        suspects: list[Task] = []
+        for start in range(0, len(queue), chunk):
+            for task, row in self._batch(fn, queue[start:start + chunk], self.workers, failed):
+                if row is None:
+                    suspects.append(task)
+                else:
+                    yield task, row
+        # A worker died (segfault, OOM kill) and took every unfinished run of its pool with
+        # it. Rerun those one at a time, each alone in a fresh process: only the run that
+        # kills its process again is recorded as failed.
+        for suspect in suspects:
+            for task, row in self._batch(fn, [suspect], 1, failed):
+                yield task, row if row is not None else failed(
+                    task, "worker process died while running this run (segfault or killed)")
 
     def close(self) -> None:
         if self._pool is None:

@@ -253,3 +253,23 @@ def test_monte_carlo_windows_never_overlap_and_close_before_the_end() -> None:
         s = r.sets
         assert s["actuator.fault[1].start"] < s["actuator.fault[1].stop"] \
             < s["actuator.fault[2].start"] < s["actuator.fault[2].stop"] < 20.0
+
+
+def _die_on_three(x: int) -> dict:
+    import os
+    import signal
+
+    if x == 3:
+        os.kill(os.getpid(), signal.SIGKILL)  # a segfaulting FMU, as the pool sees it
+    return {"x": x}
+
+
+def test_pool_reruns_the_victims_of_a_dead_worker_and_records_only_the_culprit() -> None:
+    from ftcosim.executors import ProcessPoolExecutorBackend
+
+    pool = ProcessPoolExecutorBackend(2, recycle=2)  # pools of 4 runs: also tests recycling
+    with pool:
+        rows = dict(pool.run(_die_on_three, range(6), lambda t, msg: {"x": t, "error": msg}))
+    assert sorted(rows) == [0, 1, 2, 3, 4, 5]
+    assert rows[3]["error"].startswith("worker process died while running this run")
+    assert all("error" not in rows[k] for k in (0, 1, 2, 4, 5))

@@ -1,0 +1,270 @@
+#!/usr/bin/env python3
+"""Every benchmark in one run, written to benchmarks/RESULTS.md with the machine noted.
+
+1. Per-FMU step cost (``step_cost.measure``: doStep, batched getReal / setReal).
+2. Master overhead share on the paper run (``master_overhead.run_timed``).
+3. Our master against libcosim on the same FMUs (``master_overhead.libcosim_run``).
+4. The 20 s paper run beside the monolithic reference (ftcosim.monolithic, RK4 at the same
+   h): wall time and Table 2's max |e1| in the fault windows.
+5. Campaign throughput at 1 and 2 local workers, parallel efficiency T1 / (2 T2).
+6. Memory growth over 200 sequential short campaign runs in one process (RSS from
+   /proc/self/statm, in a fresh child process; goal < 50 MB).
+
+Figures are ratios measured within this one invocation, so they compare like with like on
+whatever machine runs it. Not a test: it always writes what it measured.
+
+    python benchmarks/run_all.py                # full: 20 s paper run (about 4 min)
+    python benchmarks/run_all.py --stop 2       # quicker: 2 s runs where 20 s is the default
+    python benchmarks/run_all.py --skip libcosim --memory-runs 50
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path[:0] = [str(ROOT), str(HERE)]
+
+import master_overhead  # noqa: E402
+import step_cost  # noqa: E402
+
+PAPER = ROOT / "scenarios" / "paper.toml"
+MEMORY_GOAL_MB = 50.0
+SECTIONS = ("step", "overhead", "libcosim", "monolithic", "campaign", "memory")
+
+
+def rss_mb() -> float:
+    """Resident set size of this process [MB], from /proc/self/statm (no psutil)."""
+    pages = int(Path("/proc/self/statm").read_text().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def section_step_cost(steps: int) -> list[str]:
+    names = [n for n, c in step_cost.COMPONENTS.items()
+             if (step_cost.COMPONENTS_DIR / c.folder / c.script).is_file()]
+    with tempfile.TemporaryDirectory() as tmp:
+        costs = [step_cost.measure(n, step_cost.build_one(n, Path(tmp)), steps, 200)
+                 for n in names]
+    total = sum(c.step_us for c in costs)
+    lines = ["## 1. Step cost per FMU (fmpy, h = 1 ms)", "",
+             f"{steps} timed calls after 200 warm-up steps; medians.", "",
+             step_cost.table(costs), "",
+             "| FMU | share of the four doSteps |", "|---|---:|"]
+    lines += [f"| {c.name} | {c.step_us / total:.2f} |" for c in costs]
+    return lines
+
+
+def section_overhead(stop: float) -> tuple[list[str], float]:
+    n = round(stop / 1e-3)
+    plain = min(master_overhead.run_plain(PAPER, stop) for _ in range(2))
+    wall, fmu, calls = master_overhead.run_timed(PAPER, stop)
+    overhead = wall - fmu
+    return ([f"## 2. Master overhead (scenarios/paper.toml, {stop:g} s, {n} steps)", "",
+             "| quantity | value |", "|---|---:|",
+             f"| wall, best of 2 [s] | {plain:.3f} |",
+             f"| wall per step [us] | {1e6 * plain / n:.1f} |",
+             f"| timed run: inside FMU calls [s] | {fmu:.3f} ({calls / n:.1f} calls/step) |",
+             f"| timed run: master overhead [s] | {overhead:.3f} |",
+             f"| **master overhead share** | **{overhead / wall:.3f}** (goal <= 0.15) |",
+             "", "The timed run wraps every hot-path FMI call; its wrappers count as master "
+             "overhead, so the share is an upper bound."], plain)
+
+
+def section_libcosim(stop: float, ours: float) -> list[str]:
+    lines = [f"## 3. ftcosim against libcosim (same four FMUs, {stop:g} s)", "",
+             "| libcosim run | libcosim wall [s] | ftcosim wall [s] | libcosim / ftcosim |",
+             "|---|---:|---:|---:|"]
+    for constant, how in ((False, "step() + override manipulator for tau_ext each step"),
+                          (True, "one simulate_until, tau_ext held at t0")):
+        try:
+            lc = master_overhead.libcosim_run(PAPER, stop, constant)
+        except (RuntimeError, SystemExit, OSError) as exc:
+            lines.append(f"| {how} | failed: {str(exc)[:120]} | | |")
+            continue
+        lines.append(f"| {how} | {lc['wall']:.3f} | {ours:.3f} | **{lc['wall'] / ours:.2f}** |")
+    return lines
+
+
+def section_monolithic(stop: float) -> list[str]:
+    import numpy as np
+
+    import ftcosim
+    from ftcosim import monolithic
+
+    windows = tuple((a, b) for a, b in ((5.0, 10.0), (13.0, 18.0)) if a < stop)
+    t0 = time.perf_counter()
+    res = ftcosim.run(PAPER, stop=stop)
+    cosim = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    mono = monolithic.simulate("ffdsc", t_end=stop, method="rk4", h=1e-3)
+    mono_wall = time.perf_counter() - t0
+    lines = [f"## 4. Paper run ({stop:g} s, F-FDSC) beside the monolithic reference", "",
+             "| | co-simulation (4 FMUs, Gauss-Seidel, h = 1 ms) | monolithic (one ODE, RK4, "
+             "h = 1 ms) | ratio |", "|---|---:|---:|---:|",
+             f"| wall [s] | {cosim:.3f} | {mono_wall:.3f} | {cosim / mono_wall:.2f} |"]
+    if windows:
+        t = res["time"]
+        mask = np.any([(t >= a) & (t <= b) for a, b in windows], axis=0)
+        ref = monolithic.fault_windows_max(mono, windows)[0]
+        for i in (1, 2):
+            ours = float(np.max(np.abs(res[f"controller.e1[{i}]"][mask])))
+            lines.append(f"| max \\|e1{i}\\| in fault windows [rad] | {ours:.5f} | "
+                         f"{ref[i - 1]:.5f} | {ours / ref[i - 1]:.3f} |")
+    else:
+        lines.append("| (no fault window before stop) | | | |")
+    lines += ["", "The co-simulation exchanges values once per 1 ms step (the controller sees "
+              "tau_sd of the previous step); the monolithic RK4 evaluates the whole loop at "
+              "every stage, so small differences in e1 are the coupling error."]
+    return lines
+
+
+def _campaign_file(folder: Path, runs: int, stop: float) -> Path:
+    d_values = ", ".join(f"{0.1 + 0.6 * k / max(1, runs - 1):.4f}" for k in range(runs))
+    text = f"""
+scenario = "{PAPER}"
+[experiment]
+stop = {stop}
+[set]
+"actuator.fault[1].start" = {0.3 * stop}
+"actuator.fault[1].stop" = {0.8 * stop}
+[[axes]]
+name = "D"
+targets = ["actuator.fault[1].D[1]", "actuator.fault[1].D[2]"]
+values = [{d_values}]
+[metrics]
+settle_time = {0.5 * stop}
+"""
+    path = folder / "bench.toml"
+    path.write_text(text)
+    return path
+
+
+def section_campaign(runs: int, stop: float) -> list[str]:
+    from ftcosim.campaign import run_campaign
+
+    walls = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = _campaign_file(Path(tmp), runs, stop)
+        for workers in (1, 2):
+            t0 = time.perf_counter()
+            summary = run_campaign(path, out=Path(tmp) / f"w{workers}", workers=workers,
+                                   progress=False)
+            walls[workers] = time.perf_counter() - t0
+            assert summary.failed == 0, summary.counts
+        same = (Path(tmp) / "w1" / "results.csv").read_bytes() == \
+            (Path(tmp) / "w2" / "results.csv").read_bytes()
+    eff = walls[1] / (2 * walls[2])
+    return [f"## 5. Campaign throughput ({runs} runs of {stop:g} s, local process pool)", "",
+            "| workers | wall [s] | runs / min | speed-up |", "|---:|---:|---:|---:|",
+            f"| 1 | {walls[1]:.2f} | {60 * runs / walls[1]:.1f} | 1.00 |",
+            f"| 2 | {walls[2]:.2f} | {60 * runs / walls[2]:.1f} | {walls[1] / walls[2]:.2f} |",
+            "", f"**Parallel efficiency T1 / (2 T2) = {eff:.2f}** (wall includes spawning the "
+            f"pool and checking the scenario); tables identical at 1 and 2 workers: {same}."]
+
+
+def memory_child(runs: int, stop: float) -> dict:
+    """In this (fresh) process: ``runs`` sequential campaign runs, RSS along the way."""
+    from ftcosim.campaign import _prepare, load_campaign
+    from ftcosim.campaign_metrics import RunTask, execute_run
+
+    samples = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        c = load_campaign(_campaign_file(Path(tmp), runs, stop))
+        scenario, limits = _prepare(c, Path(tmp) / "out")
+        samples[0] = rss_mb()
+        failed = 0
+        for k, r in enumerate(c.runs, start=1):
+            row = execute_run(RunTask(r.id, r.index, scenario, r.sets, c.metrics, limits))
+            failed += row["status"] == "failed"
+            if k in (1, 10, runs // 4, runs // 2, 3 * runs // 4, runs):
+                samples[k] = rss_mb()
+    return {"samples": samples, "failed": failed}
+
+
+def section_memory(runs: int, stop: float) -> list[str]:
+    cmd = [sys.executable, __file__, "--memory-child", str(runs), "--stop", str(stop)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    if proc.returncode != 0:
+        return ["## 6. Memory growth", "", f"child failed: {proc.stderr[-500:]}"]
+    out = json.loads(proc.stdout.splitlines()[-1])
+    s = {int(k): v for k, v in out["samples"].items()}
+    first = s[1]
+    warm = s.get(10, first)
+    growth, after_warm = s[runs] - first, s[runs] - warm
+    lines = [f"## 6. Memory growth over {runs} sequential runs in one process "
+             f"({stop:g} s each, paper loop, in-process executor)", "",
+             "| after run | RSS [MB] |", "|---:|---:|"]
+    lines += [f"| {k} | {v:.1f} |" for k, v in sorted(s.items())]
+    verdict = "yes" if growth < MEMORY_GOAL_MB else "**no**"
+    lines += ["", f"**Growth from run 1 to run {runs}: {growth:.1f} MB** (goal < "
+              f"{MEMORY_GOAL_MB:g} MB: {verdict}); from run 10: {after_warm:.1f} MB, "
+              f"{1024 * after_warm / max(1, runs - 10):.0f} kB per run. Failed runs: "
+              f"{out['failed']}."]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--stop", type=float, default=20.0,
+                        help="horizon of the paper runs of sections 2-4 [s] (default 20)")
+    parser.add_argument("--steps", type=int, default=2000, help="timed doSteps per FMU")
+    parser.add_argument("--campaign-runs", type=int, default=8)
+    parser.add_argument("--campaign-stop", type=float, default=1.0)
+    parser.add_argument("--memory-runs", type=int, default=200)
+    parser.add_argument("--memory-stop", type=float, default=0.2)
+    parser.add_argument("--skip", nargs="+", choices=SECTIONS, default=[])
+    parser.add_argument("--out", type=Path, default=HERE / "RESULTS.md")
+    parser.add_argument("--memory-child", type=int, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.memory_child:
+        print(json.dumps(memory_child(args.memory_child, args.stop)))
+        return 0
+    started = time.strftime("%Y-%m-%d %H:%M %Z")
+    load = os.getloadavg()
+    t_all = time.perf_counter()
+    parts: list[list[str]] = []
+    ours = math.nan
+    for name in SECTIONS:
+        if name in args.skip:
+            continue
+        print(f"running {name} ...", file=sys.stderr, flush=True)
+        if name == "step":
+            parts.append(section_step_cost(args.steps))
+        elif name == "overhead":
+            lines, ours = section_overhead(args.stop)
+            parts.append(lines)
+        elif name == "libcosim":
+            if math.isnan(ours):
+                ours = master_overhead.run_plain(PAPER, args.stop)
+            parts.append(section_libcosim(args.stop, ours))
+        elif name == "monolithic":
+            parts.append(section_monolithic(args.stop))
+        elif name == "campaign":
+            parts.append(section_campaign(args.campaign_runs, args.campaign_stop))
+        else:
+            parts.append(section_memory(args.memory_runs, args.memory_stop))
+    head = ["# Benchmark results", "",
+            f"Written by `benchmarks/run_all.py` on {started} in "
+            f"{time.perf_counter() - t_all:.0f} s.", "",
+            f"Machine: {step_cost.machine()}; load average at start "
+            f"{', '.join(f'{x:.2f}' for x in load)} (other processes share the CPUs).", "",
+            "Every figure below comes from this one invocation; compare ratios, not absolute "
+            "times, across machines."]
+    text = "\n\n".join("\n".join(p) for p in [head, *parts]) + "\n"
+    args.out.write_text(text, encoding="utf-8")
+    print(text)
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
