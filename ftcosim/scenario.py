@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -345,6 +346,21 @@ def _record(c: _Checker, doc: dict[str, Any]) -> RecordSpec:
     return RecordSpec(variables, every)
 
 
+#: ``--set events[i].field=value``: event i (1-based, file order after ``extends``). Component
+#: names cannot contain '[', so such a key never names a component parameter.
+_EVENT_SET = re.compile(r"^events\[(\d+)\]\.(value|start|stop)$")
+
+
+def _set_event(doc: dict[str, Any], label: str, key: str, index: int, field_name: str,
+               value: Any) -> list[str]:
+    events = doc.get("events")
+    n = len(events) if isinstance(events, list) else 0
+    if not 1 <= index <= n or not isinstance(events[index - 1], dict):
+        return [f"{label}: --set {key}: no event {index} (the scenario has {n} events)"]
+    events[index - 1][field_name] = value
+    return []
+
+
 def _apply_overrides(doc: dict[str, Any], label: str, stop: float | None, step: float | None,
                      algorithm: str | None, sets: dict[str, Any] | None) -> list[str]:
     problems = []
@@ -355,6 +371,10 @@ def _apply_overrides(doc: dict[str, Any], label: str, stop: float | None, step: 
                 exp[key] = val
     comps = doc.get("components", {})
     for key, value in (sets or {}).items():
+        event = _EVENT_SET.match(key)
+        if event:
+            problems += _set_event(doc, label, key, int(event[1]), event[2], value)
+            continue
         comp, _, var = key.partition(".")
         if not var or not isinstance(comps, dict) or comp not in comps:
             known = ", ".join(comps) if isinstance(comps, dict) else ""
@@ -369,7 +389,8 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
                   algorithm: str | None = None, sets: dict[str, Any] | None = None) -> Scenario:
     """Load ``path``, resolve ``extends`` and overrides, check the schema.
 
-    ``sets`` maps ``"comp.var"`` to a parameter value (as ``--set`` does). Raises
+    ``sets`` maps ``"comp.var"`` to a parameter value, or ``"events[i].value"`` (also
+    ``.start``, ``.stop``; i 1-based) to a field of event i (as ``--set`` does). Raises
     :class:`ScenarioError` with every schema problem found.
     """
     path = Path(path)
