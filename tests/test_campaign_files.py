@@ -273,3 +273,32 @@ def test_pool_reruns_the_victims_of_a_dead_worker_and_records_only_the_culprit()
     assert sorted(rows) == [0, 1, 2, 3, 4, 5]
     assert rows[3]["error"].startswith("worker process died while running this run")
     assert all("error" not in rows[k] for k in (0, 1, 2, 4, 5))
+
+
+def test_sets_reach_event_values_and_times(tmp_path: Path) -> None:
+    from ftcosim.errors import ScenarioError
+    from ftcosim.scenario import load_scenario
+
+    path = tmp_path / "s.toml"
+    path.write_text(textwrap.dedent("""
+        [components.plant]
+        fmu = "Plant.fmu"
+        [[events]]
+        target = "plant.tau[1]"
+        action = "bias"
+        value = 1.0
+        start = 1.0
+        [[events]]
+        target = "plant.tau[2]"
+        action = "override"
+        value = 0.0
+        start = 2.0
+        stop = 3.0
+    """))
+    s = load_scenario(path, sets={"events[2].value": 4.5, "events[2].stop": 2.5,
+                                  "events[1].start": 0.5, "plant.m1": 2.2})
+    assert (s.events[1].value, s.events[1].start, s.events[1].stop) == (4.5, 2.0, 2.5)
+    assert s.events[0].start == 0.5 and s.components["plant"].parameters == {"m1": 2.2}
+    with pytest.raises(ScenarioError, match=r"--set events\[3\]\.value: no event 3 \(the "
+                       r"scenario has 2 events\)"):
+        load_scenario(path, sets={"events[3].value": 1.0})
