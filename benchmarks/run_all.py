@@ -178,7 +178,7 @@ def memory_child(runs: int, stop: float) -> dict:
     samples = {}
     with tempfile.TemporaryDirectory() as tmp:
         c = load_campaign(_campaign_file(Path(tmp), runs, stop))
-        scenario, limits = _prepare(c, Path(tmp) / "out")
+        scenario, limits, _files = _prepare(c, Path(tmp) / "out")
         samples[0] = rss_mb()
         failed = 0
         for k, r in enumerate(c.runs, start=1):

@@ -581,16 +581,13 @@ def _model_defaults(wiring: Any, spec: MetricSpec) -> tuple[float, ...]:
     return tuple(out)
 
 
-def _fingerprint(c: Campaign, wiring: Any) -> str:
+def _fingerprint(c: Campaign, scenario: Path, wiring: Any) -> str:
     """Everything but the runs' own settings that decides the numbers in the table."""
-    import copy
+    from .scenario import load_scenario
 
-    resolved = copy.deepcopy(wiring.scenario.resolved)
-    # The check ran with run 0's settings; they belong to the runs, not the definition.
-    for target in c.runs[0].sets if c.runs else []:
-        comp, _, var = target.partition(".")
-        resolved.get("components", {}).get(comp, {}).get("parameters", {}).pop(var, None)
-    doc = {"scenario": resolved, "fixed": c.fixed, "metrics": vars(c.metrics),
+    # The derived scenario without any run's settings (the check ran with run 0's).
+    doc = {"scenario": load_scenario(scenario).resolved, "fixed": c.fixed,
+           "metrics": vars(c.metrics),
            "fmus": sorted((n, md.guid) for n, md in wiring.models.items())}
     text = json.dumps(doc, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
@@ -619,33 +616,40 @@ class CampaignSummary:
 
 
 class _Progress:
-    """Progress bar with ETA on stderr (tty only); the ETA counts only this call's runs."""
+    """Progress with ETA on stderr: a bar on a terminal, else a line every 5 % (batch jobs).
+
+    The ETA counts only this invocation's runs (a resumed campaign starts part-done).
+    """
 
     def __init__(self, total: int, done: int, stream: Any = None):
         self.stream = stream or sys.stderr
-        self.enabled = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self.total, self.start_done, self.t0 = total, done, time.perf_counter()
+        self.every = max(1, total // 20)
         self.update(done, 0)
 
     def update(self, done: int, failed: int) -> None:
-        if not self.enabled:
+        if not self.tty and (done - self.start_done) % self.every and done != self.total:
             return
         elapsed = time.perf_counter() - self.t0
         new = done - self.start_done
         eta = elapsed / new * (self.total - done) if new else math.nan
         frac = done / self.total if self.total else 1.0
         eta_txt = "--:--" if math.isnan(eta) else f"{int(eta) // 60:02d}:{int(eta) % 60:02d}"
-        self.stream.write(f"\r[{'#' * int(30 * frac):<30}] {done}/{self.total} runs, "
-                          f"{failed} failed, eta {eta_txt} ")
+        text = f"{done}/{self.total} runs, {failed} failed, eta {eta_txt}"
+        if self.tty:
+            self.stream.write(f"\r[{'#' * int(30 * frac):<30}] {text} ")
+        else:
+            self.stream.write(f"ftcosim campaign: {text}\n")
         self.stream.flush()
 
     def close(self) -> None:
-        if self.enabled:
+        if self.tty:
             self.stream.write("\n")
             self.stream.flush()
 
 
-def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...]]:
+def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...], list[str]]:
     """Write the derived scenario, check it with run 0's settings, guard against mixing."""
     from .runner import check_scenario
 
@@ -653,7 +657,7 @@ def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...]]:
     scenario = out / SCENARIO
     scenario.write_text(_derived_scenario(c), encoding="utf-8")
     wiring = check_scenario(scenario, sets=c.runs[0].sets if c.runs else None)
-    fingerprint = _fingerprint(c, wiring)
+    fingerprint = _fingerprint(c, scenario, wiring)
     manifest = out / MANIFEST
     if manifest.is_file() and (out / RESULTS).is_file():
         old = json.loads(manifest.read_text(encoding="utf-8")).get("fingerprint")
@@ -674,7 +678,9 @@ def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...]]:
     manifest.write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
     plan = [{"index": r.index, "id": r.id, "values": r.values, "sets": r.sets} for r in c.runs]
     (out / PLAN).write_text(json.dumps(plan, indent=1) + "\n", encoding="utf-8")
-    return str(scenario), _model_defaults(wiring, c.metrics)
+    files = [str(scenario), str(c.scenario),
+             *(str(comp.fmu) for comp in wiring.scenario.components.values())]
+    return str(scenario), _model_defaults(wiring, c.metrics), files
 
 
 def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = None,
@@ -693,7 +699,7 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
     c = campaign if isinstance(campaign, Campaign) else load_campaign(campaign)
     folder = Path(out) if out is not None else (c.out or Path("out") / "campaigns" /
                                                 c.path.stem)
-    scenario, defaults = _prepare(c, folder)
+    scenario, defaults, files = _prepare(c, folder)
     table = _Table(folder / RESULTS, c.columns())
     done = table.open()
     try:
@@ -717,7 +723,7 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
         timings = open(folder / TIMINGS, "a", encoding="utf-8")
         try:
             if isinstance(ex, DaskExecutor):
-                ex.check_workers([scenario, str(c.scenario)])
+                ex.check_workers(files)
             finished = len(done)
             for task, row in ex.run(execute_run, tasks, failed_row):
                 run = by_id[task.run_id]
