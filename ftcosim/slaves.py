@@ -8,6 +8,7 @@ exception type for every failed call. An FMI 3 slave is a second subclass of :cl
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import logging
 import shutil
@@ -101,6 +102,33 @@ class Slave(ABC):
     def free(self) -> None: ...
 
 
+_UNZIPPED: dict[tuple[str, int, int], str] = {}
+
+
+def _cleanup_unzipped() -> None:
+    for folder in _UNZIPPED.values():
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _unzipped(path: Path) -> str:
+    """One extraction per FMU file (and version of it) per process.
+
+    The shared libraries are never unloaded (see ``Fmi2Slave.free``); extracting again for
+    every run would load one more copy of each library per run, and copies of a pythonfmu
+    library left loaded side by side corrupt the heap at interpreter exit.
+    """
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    folder = _UNZIPPED.get(key)
+    if folder is None or not Path(folder).is_dir():
+        if not _UNZIPPED:
+            atexit.register(_cleanup_unzipped)
+        folder = tempfile.mkdtemp(prefix=f"ftcosim-{path.stem}-")
+        extract(str(path), unzipdir=folder)
+        _UNZIPPED[key] = folder
+    return folder
+
+
 _LIVE: dict[str, Slave] = {}
 """Instantiated slaves by instance name, for the log dispatcher."""
 _CALLBACKS: Any = None
@@ -167,8 +195,7 @@ class Fmi2Slave(Slave):
     def instantiate(self, start: float, stop: float) -> None:
         from fmpy.fmi2 import FMU2Slave
 
-        self._dir = tempfile.mkdtemp(prefix=f"ftcosim-{self.name}-")
-        extract(str(self.path), unzipdir=self._dir)
+        self._dir = _unzipped(self.path)
         self._fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
                               modelIdentifier=self.md.coSimulation.modelIdentifier,
                               instanceName=self.name)
@@ -246,9 +273,7 @@ class Fmi2Slave(Slave):
                 del _LIVE[self.name]
             self._fmu = None
             self._instantiated = False
-            if self._dir:
-                shutil.rmtree(self._dir, ignore_errors=True)
-                self._dir = None
+            self._dir = None
 
 
 def open_slave(name: str, path: Path, md: ModelDescription) -> Slave:
