@@ -78,6 +78,9 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     try:
         stepper.initialise()
         stepper.advance()
+        for node in system.nodes:
+            stepper.current = node
+            node.slave.terminate()
     except (FmiCallFailed, NonFinite) as exc:
         error = _simulation_error(exc, stepper)
     finally:

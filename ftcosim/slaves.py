@@ -99,6 +99,9 @@ class Slave(ABC):
     def do_step(self, t: float, h: float) -> None: ...
 
     @abstractmethod
+    def terminate(self) -> None: ...
+
+    @abstractmethod
     def free(self) -> None: ...
 
 

@@ -293,3 +293,55 @@ def test_help_has_examples(capsys):
         main(["run", "--help"])
     assert info.value.code == 0
     assert "ftcosim run scenarios/paper.toml --out out/paper" in capsys.readouterr().out
+
+
+class FakeTty:
+    def __init__(self) -> None:
+        self.text = ""
+
+    def isatty(self) -> bool:
+        return True
+
+    def write(self, s: str) -> None:
+        self.text += s
+
+    def flush(self) -> None:
+        pass
+
+
+def test_progress_bar_only_on_tty_after_delay():
+    from ftcosim.cli import Progress
+
+    tty = FakeTty()
+    bar = Progress(delay=0.0, stream=tty)
+    bar(50, 100)
+    bar.close()
+    assert "50.0%" in tty.text and tty.text.endswith("\n")
+    late = Progress(delay=60.0, stream=tty)
+    tty.text = ""
+    late(50, 100)
+    late.close()
+    assert tty.text == ""
+    pipe = FakeTty()
+    pipe.isatty = lambda: False  # type: ignore[method-assign]
+    quiet = Progress(delay=0.0, stream=pipe)
+    quiet(1, 2)
+    assert pipe.text == ""
+
+
+def test_fmu_log_goes_to_logging_under_instance_name(tmp_path, mocks, caplog):
+    path = tmp_path / "fail.toml"
+    path.write_text(FAIL.format(m=mocks, mode="discard"))
+    with caplog.at_level(logging.INFO, logger="ftcosim.fmu"):
+        with pytest.raises(ftcosim.SimulationError):
+            ftcosim.run(path)
+    assert [(r.name, r.getMessage()) for r in caplog.records if "refusing" in r.getMessage()] \
+        == [("ftcosim.fmu.f", "[logStatusDiscard] refusing the step")]
+
+
+def test_cli_log_level_option(tmp_path, mocks, capsys):
+    path = scenario(tmp_path, mocks)
+    assert main(["--log-level", "DEBUG", "run", str(path)]) == 0
+    with pytest.raises(SystemExit) as info:
+        main(["--log-level", "LOUD", "run", str(path)])
+    assert info.value.code == 2
