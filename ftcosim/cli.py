@@ -183,7 +183,8 @@ def _add_core(sub: Any) -> None:
     fmt = argparse.RawDescriptionHelpFormatter
     p = sub.add_parser("run", help="run a scenario", epilog=_EXAMPLES, formatter_class=fmt)
     p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--out", help="folder for <scenario>.csv and <scenario>.json")
+    p.add_argument("--out", default="out",
+                   help="folder for <scenario>.csv and <scenario>.json (default: out)")
     p.add_argument("--stop", type=float, help="override experiment stop time [s]")
     p.add_argument("--step", type=float, help="override communication step [s]")
     p.add_argument("--algorithm", choices=["gs", "gauss-seidel", "jacobi"])

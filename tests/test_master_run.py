@@ -341,7 +341,7 @@ def test_fmu_log_goes_to_logging_under_instance_name(tmp_path, mocks, caplog):
 
 def test_cli_log_level_option(tmp_path, mocks, capsys):
     path = scenario(tmp_path, mocks)
-    assert main(["--log-level", "DEBUG", "run", str(path)]) == 0
+    assert main(["--log-level", "DEBUG", "run", str(path), "--out", str(tmp_path)]) == 0
     with pytest.raises(SystemExit) as info:
         main(["--log-level", "LOUD", "run", str(path)])
     assert info.value.code == 2
