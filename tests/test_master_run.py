@@ -345,3 +345,28 @@ def test_cli_log_level_option(tmp_path, mocks, capsys):
     with pytest.raises(SystemExit) as info:
         main(["--log-level", "LOUD", "run", str(path)])
     assert info.value.code == 2
+
+
+def test_feedback_loop_is_cut_at_the_state_output(tmp_path, mocks):
+    # int.x (a state, no feedthrough) -> gain.u -> gain.y (feedthrough) -> int.u: the loop is
+    # cut at int.x, so gain steps first with x(t_k) and int then sees gain.y(t_k+1) = k x(t_k)
+    path = tmp_path / "loop.toml"
+    path.write_text(textwrap.dedent(f"""
+        [experiment]
+        stop = 0.5
+        step = 0.1
+        [components.int]
+        fmu = "{mocks}/Integrator.fmu"
+        parameters = {{ x0 = 1.0 }}
+        [components.gain]
+        fmu = "{mocks}/Gain.fmu"
+        parameters = {{ k = -2.0 }}
+        [connections]
+        "int.x" = "gain.u"
+        "gain.y" = "int.u"
+        """))
+    res = ftcosim.run(path)
+    assert res.meta["step_order"] == ["gain", "int"]
+    # x_k+1 = x_k + h * (-2 x_k) = 0.8 x_k
+    np.testing.assert_allclose(res["int.x"], 0.8 ** np.arange(6), rtol=1e-14)
+    np.testing.assert_allclose(res["gain.y"], -2.0 * res["int.x"], rtol=1e-15)
