@@ -207,3 +207,31 @@ def test_gauss_seidel_run_of_ssp_matches_toml(loop_toml: Path, tmp_path: Path) -
     a, b = run(ssp).data, run(gs).data
     for name in ("plant.q[1]", "plant.q[2]", "actuator.tau[1]", "actuator.tau[2]"):
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_signals_fmu_reproduces_every_source_kind(fmus: FmuBuilds, tmp_path: Path) -> None:
+    """constant, ramp, table and a step switching exactly on a grid point, each driving one
+    plant input: the SSP run (Signals FMU) equals the TOML run (master's sources).
+
+    With h = 0.01 the running sum 0.06 + 0.01 is 0.06999999999999999 < 0.07 = 7 h: without
+    the Signals FMU's snap to t0 + k h the step at t = 0.07 would switch one step late."""
+    (tmp_path / "table.csv").write_text("time,u\n0,0\n0.03,1\n0.06,-1\n", encoding="utf-8")
+    toml = tmp_path / "kinds.toml"
+    toml.write_text(textwrap.dedent(f"""
+        [experiment]
+        stop = 0.1
+        step = 0.01
+        algorithm = "jacobi"
+        [components.plant]
+        fmu = "{fmus.path('Plant')}"
+        [signals]
+        "plant.tau[1]" = {{ type = "constant", value = 0.7 }}
+        "plant.tau[2]" = {{ type = "ramp", slope = -20.0, start = 0.02, stop = 0.05 }}
+        "plant.tau_ext[1]" = {{ type = "table", file = "table.csv" }}
+        "plant.tau_ext[2]" = {{ type = "step", time = 0.07, before = 1.0, after = -3.0 }}
+    """), encoding="utf-8")
+    ssp = tmp_path / "kinds.ssp"
+    export_ssp(toml, ssp)
+    a, b = run(ssp).data, run(toml).data
+    for name in ("q[1]", "q[2]", "dq[1]", "dq[2]"):
+        np.testing.assert_array_equal(a[f"plant.{name}"], b[f"plant.{name}"], err_msg=name)
