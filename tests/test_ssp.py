@@ -235,3 +235,55 @@ def test_signals_fmu_reproduces_every_source_kind(fmus: FmuBuilds, tmp_path: Pat
     a, b = run(ssp).data, run(toml).data
     for name in ("q[1]", "q[2]", "dq[1]", "dq[2]"):
         np.testing.assert_array_equal(a[f"plant.{name}"], b[f"plant.{name}"], err_msg=name)
+
+
+def test_foreign_ssp_with_inline_parameters(fmus: FmuBuilds, tmp_path: Path) -> None:
+    """An SSP written by another tool: inline ParameterValues, no org.ftcosim annotation."""
+    ssd_text = textwrap.dedent("""\
+        <?xml version="1.0" encoding="UTF-8"?>
+        <ssd:SystemStructureDescription version="1.0" name="free"
+            xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+            xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+            xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+            xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations">
+          <ssd:System name="free">
+            <ssd:Elements>
+              <ssd:Component name="arm" source="resources/Plant.fmu">
+                <ssd:ParameterBindings>
+                  <ssd:ParameterBinding>
+                    <ssd:ParameterValues>
+                      <ssv:ParameterSet version="1.0" name="p">
+                        <ssv:Parameters>
+                          <ssv:Parameter name="paper_eq50">
+                            <ssv:Boolean value="true"/></ssv:Parameter>
+                          <ssv:Parameter name="q0[2]"><ssv:Real value="0.25"/></ssv:Parameter>
+                          <ssv:Parameter name="tau_ext[1]"><ssv:Real value="0.5"/></ssv:Parameter>
+                        </ssv:Parameters>
+                      </ssv:ParameterSet>
+                    </ssd:ParameterValues>
+                  </ssd:ParameterBinding>
+                </ssd:ParameterBindings>
+              </ssd:Component>
+            </ssd:Elements>
+          </ssd:System>
+          <ssd:DefaultExperiment startTime="0" stopTime="0.2">
+            <ssd:Annotations>
+              <ssc:Annotation type="com.opensimulationplatform">
+                <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="0.01"/></osp:Algorithm>
+              </ssc:Annotation>
+            </ssd:Annotations>
+          </ssd:DefaultExperiment>
+        </ssd:SystemStructureDescription>
+        """)
+    ssp = tmp_path / "free.ssp"
+    with zipfile.ZipFile(ssp, "w") as zf:
+        zf.writestr("SystemStructure.ssd", ssd_text)
+        zf.write(fmus.path("Plant"), "resources/Plant.fmu")
+    sc = load_ssp(ssp)
+    assert (sc.experiment.stop, sc.experiment.step, sc.experiment.algorithm) == \
+        (0.2, 0.01, "jacobi")
+    assert sc.components["arm"].parameters == {"paper_eq50": True, "q0[2]": 0.25}
+    assert sc.components["arm"].start == {"tau_ext[1]": 0.5}  # an input: a start value
+    assert sc.record.variables is None
+    d = run(ssp).data
+    assert d["arm.q[2]"][0] == 0.25 and len(d) == 21
