@@ -7,8 +7,10 @@ every recorded value (bit for bit: the same Python arithmetic runs behind both A
 from __future__ import annotations
 
 import textwrap
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
+from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
@@ -165,3 +167,56 @@ def test_info_shows_fmi3_contract(fmus3: Callable[[str], Path],
     assert "FMI 3.0 CS" in out
     assert "Float64" in out and "tau_ext[1]" in out and "N.m" in out
     assert "q[1] <- (none)" in out
+
+
+@pytest.mark.parametrize("name", component_params(["Plant", "Controller"]))
+def test_fmi3_state_round_trip(name: str, fmus3: Callable[[str], Path],
+                               tmp_path: Path) -> None:
+    """The FMU claims canGetAndSetFMUState: get, step, set, step reproduces bit for bit."""
+    from fmpy import extract
+    from fmpy.fmi3 import FMU3Slave
+
+    path = fmus3(name)
+    md = read_model_description(str(path))
+    with zipfile.ZipFile(path) as zf:  # fmpy 0.3.32 does not read this FMI 3 attribute
+        cs = ET.fromstring(zf.read("modelDescription.xml")).find("CoSimulation")
+    assert cs.get("canGetAndSetFMUState") == "true"
+    fmu = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(path), str(tmp_path / "u")),
+                    modelIdentifier=name, instanceName=f"{name}3")
+    fmu.instantiate()
+    try:
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        outs = [v.valueReference for v in md.modelVariables
+                if v.causality == "output" and v.type == "Float64"]
+        inputs = [v.valueReference for v in md.modelVariables
+                  if v.causality == "input" and v.type == "Float64"]
+        fmu.enterInitializationMode(startTime=0.0)
+        fmu.exitInitializationMode()
+        fmu.setFloat64(inputs, [0.3 + 0.1 * i for i in range(len(inputs))])
+        for k in range(5):
+            fmu.doStep(k * 0.01, 0.01)
+        state = fmu.getFMUState()
+        runs = []
+        for _ in range(2):
+            for k in range(5, 10):
+                fmu.doStep(k * 0.01, 0.01)
+            runs.append(fmu.getFloat64(outs))
+            fmu.setFMUState(state)
+        assert runs[0] == runs[1]
+        assert "time" in vr
+    finally:
+        fmu.freeFMUState(state)
+        fmu.terminate()
+        fmu.freeInstance()
+
+
+def test_build_fmus_cli_fmi3(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import importlib.util
+
+    script = Path(__file__).resolve().parents[1] / "build_fmus.py"
+    spec = importlib.util.spec_from_file_location("build_fmus_cli", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main(["--fmi", "3", "--only", "Plant", "--dest", str(tmp_path)]) == 0
+    assert "(0 validator problems)" in capsys.readouterr().out
+    assert read_model_description(str(tmp_path / "Plant.fmu")).fmiVersion == "3.0"
