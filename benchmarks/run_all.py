@@ -147,10 +147,15 @@ settle_time = {0.5 * stop}
     return path
 
 
+def _run_walls(folder: Path) -> list[float]:
+    lines = (folder / "timings.csv").read_text().splitlines()
+    return [float(line.split(",")[1]) for line in lines if line]
+
+
 def section_campaign(runs: int, stop: float) -> list[str]:
     from ftcosim.campaign import run_campaign
 
-    walls = {}
+    walls, per_run = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         path = _campaign_file(Path(tmp), runs, stop)
         for workers in (1, 2):
@@ -158,16 +163,25 @@ def section_campaign(runs: int, stop: float) -> list[str]:
             summary = run_campaign(path, out=Path(tmp) / f"w{workers}", workers=workers,
                                    progress=False)
             walls[workers] = time.perf_counter() - t0
+            per_run[workers] = _run_walls(Path(tmp) / f"w{workers}")
             assert summary.failed == 0, summary.counts
         same = (Path(tmp) / "w1" / "results.csv").read_bytes() == \
             (Path(tmp) / "w2" / "results.csv").read_bytes()
     eff = walls[1] / (2 * walls[2])
-    return [f"## 5. Campaign throughput ({runs} runs of {stop:g} s, local process pool)", "",
-            "| workers | wall [s] | runs / min | speed-up |", "|---:|---:|---:|---:|",
-            f"| 1 | {walls[1]:.2f} | {60 * runs / walls[1]:.1f} | 1.00 |",
-            f"| 2 | {walls[2]:.2f} | {60 * runs / walls[2]:.1f} | {walls[1] / walls[2]:.2f} |",
-            "", f"**Parallel efficiency T1 / (2 T2) = {eff:.2f}** (wall includes spawning the "
-            f"pool and checking the scenario); tables identical at 1 and 2 workers: {same}."]
+    lines = [f"## 5. Campaign throughput ({runs} runs of {stop:g} s, local process pool)", "",
+             f"Load average before: {', '.join(f'{x:.2f}' for x in os.getloadavg())}.", "",
+             "| workers | wall [s] | runs / min | speed-up | mean run [s] | busy share |",
+             "|---:|---:|---:|---:|---:|---:|"]
+    for w in (1, 2):
+        mean = sum(per_run[w]) / len(per_run[w])
+        busy = sum(per_run[w]) / (w * walls[w])
+        lines.append(f"| {w} | {walls[w]:.2f} | {60 * runs / walls[w]:.1f} | "
+                     f"{walls[1] / walls[w]:.2f} | {mean:.3f} | {busy:.2f} |")
+    lines += ["", f"**Parallel efficiency T1 / (2 T2) = {eff:.2f}**; tables identical at 1 and "
+              f"2 workers: {same}. Wall includes spawning the pool and checking the scenario; "
+              "busy share = time inside runs / (workers x wall). A mean run that grows with "
+              "the workers means the CPUs were not free (see the load average)."]
+    return lines
 
 
 def memory_child(runs: int, stop: float) -> dict:

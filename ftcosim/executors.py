@@ -67,15 +67,16 @@ def _ignore_sigint() -> None:
 class ProcessPoolExecutorBackend(Executor):
     """A pool of ``workers`` spawned processes (spawn: no FMU state inherited by fork).
 
-    Every ``recycle`` runs per worker the pool is replaced by a fresh one: each run loads
-    the FMU libraries anew and a process never unloads them (about 1.4 MB per run of the
-    paper loop, see benchmarks/RESULTS.md), so long campaigns would otherwise grow without
-    bound. The cost is one pool start (about a second) per ``workers * recycle`` runs.
+    Every ``recycle`` runs per worker the pool is replaced by a fresh one, so that memory a
+    process does not give back (pythonfmu keeps every FMU library loaded; about 0.1 MB per
+    run of the paper loop, benchmarks/RESULTS.md; more with other FMUs) cannot pile up over
+    a long campaign. The cost is one pool start (about a second) per ``workers * recycle``
+    runs.
     """
 
     name = "process pool"
 
-    def __init__(self, workers: int, recycle: int = 25):
+    def __init__(self, workers: int, recycle: int = 100):
         self.workers = workers
         self.recycle = recycle
         self._pool: ProcessPoolExecutor | None = None
