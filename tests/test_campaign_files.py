@@ -302,3 +302,17 @@ def test_sets_reach_event_values_and_times(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match=r"--set events\[3\]\.value: no event 3 \(the "
                        r"scenario has 2 events\)"):
         load_scenario(path, sets={"events[3].value": 1.0})
+
+
+def test_ftcosim_cli_has_both_subcommands_with_examples(tmp_path: Path, capsys) -> None:
+    from ftcosim.cli import main as cli_main
+
+    for command in ("campaign", "campaign-report"):
+        with pytest.raises(SystemExit) as info:
+            cli_main([command, "--help"])
+        assert info.value.code == 0
+        assert "ftcosim campaign-report out/fault_severity" in capsys.readouterr().out
+    assert cli_main(["campaign", str(tmp_path / "missing.toml")]) == 2
+    assert capsys.readouterr().err.strip() == \
+        f"ftcosim: error: {tmp_path / 'missing.toml'}: campaign file not found"
+    assert cli_main(["campaign-report", str(tmp_path)]) == 2
