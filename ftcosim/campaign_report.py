@@ -89,6 +89,8 @@ def _plot_distributions(plt: Any, groups: dict[str, list[dict[str, str]]], keep:
         ax.set_xticks(range(1, len(names) + 1), names)
         ax.set_ylabel(metric, fontsize=8)
         ax.grid(True, alpha=0.3)
+        if metric == "margin_min":
+            ax.axhline(0.0, color="red", lw=0.8)  # below: the output constraint was violated
     axes[0, 0].set_title("metric distributions per group (failed runs left out)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -249,9 +251,12 @@ def write_report(folder: str | Path, *, x: str | None = None, y: str | None = No
         kinds = {v["name"]: v["kind"] for v in manifest["variables"]}
         grid_axes = kinds[x] == "grid" and kinds[y] == "grid"
         path = folder / "heatmap.png"
+        # One colour scale for every panel, so that the groups (modes) compare at a glance.
+        finite = [v for v in (_num(r[metric]) for r in rows) if math.isfinite(v)]
         _plot_map(plt, groups, x, y, grid_axes, lambda r: _num(r[metric]), metric,
                   f"{metric} over {x} and {y}" + (" (mean over the other axes)"
-                                                  if grid_axes else ""), path)
+                                                  if grid_axes else ""), path,
+                  vmin=min(finite, default=None), vmax=max(finite, default=None))
         written.append(path)
         path = folder / "violations.png"
         _plot_map(plt, groups, x, y, grid_axes,
@@ -263,7 +268,9 @@ def write_report(folder: str | Path, *, x: str | None = None, y: str | None = No
     lines = [f"# Campaign report: {Path(manifest['campaign']).name}", "",
              manifest.get("description", ""), "",
              f"{len(rows)} of {manifest['runs']} runs recorded; base scenario "
-             f"`{manifest['scenario']}`; seed {manifest.get('seed')}.", "",
+             f"`{manifest['scenario']}`; "
+             + (f"seed {manifest['seed']}." if manifest.get("seed") is not None
+                else "no random variables."), "",
              *_counts(groups, by), "",
              *_worst_table(folder, manifest, plan, rows, metric, worst), "",
              *_failed_table(folder, manifest, plan, rows), "",
