@@ -166,6 +166,15 @@ def test_failing_run_is_recorded_and_the_others_finish(loop: Path, capsys) -> No
         else:
             assert r["status"] in ("ok", "violated") and r["error"] == ""
             assert float(r["e1_rms"]) > 0 and r["t_end"] == "0.5"
+    # A plain rerun has nothing to do; --retry-failed reruns exactly the four failed runs.
+    args = [str(loop / "failing.toml"), "--out", str(loop / "failing"), "--workers", "0",
+            "--quiet"]
+    assert main(args) == 1 and "(8 already done)" in capsys.readouterr().out
+    assert main([*args, "--retry-failed"]) == 1
+    assert "(4 already done)" in capsys.readouterr().out
+    assert (loop / "failing" / "timings.csv").read_text().count("\n") == 12
+    _cols, again = read_results(loop / "failing")
+    assert again == rows
 
 
 def test_report_files_and_worst_case_command_reproduces_the_row(loop: Path,
