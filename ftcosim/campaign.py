@@ -421,10 +421,11 @@ def load_campaign(path: str | Path) -> Campaign:
     variables += [v for v in (_random(p, r, i, rng, samples)
                               for i, r in enumerate(randoms, start=1)) if v]
     names = [v.name for v in variables]
-    reserved = set(_FIXED_COLUMNS) | set(_RESULT_COLUMNS)
-    for name in sorted({n for n in names if names.count(n) > 1 or n in reserved}):
-        p.add(f"variable name '{name}' is used twice or reserved; give each a unique name")
     metrics, every = _metric_spec(p, doc.get("metrics", {}))
+    reserved = {*_FIXED_COLUMNS, *_RESULT_COLUMNS, *metric_columns(metrics)}
+    for name in sorted({n for n in names if names.count(n) > 1 or n in reserved}):
+        p.add(f"variable name '{name}' is used twice or is a column of the table; give each "
+              "a unique name")
     out = doc.get("out")
     if out is not None and not isinstance(out, str):
         p.add("out must be a folder path (relative to this file)")
@@ -753,9 +754,11 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
 # -- reproducing one run -------------------------------------------------------------------
 
 def _cli_value(value: Any) -> str:
-    if isinstance(value, str):
-        return value  # --set parses a bare word as a string
-    return _toml_value(value)
+    from .scenario import parse_value
+
+    if isinstance(value, str) and parse_value(value) == value:
+        return value  # --set reads a bare word as a string: ffdsc, not "ffdsc"
+    return _toml_value(value)  # quoted when a bare word would read as something else
 
 
 def reproduce_command(manifest: dict[str, Any], sets: dict[str, Any],
