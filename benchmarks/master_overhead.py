@@ -36,10 +36,11 @@ from ftcosim.runner import check_scenario, run_wiring  # noqa: E402
 from ftcosim.slaves import Fmi2Slave  # noqa: E402
 
 
-def run_plain(scenario: Path, stop: float) -> float:
-    t = time.perf_counter()
+def run_plain(scenario: Path, stop: float) -> tuple[float, float]:
+    """(wall, process CPU) time: on a shared machine the CPU time is the steadier figure."""
+    t, c = time.perf_counter(), time.process_time()
     ftcosim.run(scenario, stop=stop)
-    return time.perf_counter() - t
+    return time.perf_counter() - t, time.process_time() - c
 
 
 def run_timed(scenario: Path, stop: float) -> tuple[float, float, int]:
@@ -175,7 +176,7 @@ def main() -> int:
           f"{platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
           f"Python {platform.python_version()}")
     run_plain(args.scenario, min(args.stop, 0.2))  # warm caches, first imports
-    wall = min(run_plain(args.scenario, args.stop) for _ in range(args.repeat))
+    wall, cpu = min(run_plain(args.scenario, args.stop) for _ in range(args.repeat))
     timed = min((run_timed(args.scenario, args.stop) for _ in range(args.repeat)),
                 key=lambda r: r[0])
     timed_wall, fmu, calls = timed
@@ -183,7 +184,7 @@ def main() -> int:
     # master overhead, so the figure is an upper bound.
     overhead = timed_wall - fmu
     print(f"ftcosim wall            {wall:8.3f} s  {1e6 * wall / n:7.1f} us/step  "
-          f"(best of {args.repeat})")
+          f"(best of {args.repeat}; CPU {cpu:.3f} s, load {os.getloadavg()[0]:.1f})")
     print(f"timed run wall          {timed_wall:8.3f} s  {1e6 * timed_wall / n:7.1f} us/step")
     print(f"  inside FMU calls      {fmu:8.3f} s  {1e6 * fmu / n:7.1f} us/step  "
           f"({calls / n:.1f} calls/step)")

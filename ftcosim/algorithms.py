@@ -10,16 +10,9 @@ import math
 from collections.abc import Callable
 
 from .recorder import Recorder
-from .system import Node, System
+from .system import Node, NonFinite, System
 
 __all__ = ["NonFinite", "Stepper"]
-
-
-class NonFinite(Exception):
-    def __init__(self, node: Node, names: list[str]):
-        self.node = node
-        self.names = names
-        super().__init__(f"{node.name}: non-finite output {', '.join(names)}")
 
 
 class Stepper:
@@ -37,6 +30,11 @@ class Stepper:
         self.progress = progress
         self.k = 0
         """Index of the last communication point every FMU has reached consistently."""
+        recorder.sync = self.sync_inputs
+
+    def sync_inputs(self, node: Node, j: int) -> None:
+        """Bring a node's inputs to point j (before its record-only values are read)."""
+        self.set_inputs(node, j)
 
     # ---- value exchange -------------------------------------------------------------
     def time(self, j: int) -> float:

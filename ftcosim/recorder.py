@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .system import System
+from .system import NonFinite, System
 
 __all__ = ["Recorder", "Result", "write_csv", "write_json"]
 
@@ -47,26 +47,30 @@ class Recorder:
         self.buf = np.empty((rows, len(self.names)), dtype=float)
         self.n = 0
         self._plan: list[tuple[Any, np.ndarray, np.ndarray]] = []
-        self._extra: list[tuple[Any, str, list[int], np.ndarray]] = []
+        self._extra: list[tuple[Any, str, list[int], list[str], np.ndarray]] = []
+        self.sync: Any = None
+        """``sync(node, j)`` sets a node's changed inputs before its values are read."""
         nodes = {n.name: n for n in system.nodes}
         by_node: dict[str, tuple[list[int], list[int]]] = {}
         extra: dict[tuple[str, str], tuple[list[int], list[int]]] = {}
+        names: dict[tuple[str, str], list[str]] = {}
         for col, port in enumerate(system.wiring.record, start=1):
             node = nodes[port.component]
-            if port.var.causality == "output" and port.var.type == "Real":
+            if port.var.name in node.out_names:
                 idx, cols = by_node.setdefault(port.component, ([], []))
                 idx.append(node.out_names.index(port.var.name))
             else:
                 kind = "Integer" if port.var.type == "Enumeration" else port.var.type
                 idx, cols = extra.setdefault((port.component, kind), ([], []))
                 idx.append(port.var.valueReference)
+                names.setdefault((port.component, kind), []).append(port.var.name)
             cols.append(col)
         self._views: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         for comp, (idx, cols) in by_node.items():
             node = nodes[comp]
             self._plan.append((node, np.array(idx), np.array(cols)))
         for (comp, kind), (vrs, cols) in extra.items():
-            self._extra.append((nodes[comp].slave, kind, vrs, np.array(cols)))
+            self._extra.append((nodes[comp], kind, vrs, names[(comp, kind)], np.array(cols)))
 
     def bind(self) -> None:
         """Take numpy views of the output buffers (they exist once the slaves are bound)."""
@@ -82,8 +86,14 @@ class Recorder:
         row[0] = t
         for view, idx, cols in self._views:
             row[cols] = view[idx]
-        for slave, kind, vrs, cols in self._extra:
-            row[cols] = slave.get_typed(kind, vrs)
+        for node, kind, vrs, var_names, cols in self._extra:
+            if self.sync is not None:
+                self.sync(node, k)
+            values = node.slave.get_typed(kind, vrs)
+            if kind == "Real" and not all(math.isfinite(v) for v in values):
+                raise NonFinite(node, [n for n, v in zip(var_names, values)
+                                       if not math.isfinite(v)])
+            row[cols] = values
         self.n += 1
 
     def array(self) -> np.ndarray:

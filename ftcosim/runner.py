@@ -9,12 +9,12 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from .algorithms import NonFinite, Stepper
+from .algorithms import Stepper
 from .errors import SimulationError
 from .recorder import Recorder, Result, write_csv, write_json
 from .scenario import Scenario, load_scenario
 from .slaves import FmiCallFailed
-from .system import build_system
+from .system import NonFinite, build_system
 from .validate import Wiring, check
 
 __all__ = ["run", "check_scenario", "run_wiring"]
@@ -72,6 +72,7 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     exp = scenario.experiment
     stepper = Stepper(system, Recorder(system, 0, 1), progress)
     stepper.recorder = Recorder(system, stepper.n_steps, scenario.record.every)
+    stepper.recorder.sync = stepper.sync_inputs
     meta = _meta(scenario, wiring, stepper)
     wall = time.perf_counter()
     error: SimulationError | None = None

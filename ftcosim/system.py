@@ -13,7 +13,16 @@ from .events import Event
 from .slaves import Slave, open_slave
 from .validate import Wiring
 
-__all__ = ["Node", "System", "build_system", "step_order", "init_order"]
+__all__ = ["NonFinite", "Node", "System", "build_system", "step_order", "init_order"]
+
+
+class NonFinite(Exception):
+    """A NaN or Inf was read from an FMU."""
+
+    def __init__(self, node: Node, names: list[str]):
+        self.node = node
+        self.names = names
+        super().__init__(f"{node.name}: non-finite output {', '.join(names)}")
 
 
 @dataclass
@@ -28,7 +37,7 @@ class Node:
     in_events: list[Event] = field(default_factory=list)
     out_events: list[Event] = field(default_factory=list)
     ft_inputs: set[int] = field(default_factory=set)
-    """Indices (in ``in_names``) of inputs that some output depends on directly."""
+    """Indices (in ``in_names``) of inputs that an exchanged output depends on directly."""
     stepped: bool = False
     ft_signals: bool = False
     always_set: bool = False
@@ -126,16 +135,15 @@ def init_order(wiring: Wiring) -> list[str]:
     return _kahn(names, preds, {n: set() for n in names})
 
 
-def build_system(wiring: Wiring) -> System:
-    """Create the slaves (not yet instantiated), buffers and routes of ``wiring``."""
+def _io_lists(wiring: Wiring) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
+    """Per component: the inputs the master drives and the outputs it reads every step."""
     comps = wiring.scenario.components
     driven: dict[str, list[str]] = {n: [] for n in comps}
     needed: dict[str, list[str]] = {n: [] for n in comps}
 
-    def need(table: dict[str, list[str]], comp: str, var: str) -> int:
+    def need(table: dict[str, list[str]], comp: str, var: str) -> None:
         if var not in table[comp]:
             table[comp].append(var)
-        return table[comp].index(var)
 
     for src, dst in wiring.connections:
         need(needed, src.component, src.var.name)
@@ -144,9 +152,19 @@ def build_system(wiring: Wiring) -> System:
         need(driven, port.component, port.var.name)
     for port, ev in wiring.events:
         need(driven if ev.is_input else needed, port.component, port.var.name)
-    for port in wiring.record:
-        if port.var.causality == "output" and port.var.type == "Real":
-            need(needed, port.component, port.var.name)
+    if wiring.scenario.record.every == 1:
+        # recorded at every point anyway: one get call for exchange and record. Otherwise
+        # record-only outputs are read on record points only (pythonfmu getters are costly).
+        for port in wiring.record:
+            if port.var.causality == "output" and port.var.type == "Real":
+                need(needed, port.component, port.var.name)
+    return driven, needed
+
+
+def build_system(wiring: Wiring) -> System:
+    """Create the slaves (not yet instantiated), buffers and routes of ``wiring``."""
+    comps = wiring.scenario.components
+    driven, needed = _io_lists(wiring)
 
     nodes: dict[str, Node] = {}
     for name, spec in comps.items():
@@ -157,7 +175,7 @@ def build_system(wiring: Wiring) -> System:
         raw = [float(start.get(v) or 0.0) for v in driven[name]]
         nodes[name] = Node(name, open_slave(name, spec.fmu, md), driven[name], needed[name], raw)
         ft = wiring.feedthrough[name]
-        deps = set().union(*ft.values()) if ft else set()
+        deps = set().union(*(ft[o] for o in needed[name])) if needed[name] else set()
         nodes[name].ft_inputs = {i for i, v in enumerate(driven[name]) if v in deps}
 
     routes: dict[tuple[str, str], list[tuple[int, int]]] = {}

@@ -177,14 +177,21 @@ def test_events_act_on_their_steps(tmp_path, mocks):
 def test_record_subset_every_n_and_inputs(tmp_path, mocks):
     extra = """
         [record]
-        variables = ["int.x", "int.u", "src.offset"]
+        variables = ["int.x", "int.u", "src.offset", "int.z[1]", "gain.y"]
         every = 3
+        [signals."int.w[1]"]
+        type = "ramp"
+        slope = 2.0
         """
     res = ftcosim.run(scenario(tmp_path, mocks, extra))
-    assert res.names == ["time", "int.x", "int.u", "src.offset"]
-    np.testing.assert_allclose(res["time"], [0.0, 0.3, 0.6, 0.9, 1.0], atol=1e-15)
-    np.testing.assert_allclose(res["int.u"][1:], res["time"][1:], rtol=1e-12)
+    assert res.names == ["time", "int.x", "int.u", "src.offset", "int.z[1]", "gain.y"]
+    t = res["time"]
+    np.testing.assert_allclose(t, [0.0, 0.3, 0.6, 0.9, 1.0], atol=1e-15)
+    np.testing.assert_allclose(res["int.u"][1:], t[1:], rtol=1e-12)
     np.testing.assert_array_equal(res["src.offset"], 0.0)
+    # record-only outputs are read on record points, with the inputs of that point
+    np.testing.assert_allclose(res["int.z[1]"], 2.0 * t, rtol=1e-14)
+    np.testing.assert_allclose(res["gain.y"], 3.0 * res["int.x"], rtol=1e-15)
 
 
 def test_extends_and_overrides(tmp_path, mocks):
