@@ -872,8 +872,9 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     add_campaign_parsers(sub)
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] not in ("campaign", "campaign-report", "-h", "--help", "--debug"):
-        argv.insert(0, "campaign")
+    at = 1 if argv[:1] == ["--debug"] else 0  # the subcommand defaults to campaign
+    if len(argv) > at and argv[at] not in ("campaign", "campaign-report", "-h", "--help"):
+        argv.insert(at, "campaign")
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
