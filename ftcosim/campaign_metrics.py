@@ -162,6 +162,10 @@ def _limits(task: RunTask, meta: dict[str, Any]) -> list[float]:
         comp, _, var = spec.signal("limit", i).partition(".")
         params = comps.get(comp, {}).get("parameters", {})
         value = params.get(var)
+        if value is None and var.endswith(f"[{i}]"):
+            # Vector shorthand: u_M = [13, 10] (one per element) or u_M = 12 (all elements).
+            vector = params.get(var[: -len(f"[{i}]")])
+            value = vector[i - 1] if isinstance(vector, list) else vector
         out.append(float(value) if value is not None else task.limits[i - 1])
     return out
 

@@ -316,3 +316,14 @@ def test_ftcosim_cli_has_both_subcommands_with_examples(tmp_path: Path, capsys) 
     assert capsys.readouterr().err.strip() == \
         f"ftcosim: error: {tmp_path / 'missing.toml'}: campaign file not found"
     assert cli_main(["campaign-report", str(tmp_path)]) == 2
+
+
+@pytest.mark.parametrize(("params", "expected"), [
+    ({}, [13.0, 10.0]), ({"u_M[2]": 8.0}, [13.0, 8.0]), ({"u_M": [11.0, 9.0]}, [11.0, 9.0]),
+    ({"u_M": 12.0}, [12.0, 12.0])])
+def test_saturation_limit_follows_the_runs_parameters(params: dict, expected: list) -> None:
+    from ftcosim.campaign_metrics import RunTask, _limits
+
+    task = RunTask("0000-x", 0, "s.toml", {}, MetricSpec(), limits=(13.0, 10.0))
+    meta = {"scenario": {"components": {"actuator": {"parameters": params}}}}
+    assert _limits(task, meta) == expected
