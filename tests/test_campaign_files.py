@@ -327,3 +327,13 @@ def test_saturation_limit_follows_the_runs_parameters(params: dict, expected: li
     task = RunTask("0000-x", 0, "s.toml", {}, MetricSpec(), limits=(13.0, 10.0))
     meta = {"scenario": {"components": {"actuator": {"parameters": params}}}}
     assert _limits(task, meta) == expected
+
+
+def test_unreachable_scheduler_is_bad_input() -> None:
+    pytest.importorskip("distributed")
+    from ftcosim.executors import DaskExecutor, ExecutorError
+
+    with pytest.raises(ExecutorError, match="cannot reach the Dask scheduler at "
+                                            "tcp://127.0.0.1:9"):
+        DaskExecutor("tcp://127.0.0.1:9", timeout=1.0)
+    assert issubclass(ExecutorError, ValueError)  # ftcosim exits 2 on it
