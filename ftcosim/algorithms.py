@@ -139,15 +139,22 @@ class Stepper:
         nodes = self.system.order
         for node in nodes:
             node.stepped = False
+        set_inputs, get_outputs, propagate = self.set_inputs, self.get_outputs, self.propagate
+        j = k + 1
         for node in nodes:
             self.current = node
-            self.set_inputs(node, k)
+            if node.in_dirty or node.always_set:  # the test set_inputs makes, without a call
+                set_inputs(node, k)
             node.slave.do_step(t, h)
             if node.ft_signals:  # so that its outputs at t_k+1 see the signals at t_k+1
-                self.set_inputs(node, k + 1)
-            self.get_outputs(node, k + 1)
-            node.stepped = True
-            self.propagate(node, k + 1)
+                set_inputs(node, j)
+            if node.out_names:
+                get_outputs(node, j)
+                node.stepped = True
+                if node.routes:
+                    propagate(node, j)
+            else:
+                node.stepped = True
 
     def step_jacobi(self, k: int) -> None:
         t, h = self.t0 + k * self.h, self.h

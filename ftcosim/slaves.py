@@ -199,9 +199,12 @@ class Fmi2Slave(Slave):
         from fmpy.fmi2 import FMU2Slave
 
         self._dir = _unzipped(self.path)
-        self._fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                              modelIdentifier=self.md.coSimulation.modelIdentifier,
-                              instanceName=self.name)
+        try:
+            self._fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                                  modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                  instanceName=self.name)
+        except Exception as exc:  # fmpy raises bare Exceptions when loading fails
+            raise self.failure(f"loading the shared library ({exc})", "failed") from None
         self._callbacks = _shared_callbacks()
         _LIVE[self.name] = self
         try:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import fmpy
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
@@ -67,6 +68,14 @@ def read_fmu(path: Path) -> ModelDescription:
         raise ValueError(f"{path.name} is FMI {md.fmiVersion}; FMI 2.0 and 3.0 are supported")
     if md.coSimulation is None:
         raise ValueError(f"{path.name} has no CoSimulation interface (FMI 2.0/3.0 CS required)")
+    plat = fmpy.platform if md.fmiVersion.startswith("2.") else fmpy.platform_tuple
+    lib = f"binaries/{plat}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    with zipfile.ZipFile(path) as z:
+        names = set(z.namelist())
+    if lib not in names:
+        hint = "; it has sources only: compile them first" if any(
+            n.startswith("sources/") for n in names) else ""
+        raise ValueError(f"{path.name} has no binary for this platform ({lib}){hint}")
     return md
 
 

@@ -77,6 +77,13 @@ def test_fmu_without_cosimulation(tmp_path, mocks, capsys):
         "(FMI 2.0/3.0 CS required)"]
 
 
+def test_fmu_without_binary_for_this_platform(tmp_path, mocks, capsys):
+    path = write(tmp_path, mocks, '[components.x]\nfmu = "{m}/GainNoBinary.fmu"\n')
+    assert errors_of(path, capsys) == [
+        "s.toml: component 'x': GainNoBinary.fmu has no binary for this platform "
+        "(binaries/linux64/FtmGain.so)"]
+
+
 def test_variable_not_found_suggests(tmp_path, mocks, capsys):
     path = write(tmp_path, mocks, '"src.yy" = "gain.k"\n')
     # '"src.yy"' lands in [connections] (the last table of BASE)
