@@ -11,12 +11,10 @@ finished row at once (flush + fsync), so an interrupted campaign resumes where i
 from __future__ import annotations
 
 import argparse
-import csv
 import hashlib
 import itertools
 import json
 import math
-import os
 import shlex
 import sys
 import time
@@ -38,6 +36,7 @@ from .campaign_metrics import (
     failed_row,
     metric_columns,
 )
+from .campaign_table import RESULTS, CampaignError, Table, read_results
 from .errors import ScenarioError
 
 __all__ = ["CampaignError", "Campaign", "Variable", "Run", "CampaignSummary", "load_campaign",
@@ -45,8 +44,7 @@ __all__ = ["CampaignError", "Campaign", "Variable", "Run", "CampaignSummary", "l
            "register", "cmd_campaign", "cmd_campaign_report", "DISTRIBUTIONS", "RESULTS",
            "PLAN", "MANIFEST"]
 
-RESULTS, PLAN, MANIFEST, TIMINGS, SCENARIO = ("results.csv", "plan.json", "campaign.json",
-                                              "timings.csv", "scenario.toml")
+PLAN, MANIFEST, TIMINGS, SCENARIO = "plan.json", "campaign.json", "timings.csv", "scenario.toml"
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 #: Distribution -> required keys; all drawn with numpy's Generator of the same name.
@@ -67,10 +65,6 @@ _METRIC_KEYS = {"keep", "joints", "error", "barrier", "torque", "limit", "fault_
                 "windows", "settle_time", "saturation", "every"}
 _FIXED_COLUMNS = ("id", "index")
 _RESULT_COLUMNS = ("status", "error", "t_end")
-
-
-class CampaignError(ScenarioError):
-    """A campaign file, or the results folder it points at, is invalid (exit code 2)."""
 
 
 @dataclass(frozen=True)
@@ -336,6 +330,12 @@ def _run_id(index: int, width: int, sets: dict[str, Any]) -> str:
 def _expand(p: _Problems, variables: list[Variable], fixed: dict[str, Any],
             samples: int) -> list[Run]:
     by_name = {v.name: v for v in variables}
+    owner: dict[str, str] = {t: "[set]" for t in fixed}
+    for v in variables:
+        for target in v.targets:
+            if target in owner:
+                p.add(f"{target} is set by both {owner[target]} and variable '{v.name}'")
+            owner[target] = f"variable '{v.name}'"
     for v in variables:
         if v.plus is not None and (v.plus not in by_name or v.plus == v.name):
             p.add(f"variable '{v.name}': plus = {v.plus!r} must name another axis or random "
@@ -440,100 +440,6 @@ def load_campaign(path: str | Path) -> Campaign:
     return Campaign(path.resolve(), str(doc.get("description", "")), scenario, seed, samples,
                     dict(experiment), dict(fixed), variables, metrics, every,
                     (path.parent / out).resolve() if out else None, runs, dict(report))
-
-
-# -- results table ----------------------------------------------------------------------
-
-def _cell(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)  # round-trips every double; nan and inf as 'nan', 'inf'
-    return str(value)
-
-
-def _line(columns: list[str], row: dict[str, Any]) -> str:
-    import io
-
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow([_cell(row.get(c, "")) for c in columns])
-    return buf.getvalue()
-
-
-def _repair_tail(path: Path) -> None:
-    """Drop a half-written last line (the process died inside a write)."""
-    data = path.read_bytes()
-    if data and not data.endswith(b"\n"):
-        cut = data.rfind(b"\n") + 1
-        with open(path, "r+b") as fh:
-            fh.truncate(cut)
-
-
-def read_results(folder: str | Path) -> tuple[list[str], list[dict[str, str]]]:
-    """(columns, rows) of ``folder/results.csv``, one row per id (the last one wins)."""
-    path = Path(folder) / RESULTS
-    if not path.is_file():
-        return [], []
-    with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.DictReader(fh)
-        columns = list(reader.fieldnames or [])
-        rows: dict[str, dict[str, str]] = {}
-        for row in reader:
-            if row.get("id"):
-                rows[row["id"]] = row
-    return columns, list(rows.values())
-
-
-class _Table:
-    """Append-only CSV written by the parent: one fsync'ed line per finished run."""
-
-    def __init__(self, path: Path, columns: list[str]):
-        self.path = path
-        self.columns = columns
-        self.fh: Any = None
-
-    def open(self) -> dict[str, dict[str, str]]:
-        """Open for appending; returns the rows already there, by id."""
-        done: dict[str, dict[str, str]] = {}
-        if self.path.is_file() and self.path.stat().st_size:
-            _repair_tail(self.path)
-            columns, rows = read_results(self.path.parent)
-            if columns != self.columns:
-                raise CampaignError(f"{self.path}: its columns differ from this campaign's; "
-                                    "use another --out folder")
-            done = {r["id"]: r for r in rows}
-        new = not self.path.is_file() or self.path.stat().st_size == 0
-        self.fh = open(self.path, "a", newline="", encoding="utf-8")
-        if new:
-            self._write(_line(self.columns, {c: c for c in self.columns}))
-        return done
-
-    def _write(self, text: str) -> None:
-        self.fh.write(text)
-        self.fh.flush()
-        os.fsync(self.fh.fileno())
-
-    def append(self, row: dict[str, Any]) -> None:
-        self._write(_line(self.columns, row))
-
-    def close(self) -> None:
-        if self.fh is not None:
-            self.fh.close()
-            self.fh = None
-
-    def compact(self, order: list[str]) -> None:
-        """Rewrite sorted by run index with one row per id (atomic replace)."""
-        _columns, rows = read_results(self.path.parent)
-        by_id = {r["id"]: r for r in rows}
-        tmp = self.path.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="", encoding="utf-8") as fh:
-            fh.write(_line(self.columns, {c: c for c in self.columns}))
-            for rid in order:
-                if rid in by_id:
-                    fh.write(_line(self.columns, by_id[rid]))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, self.path)
 
 
 # -- running ------------------------------------------------------------------------------
@@ -701,7 +607,7 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
     folder = Path(out) if out is not None else (c.out or Path("out") / "campaigns" /
                                                 c.path.stem)
     scenario, defaults, files = _prepare(c, folder)
-    table = _Table(folder / RESULTS, c.columns())
+    table = Table(folder / RESULTS, c.columns())
     done = table.open()
     try:
         unknown = set(done) - {r.id for r in c.runs}

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 import tomllib
 
-from ftcosim.campaign import CampaignError, _repair_tail, _Table, load_campaign, read_results
+from ftcosim.campaign import CampaignError, load_campaign, read_results
 from ftcosim.campaign_metrics import MetricSpec, compute_metrics, metric_columns
+from ftcosim.campaign_table import Table, repair_tail
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -205,19 +206,19 @@ def test_metrics_on_signals_with_known_answers() -> None:
 def test_table_drops_a_half_written_last_line_and_keeps_the_last_row_per_id(
         tmp_path: Path) -> None:
     path = tmp_path / "results.csv"
-    table = _Table(path, ["id", "index", "status", "x"])
+    table = Table(path, ["id", "index", "status", "x"])
     assert table.open() == {}
     table.append({"id": "a", "index": 0, "status": "failed", "x": math.nan})
     table.append({"id": "a", "index": 0, "status": "ok", "x": 0.1})
     table.close()
     with open(path, "a") as fh:
         fh.write("b,1,o")  # killed inside a write
-    _repair_tail(path)
+    repair_tail(path)
     cols, rows = read_results(tmp_path)
     assert cols == ["id", "index", "status", "x"]
     assert rows == [{"id": "a", "index": "0", "status": "ok", "x": "0.1"}]
     with pytest.raises(CampaignError, match="columns differ"):
-        _Table(path, ["id", "other"]).open()
+        Table(path, ["id", "other"]).open()
 
 
 def _interface_names() -> dict[str, set[str]]:
@@ -337,3 +338,22 @@ def test_unreachable_scheduler_is_bad_input() -> None:
                                             "tcp://127.0.0.1:9"):
         DaskExecutor("tcp://127.0.0.1:9", timeout=1.0)
     assert issubclass(ExecutorError, ValueError)  # ftcosim exits 2 on it
+
+
+def test_a_target_has_one_owner(tmp_path: Path) -> None:
+    with pytest.raises(CampaignError) as info:
+        load_campaign(write(tmp_path, """
+            [set]
+            "plant.m1" = 2.0
+            [[axes]]
+            name = "a"
+            targets = ["plant.m1", "plant.m2"]
+            values = [1.0]
+            [[axes]]
+            name = "b"
+            target = "plant.m2"
+            values = [1.0]
+        """))
+    assert info.value.problems == [
+        "c.toml: plant.m1 is set by both [set] and variable 'a'",
+        "c.toml: plant.m2 is set by both variable 'a' and variable 'b'"]
