@@ -178,11 +178,23 @@ class Stepper:
             self.current = node
             self.propagate(node, k + 1)
 
+    def tune(self, k: int) -> None:
+        """Set tunable parameters whose events start or stop at step k."""
+        for pe in self.system.param_events:
+            value = pe.value(k)
+            if value != pe.current:
+                self.current = pe.node
+                pe.node.slave.set_typed("Real", [pe.vr], [value])
+                pe.current = value
+
     def advance(self) -> None:
         step = self.step_gauss_seidel if self.algorithm == "gauss-seidel" else self.step_jacobi
         n, rec, progress = self.n_steps, self.recorder, self.progress
         tick = max(1, n // 200)
+        bounds = set().union(*(pe.boundaries() for pe in self.system.param_events))
         for k in range(self.k, n):
+            if k in bounds or k == 0:
+                self.tune(k)
             step(k)
             self.k = k + 1
             rec.sample(k + 1, self.t0 + (k + 1) * self.h, final=k + 1 == n)

@@ -29,6 +29,8 @@ class Event:
     value: float
     j_start: int
     j_stop: int
+    is_parameter: bool = False
+    """A tunable parameter: set before the steps k with j_start <= k < j_stop, then restored."""
 
     def active(self, j: int) -> bool:
         return self.j_start <= j < self.j_stop

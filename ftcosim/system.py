@@ -52,6 +52,27 @@ class Node:
 
 
 @dataclass
+class ParamEvents:
+    """The events on one tunable parameter, applied to its scenario value."""
+
+    node: Node
+    vr: int
+    base: float
+    events: list[Event]
+    current: float | None = None
+
+    def value(self, k: int) -> float:
+        v = self.base
+        for ev in self.events:
+            if ev.active(k):
+                v = ev.apply(v)
+        return v
+
+    def boundaries(self) -> set[int]:
+        return {j for ev in self.events for j in (ev.j_start, ev.j_stop)}
+
+
+@dataclass
 class System:
     wiring: Wiring
     nodes: list[Node]
@@ -59,6 +80,7 @@ class System:
     """Gauss-Seidel step order (also the order Jacobi steps in, which does not matter)."""
     init: list[Node]
     """Initialisation order: every node after the nodes its feedthrough outputs depend on."""
+    param_events: list[ParamEvents] = field(default_factory=list)
 
     def free(self) -> None:
         """Free every instance; keeps going if one fails so that none is leaked."""
@@ -151,7 +173,8 @@ def _io_lists(wiring: Wiring) -> tuple[dict[str, list[str]], dict[str, list[str]
     for port, _ in wiring.signals:
         need(driven, port.component, port.var.name)
     for port, ev in wiring.events:
-        need(driven if ev.is_input else needed, port.component, port.var.name)
+        if not ev.is_parameter:
+            need(driven if ev.is_input else needed, port.component, port.var.name)
     if wiring.scenario.record.every == 1:
         # recorded at every point anyway: one get call for exchange and record. Otherwise
         # record-only outputs are read on record points only (pythonfmu getters are costly).
@@ -190,7 +213,17 @@ def build_system(wiring: Wiring) -> System:
     for node in nodes.values():
         node.ft_signals = any(i in node.ft_inputs for i, _ in node.signals)
         node.always_set = bool(node.signals or node.in_events)
+    params: dict[tuple[str, str], ParamEvents] = {}
     for port, ev in wiring.events:
+        if ev.is_parameter:
+            key = (port.component, port.var.name)
+            if key not in params:
+                base = next((v for var, v in wiring.settings.get(port.component, [])
+                             if var.name == port.var.name), port.var.start)
+                params[key] = ParamEvents(nodes[port.component], port.var.valueReference,
+                                          float(base), [])
+            params[key].events.append(ev)
+            continue
         table = driven if ev.is_input else needed
         placed = Event(ev.component, ev.variable, table[port.component].index(port.var.name),
                        ev.is_input, ev.action, ev.value, ev.j_start, ev.j_stop)
@@ -199,4 +232,4 @@ def build_system(wiring: Wiring) -> System:
         node.always_set = node.always_set or ev.is_input
 
     return System(wiring, list(nodes.values()), [nodes[n] for n in step_order(wiring)],
-                  [nodes[n] for n in init_order(wiring)])
+                  [nodes[n] for n in init_order(wiring)], list(params.values()))

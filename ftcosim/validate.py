@@ -304,13 +304,14 @@ def _check_events(c: _Ctx, wiring: Wiring) -> None:
             continue
         comp, vars_ = found
         for var in vars_:
-            if var.type != "Real" or var.causality not in ("input", "output"):
-                c.add(f"{where}: '{comp}.{var.name}' must be a Real input or output "
-                      f"(is {var.type} {var.causality})")
+            tunable = var.causality == "parameter" and var.variability == "tunable"
+            if var.type != "Real" or not (var.causality in ("input", "output") or tunable):
+                c.add(f"{where}: '{comp}.{var.name}' must be a Real input, output or tunable "
+                      f"parameter (is {var.type} {var.causality}, {var.variability})")
                 continue
             e = Event(comp, var.name, -1, var.causality == "input", ev.action, ev.value,
                       to_index(ev.start, exp.start, exp.step),
-                      to_index(ev.stop, exp.start, exp.step))
+                      to_index(ev.stop, exp.start, exp.step), is_parameter=tunable)
             wiring.events.append((Port(comp, var), e))
 
 

@@ -377,3 +377,27 @@ def test_feedback_loop_is_cut_at_the_state_output(tmp_path, mocks):
     # x_k+1 = x_k + h * (-2 x_k) = 0.8 x_k
     np.testing.assert_allclose(res["int.x"], 0.8 ** np.arange(6), rtol=1e-14)
     np.testing.assert_allclose(res["gain.y"], -2.0 * res["int.x"], rtol=1e-15)
+
+
+def test_event_on_tunable_parameter(tmp_path, mocks):
+    extra = """
+        [[events]]
+        target = "gain.k"
+        action = "override"
+        value = 10.0
+        start = 0.3
+        stop = 0.6
+        """
+    res = ftcosim.run(scenario(tmp_path, mocks, extra))
+    # k = 10 is held by the gain over the steps from t_k = 0.3, 0.4, 0.5: the outputs read
+    # at the end of those steps (t = 0.4, 0.5, 0.6) use it; the scenario's k = 3 before/after
+    gain = np.where((res["time"] > 0.35) & (res["time"] < 0.65), 10.0, 3.0)
+    np.testing.assert_allclose(res["gain.y"], gain * res["int.x"], rtol=1e-15)
+
+
+def test_event_on_fixed_parameter_is_rejected(tmp_path, mocks, capsys):
+    path = scenario(tmp_path, mocks, '[[events]]\ntarget = "int.x0"\naction = "bias"\n'
+                    "value = 1.0\n")
+    assert main(["check", str(path)]) == 2
+    assert ("event #1 on 'int.x0': 'int.x0' must be a Real input, output or tunable "
+            "parameter (is Real parameter, fixed)") in capsys.readouterr().err
