@@ -9,16 +9,23 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import available
 from fixtures.cplant.build_cplant import cplant_fmu
 
 import ftcosim
+from ftcosim.build import COMPONENTS, COMPONENTS_DIR
 from ftcosim.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
 NAMES = {"reference": "Reference", "controller": "Controller", "actuator": "Actuator",
          "plant": "Plant"}
+
+
+
+def available(name: str) -> bool:
+    comp = COMPONENTS[name]
+    return (COMPONENTS_DIR / comp.folder / comp.script).is_file()
+
 
 pytestmark = pytest.mark.skipif(not all(available(n) for n in NAMES.values()),
                                 reason="a component wrapper does not exist yet")
