@@ -190,16 +190,16 @@ def export_ssp(scenario: str | Path, out: str | Path, *,
                 getattr(port.var.declaredType, "unit", None) if port.var.declaredType else None)
             outputs.append(SignalOutput(port.name, unit, kind, params))
             pairs.append((sig_name, port.name, port.component, port.var.name))
+        from fmpy import read_model_description
+
         with tempfile.TemporaryDirectory(prefix="ftcosim-ssp-") as tmp:
             fmu = build_signals_fmu(outputs, Path(tmp) / "Signals.fmu", scenario=sc.path.name,
                                     experiment=(exp.start, exp.stop, exp.step))
             files["resources/Signals.fmu"] = fmu.read_bytes()
-        from fmpy import read_model_description
-
+            # Connectors and units from its model description, as for any other FMU.
+            sig_md = read_model_description(str(fmu))
         comp = ET.SubElement(elements, _q("ssd", "Component"), name=sig_name, type=FMU_TYPE,
                              source="resources/Signals.fmu")
-        # Read back the model description for connectors and units, as for any FMU.
-        sig_md = read_model_description(_bytes_to_tmp(files["resources/Signals.fmu"]))
         _connectors(comp, sig_md, units, report, sig_name)
         report.signals_fmu = sig_name
         report.components.append(sig_name)
@@ -230,17 +230,6 @@ def export_ssp(scenario: str | Path, out: str | Path, *,
             zf.writestr(arc, data if isinstance(data, bytes) else Path(data).read_bytes())
     _validate_archive(out)
     return report
-
-
-_TMP_FILES: list[str] = []
-
-
-def _bytes_to_tmp(data: bytes | Path) -> str:
-    fd, name = tempfile.mkstemp(suffix=".fmu", prefix="ftcosim-ssp-")
-    with open(fd, "wb") as fh:
-        fh.write(data if isinstance(data, bytes) else Path(data).read_bytes())
-    _TMP_FILES.append(name)
-    return name
 
 
 def _connectors(comp: ET.Element, md: Any, units: dict[str, Any], report: ExportReport,
@@ -309,8 +298,6 @@ _EXTRACTED: list[str] = []
 def _cleanup() -> None:
     for d in _EXTRACTED:
         shutil.rmtree(d, ignore_errors=True)
-    for f in _TMP_FILES:
-        Path(f).unlink(missing_ok=True)
 
 
 def _value(el: ET.Element) -> Any:
