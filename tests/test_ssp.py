@@ -287,3 +287,27 @@ def test_foreign_ssp_with_inline_parameters(fmus: FmuBuilds, tmp_path: Path) -> 
     assert sc.record.variables is None
     d = run(ssp).data
     assert d["arm.q[2]"][0] == 0.25 and len(d) == 21
+
+
+PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+
+
+@pytest.mark.skipif(not (PAPER.is_file() and all(
+    available(n) for n in ("Reference", "Controller", "Plant"))),
+    reason="the paper loop needs scenarios/paper.toml and every component wrapper")
+def test_paper_loop_ssp_equals_toml_gauss_seidel(fmus: FmuBuilds, tmp_path: Path) -> None:
+    """The paper scenario (Gauss-Seidel, disturbance as a sine source on a state-only input)
+    exported and run from the SSP gives every recorded value of the TOML run, bit for bit."""
+    lines = [f'extends = "{PAPER}"', "[experiment]", "stop = 0.5", "[record]", "every = 5"]
+    for name in ("Reference", "Controller", "Actuator", "Plant"):
+        lines += [f"[components.{name.lower()}]", f'fmu = "{fmus.path(name)}"']
+    toml = tmp_path / "paper_short.toml"
+    toml.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    ssp = tmp_path / "paper_short.ssp"
+    export_ssp(toml, ssp)
+    a, b = run(ssp), run(toml)
+    assert a.meta["algorithm"] == b.meta["algorithm"] == "gauss-seidel"
+    names = b.data.dtype.names
+    assert set(names) <= set(a.data.dtype.names)  # plus the Signals FMU's outputs
+    for name in names:
+        np.testing.assert_array_equal(a.data[name], b.data[name], err_msg=name)
