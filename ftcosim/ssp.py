@@ -9,17 +9,16 @@ per component holding the scenario's parameter and start values, and the FMUs un
 events have no SSP form: they are left out and reported by name. What only ftcosim uses
 (algorithm, Gauss-Seidel order, what to record) goes into an ``org.ftcosim`` annotation.
 
-Import (:func:`load_ssp`, used by ``ftcosim run system.ssp``) reads such an archive, or any
-flat SSP 1.0 system of FMU components, into the same :class:`~ftcosim.scenario.Scenario` a
-TOML file gives. Without our annotation the algorithm is Jacobi (what libcosim does).
+Import (:func:`load_ssp`, in :mod:`ftcosim.ssp_import`, used by ``ftcosim run system.ssp``)
+reads such an archive, or any flat SSP 1.0 system of FMU components, into the same
+:class:`~ftcosim.scenario.Scenario` a TOML file gives. Without our annotation the algorithm
+is Jacobi (what libcosim does).
 """
 from __future__ import annotations
 
 import argparse
-import atexit
 import hashlib
 import math
-import shutil
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
@@ -32,7 +31,7 @@ from .errors import ScenarioError
 from .scenario import Scenario, load_scenario
 
 __all__ = ["ExportReport", "export_ssp", "load_ssp", "register", "add_ssp_parsers",
-           "cmd_export_ssp", "NS"]
+           "cmd_export_ssp", "validate_archive", "NS"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -228,7 +227,7 @@ def export_ssp(scenario: str | Path, out: str | Path, *,
         zf.writestr("SystemStructure.ssd", _pretty(root))
         for arc, data in sorted(files.items()):
             zf.writestr(arc, data if isinstance(data, bytes) else Path(data).read_bytes())
-    _validate_archive(out)
+    validate_archive(out)
     return report
 
 
@@ -280,7 +279,7 @@ def _annotation(root: ET.Element, sc: Scenario, report: ExportReport,
         ET.SubElement(node, _q("ftc", "LeftOut"), what=item)
 
 
-def _validate_archive(path: Path) -> None:
+def validate_archive(path: Path) -> None:
     """fmpy's SSP reader validates the SSD and every referenced SSV against the schemas."""
     from fmpy.ssp.ssd import read_ssd
 
@@ -288,187 +287,6 @@ def _validate_archive(path: Path) -> None:
         read_ssd(str(path), validate=True)
     except Exception as exc:  # fmpy raises bare Exception with the schema messages
         raise ScenarioError(f"{path.name}: {exc}") from None
-
-
-# -- import ------------------------------------------------------------------------
-_EXTRACTED: list[str] = []
-
-
-@atexit.register
-def _cleanup() -> None:
-    for d in _EXTRACTED:
-        shutil.rmtree(d, ignore_errors=True)
-
-
-def _value(el: ET.Element) -> Any:
-    kind = el.tag.rpartition("}")[2]
-    text = el.get("value")
-    if text is None:
-        raise ValueError(f"ssv:{kind} without value")
-    if kind == "Real":
-        return float(text)
-    if kind == "Integer":
-        return int(text)
-    if kind == "Boolean":
-        if text not in ("true", "false", "1", "0"):
-            raise ValueError(f"Boolean value {text!r}")
-        return text in ("true", "1")
-    if kind in ("String", "Enumeration"):
-        return text  # an Enumeration value is the item name
-    raise ValueError(f"parameter type ssv:{kind} is not supported")
-
-
-def _parameter_set(node: ET.Element, where: str, problems: list[str]) -> dict[str, Any]:
-    out = {}
-    for p in node.findall("ssv:Parameters/ssv:Parameter", NS):
-        typed = [c for c in p if c.tag.startswith("{" + NS["ssv"])]
-        try:
-            if not typed:
-                raise ValueError("no typed value")
-            out[p.get("name")] = _value(typed[0])
-        except ValueError as exc:
-            problems.append(f"{where}: parameter '{p.get('name')}': {exc}")
-    return out
-
-
-def _bindings(comp: ET.Element, folder: Path, name: str,
-              problems: list[str]) -> dict[str, Any]:
-    values: dict[str, Any] = {}
-    for b in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-        where = f"component '{name}'"
-        if b.get("prefix"):
-            problems.append(f"{where}: ParameterBinding prefix is not supported")
-        src = b.get("source")
-        if src is not None:
-            path = folder / src
-            if not path.is_file():
-                problems.append(f"{where}: parameter binding source {src} not in the archive")
-                continue
-            values.update(_parameter_set(ET.parse(path).getroot(), f"{where} ({src})",
-                                         problems))
-        for ps in b.findall("ssd:ParameterValues/ssv:ParameterSet", NS):
-            values.update(_parameter_set(ps, where, problems))
-    return values
-
-
-def _read_annotation(root: ET.Element) -> ET.Element | None:
-    for ann in root.findall("ssd:Annotations/ssc:Annotation", NS):
-        if ann.get("type") == ANNOTATION_TYPE:
-            return ann.find("ftc:Scenario", NS)
-    return None
-
-
-def _experiment_doc(root: ET.Element, ours: ET.Element | None) -> dict[str, Any]:
-    doc: dict[str, Any] = {"algorithm": "jacobi"}
-    de = root.find("ssd:DefaultExperiment", NS)
-    if de is not None:
-        for key, attr in (("start", "startTime"), ("stop", "stopTime")):
-            if de.get(attr) is not None:
-                doc[key] = float(de.get(attr))
-        fixed = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm",
-                        NS)
-        if fixed is not None and fixed.get("baseStepSize"):
-            doc["step"] = float(fixed.get("baseStepSize"))
-    if ours is not None:
-        doc["algorithm"] = ours.get("algorithm", "jacobi")
-        if ours.get("step"):
-            doc["step"] = float(ours.get("step"))
-        if ours.get("order"):
-            doc["order"] = ours.get("order").split()
-    return doc
-
-
-def _extract(path: Path) -> Path:
-    if not zipfile.is_zipfile(path):
-        raise ScenarioError(f"{path.name}: not an SSP archive (not a zip file)")
-    folder = Path(tempfile.mkdtemp(prefix=f"ftcosim-ssp-{path.stem}-"))
-    _EXTRACTED.append(str(folder))
-    with zipfile.ZipFile(path) as zf:
-        for info in zf.infolist():
-            target = (folder / info.filename).resolve()
-            if folder.resolve() not in target.parents and target != folder.resolve():
-                raise ScenarioError(f"{path.name}: archive entry {info.filename!r} points "
-                                    "outside the archive")
-        zf.extractall(folder)
-    if not (folder / "SystemStructure.ssd").is_file():
-        raise ScenarioError(f"{path.name}: no SystemStructure.ssd at the archive root")
-    return folder
-
-
-def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None = None,
-             algorithm: str | None = None, sets: dict[str, Any] | None = None) -> Scenario:
-    """Read the SSP archive ``path`` into a :class:`Scenario` (same overrides as TOML).
-
-    Supports one flat system of FMU components with scalar connections and parameter
-    bindings (external ``.ssv`` or inline). Raises ScenarioError listing every problem.
-    """
-    from . import scenario as S
-    from .validate import read_fmu
-
-    path = Path(path).resolve()
-    label = path.name
-    if not path.is_file():
-        raise ScenarioError(f"{label}: SSP file not found: {path}")
-    folder = _extract(path)
-    _validate_archive(path)
-    root = ET.parse(folder / "SystemStructure.ssd").getroot()
-    problems: list[str] = []
-    system = root.find("ssd:System", NS)
-    ours = _read_annotation(root)
-    components: dict[str, Any] = {}
-    for el in system.findall("ssd:Elements/*", NS):
-        kind = el.tag.rpartition("}")[2]
-        if kind != "Component":
-            problems.append(f"{label}: element {kind} '{el.get('name')}': only a flat system "
-                            "of FMU components is supported")
-            continue
-        name, src = el.get("name"), el.get("source", "")
-        if el.get("type", FMU_TYPE) != FMU_TYPE:
-            problems.append(f"{label}: component '{name}': type {el.get('type')} is not an FMU")
-            continue
-        fmu = folder / src
-        values = _bindings(el, folder, name, problems)
-        params, start = {}, {}
-        try:
-            md = read_fmu(fmu)
-            causality = {v.name: v.causality for v in md.modelVariables}
-        except ValueError as exc:
-            problems.append(f"{label}: component '{name}' ({src}): {exc}")
-            causality = {}
-        for var, value in values.items():
-            (params if causality.get(var) == "parameter" else start)[var] = value
-        components[name] = {"fmu": str(fmu), "parameters": params, "start": start}
-    connections = []
-    for c in system.findall("ssd:Connections/ssd:Connection", NS):
-        se, ee = c.get("startElement"), c.get("endElement")
-        if se is None or ee is None:
-            problems.append(f"{label}: connection {c.get('startConnector')} -> "
-                            f"{c.get('endConnector')}: connections to the system's own "
-                            "connectors are not supported")
-            continue
-        if len(c):
-            problems.append(f"{label}: connection {se}.{c.get('startConnector')} -> "
-                            f"{ee}.{c.get('endConnector')}: transformations are not supported")
-        connections.append([f"{se}.{c.get('startConnector')}", f"{ee}.{c.get('endConnector')}"])
-    doc: dict[str, Any] = {"experiment": _experiment_doc(root, ours), "components": components,
-                           "connections": connections}
-    if system.get("description"):
-        doc["description"] = system.get("description")
-    if ours is not None:
-        record: dict[str, Any] = {"every": int(ours.get("recordEvery", "1"))}
-        variables = [r.get("variable") for r in ours.findall("ftc:Record", NS)]
-        if variables:
-            record["variables"] = variables
-        doc["record"] = record
-    problems += S._apply_overrides(doc, label, stop, step, algorithm, sets)
-    c = S._Checker(label)
-    c.problems.extend(problems)
-    scenario = Scenario(path=path, experiment=S._experiment(c, doc),
-                        components=S._components(c, doc), connections=S._connections(c, doc),
-                        signals=[], events=[], record=S._record(c, doc), resolved=doc)
-    if c.problems:
-        raise ScenarioError(c.problems)
-    return scenario
 
 
 # -- command line --------------------------------------------------------------------
@@ -507,3 +325,10 @@ def register(sub: Any) -> None:
 
 
 add_ssp_parsers = register
+
+
+def load_ssp(path: str | Path, **overrides: Any) -> Scenario:
+    """Read an SSP archive into a Scenario; see :func:`ftcosim.ssp_import.load_ssp`."""
+    from .ssp_import import load_ssp as _load
+
+    return _load(path, **overrides)
