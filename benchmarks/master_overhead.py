@@ -43,10 +43,11 @@ def run_plain(scenario: Path, stop: float) -> tuple[float, float]:
     return time.perf_counter() - t, time.process_time() - c
 
 
-def run_timed(scenario: Path, stop: float) -> tuple[float, float, int]:
+def run_timed(scenario: Path, stop: float) -> tuple[float, float, int, dict[str, float]]:
     """Wall time and time inside the hot FMI calls, by timing wrappers around them."""
     spent = [0.0]
     calls = [0]
+    per: dict[str, float] = {}
     clock = time.perf_counter
     original = Fmi2Slave.bind_io
 
@@ -54,13 +55,17 @@ def run_timed(scenario: Path, stop: float) -> tuple[float, float, int]:
         original(self, in_vrs, out_vrs)
         for attr in ("_set", "_get", "_step"):
             fn = getattr(self, attr)
+            key = f"{self.name}.{attr[1:]}"
+            per.setdefault(key, 0.0)
 
-            def timed(*args, _fn=fn):
+            def timed(*args, _fn=fn, _key=key):
                 t0 = clock()
                 try:
                     return _fn(*args)
                 finally:
-                    spent[0] += clock() - t0
+                    dt = clock() - t0
+                    spent[0] += dt
+                    per[_key] += dt
                     calls[0] += 1
             setattr(self, attr, timed)
 
@@ -72,7 +77,7 @@ def run_timed(scenario: Path, stop: float) -> tuple[float, float, int]:
         wall = clock() - t
     finally:
         Fmi2Slave.bind_io = original
-    return wall, spent[0], calls[0]
+    return wall, spent[0], calls[0], per
 
 
 def libcosim_child(job: dict) -> dict:
@@ -179,7 +184,7 @@ def main() -> int:
     wall, cpu = min(run_plain(args.scenario, args.stop) for _ in range(args.repeat))
     timed = min((run_timed(args.scenario, args.stop) for _ in range(args.repeat)),
                 key=lambda r: r[0])
-    timed_wall, fmu, calls = timed
+    timed_wall, fmu, calls, per = timed
     # From the timed run itself (the machine may be shared): its timing wrappers count as
     # master overhead, so the figure is an upper bound.
     overhead = timed_wall - fmu
@@ -188,6 +193,8 @@ def main() -> int:
     print(f"timed run wall          {timed_wall:8.3f} s  {1e6 * timed_wall / n:7.1f} us/step")
     print(f"  inside FMU calls      {fmu:8.3f} s  {1e6 * fmu / n:7.1f} us/step  "
           f"({calls / n:.1f} calls/step)")
+    print("    per component and call [us/step]: " + ", ".join(
+        f"{k} {1e6 * v / n:.0f}" for k, v in sorted(per.items(), key=lambda kv: -kv[1]) if v))
     print(f"  master overhead       {overhead:8.3f} s  {1e6 * overhead / n:7.1f} us/step  "
           f"= {100 * overhead / timed_wall:.1f} % of wall (goal <= 15 %)")
     print(f"  whole run <= 3 s:     {'yes' if wall <= 3.0 else 'no'} ({wall:.2f} s)")
