@@ -135,6 +135,7 @@ def _unzipped(path: Path) -> str:
 _LIVE: dict[str, Slave] = {}
 """Instantiated slaves by instance name, for the log dispatcher."""
 _CALLBACKS: Any = None
+_TARGET: Any = None
 
 
 def _dispatch_log(env: Any, instance: bytes, status: int, category: bytes,
@@ -154,10 +155,15 @@ def _shared_callbacks() -> Any:
     """One callbacks struct for all FMUs, dispatching log messages by instance name.
 
     fmpy's native logger proxy (which formats the printf-style varargs ctypes cannot pass
-    to Python) keeps a single Python target per process, so per-FMU callbacks would all
-    end up in the last one registered.
+    to Python) keeps a single Python target per process: every ``addLoggerProxy`` call,
+    ours or anyone's, redirects the messages of every FMU in the process. So per-FMU
+    callbacks would all end up in the last one registered, and a target registered by other
+    code and since garbage-collected crashes the next log message. Hence one dispatcher,
+    registered again before every instantiation.
     """
-    global _CALLBACKS
+    global _CALLBACKS, _TARGET
+    from fmpy.logging import addLoggerProxy
+
     if _CALLBACKS is None:
         from fmpy.fmi2 import (
             calloc,
@@ -167,14 +173,14 @@ def _shared_callbacks() -> Any:
             fmi2CallbackLoggerTYPE,
             free,
         )
-        from fmpy.logging import addLoggerProxy
 
+        _TARGET = fmi2CallbackLoggerTYPE(_dispatch_log)
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(_dispatch_log)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(cb))
         _CALLBACKS = cb
+    _CALLBACKS.logger = _TARGET  # the proxy reads its target from here, then replaces it
+    addLoggerProxy(ctypes.byref(_CALLBACKS))
     return _CALLBACKS
 
 
