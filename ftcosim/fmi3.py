@@ -11,16 +11,13 @@ scalars.
 from __future__ import annotations
 
 import math
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
-from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.model_description import ModelDescription
 
-from .slaves import Slave
+from .slaves import Slave, _unzipped
 
 __all__ = ["Fmi3Slave", "normalise_types", "is_fmi3", "FMI3_TO_FMI2"]
 
@@ -78,11 +75,15 @@ class Fmi3Slave(Slave):
     def instantiate(self, start: float, stop: float) -> None:
         from fmpy.fmi3 import FMU3Slave
 
-        self._dir = tempfile.mkdtemp(prefix=f"ftcosim-{self.name}-")
-        extract(str(self.path), unzipdir=self._dir)
-        self._fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                              modelIdentifier=self.md.coSimulation.modelIdentifier,
-                              instanceName=self.name)
+        # Same rules as Fmi2Slave: one extraction per FMU file per process, and the shared
+        # library is never unloaded (a pythonfmu3 binary leaves Python objects behind).
+        self._dir = _unzipped(self.path)
+        try:
+            self._fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                                  modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                  instanceName=self.name)
+        except Exception as exc:  # fmpy raises bare Exceptions when loading fails
+            raise self.failure(f"loading the shared library ({exc})", "failed") from None
         try:
             self._fmu.instantiate(loggingOn=True, logMessage=self._log)
         except Exception:  # fmpy raises a bare Exception when the instance is NULL
@@ -166,13 +167,12 @@ class Fmi3Slave(Slave):
 
     def free(self) -> None:
         try:
-            if self._fmu is not None and self._instantiated:
-                self._fmu.freeInstance()  # also unloads the shared library
-            elif self._fmu is not None:
-                self._fmu.freeLibrary()
+            # Not after Fatal: pythonfmu3 0.3.4, like pythonfmu 0.7.0, then frees the Python
+            # slave twice (measured: segfault within 30 fatal/free cycles). Not fmpy's
+            # freeInstance() either: it also unloads the library.
+            if self._fmu is not None and self._instantiated and not self.fatal:
+                self._fmu.fmi3FreeInstance(self._fmu.component)
         finally:
             self._fmu = None
             self._instantiated = False
-            if self._dir:
-                shutil.rmtree(self._dir, ignore_errors=True)
-                self._dir = None
+            self._dir = None

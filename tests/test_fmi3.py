@@ -220,3 +220,29 @@ def test_build_fmus_cli_fmi3(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert module.main(["--fmi", "3", "--only", "Plant", "--dest", str(tmp_path)]) == 0
     assert "(0 validator problems)" in capsys.readouterr().out
     assert read_model_description(str(tmp_path / "Plant.fmu")).fmiVersion == "3.0"
+
+
+def test_fmi3_failure_is_reported_and_freed_safely(tmp_path: Path,
+                                                   fmus3: Callable[[str], Path]) -> None:
+    """A bad parameter fails fmi3ExitInitializationMode with Fatal: one SimulationError
+    naming the component and the FMU's message; the instance is not freed after Fatal
+    (pythonfmu3 would free the Python slave twice), so repeated failures do not crash."""
+    import gc
+
+    from ftcosim.errors import SimulationError
+
+    scenario = write(tmp_path / "bad.toml", f"""
+        [experiment]
+        stop = 0.05
+        step = 0.01
+        [components.arm]
+        fmu = "{fmus3('Plant')}"
+        parameters = {{ m1 = -1.0 }}
+    """)
+    for _ in range(10):
+        with pytest.raises(SimulationError) as info:
+            run(scenario)
+        gc.collect()
+    err = info.value
+    assert err.component == "arm" and err.status == "Fatal"
+    assert "m1 = -1.0" in str(err)
