@@ -5,6 +5,8 @@ then. Once the script exists, a build failure is a test failure, not a skip.
 """
 from __future__ import annotations
 
+import itertools
+import logging
 import shutil
 from collections.abc import Callable, Iterator
 from ctypes import byref
@@ -127,27 +129,59 @@ class Instance:
         return "\n".join(f"[{s}] {m}" for s, m in self.messages)
 
 
-def open_instance(fmus: FmuBuilds, name: str, instance_name: str | None = None) -> Instance:
-    """Instantiate ``name`` with a logger that records every message (not initialised)."""
-    unzipdir, md = fmus.unzipped(name)
-    messages: list[tuple[str, str]] = []
+# fmpy's native logger proxy (it formats the printf-style varargs ctypes cannot pass) keeps
+# ONE target per process: every addLoggerProxy call, ours, ftcosim's or fmpy's, redirects
+# the messages of every FMU in the process to the last target registered. A per-instance
+# ctypes callback would therefore (a) collect other instances' messages and (b) dangle once
+# its instance is garbage-collected, and the next message of any FMU in the process then
+# jumps into freed memory (measured: SIGILL / SIGSEGV inside logging.so:logMessage in a
+# later test of the master). So: one target that lives as long as the process, dispatching
+# by instance name, registered again before every instantiation.
+_SINKS: dict[str, list[tuple[str, str]]] = {}
+_COUNTER = itertools.count(1)
 
-    def logger(_env: Any, _inst: bytes, status: int, _cat: bytes, message: bytes) -> None:
-        messages.append((STATUS[status], message.decode("utf-8", "replace")))
 
+def _dispatch(_env: Any, inst: bytes, status: int, _cat: bytes, message: bytes) -> None:
+    name = (inst or b"").decode("utf-8", "replace")
+    text = (message or b"").decode("utf-8", "replace")
+    label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
+    sink = _SINKS.get(name)
+    if sink is not None:
+        sink.append((label, text))
+    else:  # an FMU instantiated by other code while our target was the registered one
+        logging.getLogger(f"tests.fmu.{name}").warning("[%s] %s", label, text)
+
+
+_TARGET = fmi2CallbackLoggerTYPE(_dispatch)
+_CALLBACKS = fmi2CallbackFunctions()
+
+
+def _callbacks() -> fmi2CallbackFunctions:
     from fmpy import calloc, free
 
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    addLoggerProxy(byref(callbacks))  # formats the variadic message before Python sees it
+    if not _CALLBACKS.allocateMemory:
+        _CALLBACKS.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        _CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    _CALLBACKS.logger = _TARGET  # the proxy takes its target from here, then replaces it
+    addLoggerProxy(byref(_CALLBACKS))
+    return _CALLBACKS
+
+
+def open_instance(fmus: FmuBuilds, name: str, instance_name: str | None = None) -> Instance:
+    """Instantiate ``name`` with a logger that records every message (not initialised).
+
+    The FMI instance name is made unique (``<instance_name or name>-<n>``) because log
+    messages are dispatched by it.
+    """
+    unzipdir, md = fmus.unzipped(name)
+    unique = f"{instance_name or name}-{next(_COUNTER)}"
+    messages: list[tuple[str, str]] = []
+    _SINKS[unique] = messages
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
-                    modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName=instance_name or name)
-    fmu.instantiate(callbacks=callbacks, loggingOn=True)
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=unique)
+    fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    return Instance(fmu, md, vr, messages, callbacks)
+    return Instance(fmu, md, vr, messages, _CALLBACKS)
 
 
 @pytest.fixture
