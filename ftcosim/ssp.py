@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import io
 import math
 import tempfile
 import zipfile
@@ -30,8 +31,8 @@ from xml.etree import ElementTree as ET
 from .errors import ScenarioError
 from .scenario import Scenario, load_scenario
 
-__all__ = ["ExportReport", "export_ssp", "load_ssp", "register", "add_ssp_parsers",
-           "cmd_export_ssp", "validate_archive", "NS"]
+__all__ = ["ExportReport", "export_ssp", "integer_enum_copy", "load_ssp", "register",
+           "add_ssp_parsers", "cmd_export_ssp", "validate_archive", "NS"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -130,10 +131,55 @@ def _describe_event(i: int, ev: Any) -> str:
     return f"event #{i} on '{ev.target}' ({ev.action} {ev.value:g} {window})"
 
 
-def export_ssp(scenario: str | Path, out: str | Path, *,
-               sets: dict[str, Any] | None = None) -> ExportReport:
+def integer_enum_copy(path: Path) -> bytes:
+    """The FMI 2.0 FMU ``path`` with every Enumeration variable declared Integer instead.
+
+    FMI 2.0 sets and gets Enumerations through fmi2SetInteger/fmi2GetInteger, so the
+    binary is unaffected; only the declared type changes, which is what libcosim (which
+    ignores FMI 2.0 Enumeration variables) needs to set a parameter such as ``mode``.
+    """
+    with zipfile.ZipFile(path) as zin:
+        entries = [(info, zin.read(info)) for info in zin.infolist()]
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info, data in entries:
+            if info.filename == "modelDescription.xml":
+                root = ET.fromstring(data)
+                for sv in root.iter("ScalarVariable"):
+                    enum = sv.find("Enumeration")
+                    if enum is not None:
+                        attrs = {k: v for k, v in enum.attrib.items()
+                                 if k in ("start", "min", "max", "quantity")}
+                        sv.remove(enum)
+                        ET.SubElement(sv, "Integer", attrs)
+                data = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+            zout.writestr(info, data)
+    return out.getvalue()
+
+
+def _enum_notes(report: ExportReport, name: str, settings: list[tuple[Any, Any]],
+                integer_enums: bool) -> None:
+    for var, value in settings:
+        if var.type != "Enumeration":
+            continue
+        if integer_enums:
+            report.notes.append(f"{name}.{var.name} = {value}: declared Integer in the "
+                                "archive's copy of the FMU, so libcosim sets it")
+        elif value == var.start:
+            report.notes.append(f"{name}.{var.name} = {value} is an Enumeration, which "
+                                "libcosim ignores; it equals the FMU's start value")
+        else:
+            report.notes.append(f"{name}.{var.name} = {value} is an Enumeration, which "
+                                f"libcosim ignores: libcosim runs with the start value "
+                                f"{var.start} (export with --integer-enums to avoid this)")
+
+
+def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | None = None,
+               integer_enums: bool = False) -> ExportReport:
     """Write ``scenario`` (TOML) as the SSP 1.0 archive ``out``; return what was done.
 
+    With ``integer_enums`` the archive's copies of FMI 2.0 FMUs declare their Enumeration
+    variables as Integer (:func:`integer_enum_copy`), so that libcosim can set them.
     Raises ScenarioError if the scenario is invalid.
     """
     from .sourcefmu import SignalOutput, build_signals_fmu, source_spec
@@ -157,20 +203,19 @@ def export_ssp(scenario: str | Path, out: str | Path, *,
     for name, spec in sc.components.items():
         md = wiring.models[name]
         arc = resources[spec.fmu.resolve()]
-        files[arc] = spec.fmu
+        fmi2 = md.fmiVersion.startswith("2.")
+        rewrite = integer_enums and fmi2 and any(v.type == "Enumeration"
+                                                 for v in md.modelVariables)
+        if arc not in files:
+            files[arc] = integer_enum_copy(spec.fmu) if rewrite else spec.fmu
         comp = ET.SubElement(elements, _q("ssd", "Component"), name=name, type=FMU_TYPE,
                              source=arc)
-        _connectors(comp, md, units, report, name)
-        if md.fmiVersion.startswith("3."):
+        _connectors(comp, md, units, report, name, enum_as_integer=rewrite)
+        if not fmi2:
             report.notes.append(f"{name} is FMI {md.fmiVersion}: libcosim (libcosimpy 0.0.6) "
                                 "refuses it ('Unsupported FMI version'); ftcosim runs it")
         settings = wiring.settings.get(name, [])
-        for var, value in settings:
-            if var.type == "Enumeration":
-                report.notes.append(
-                    f"{name}.{var.name} = {value} is an Enumeration: written as ssv:Integer; "
-                    "libcosim ignores FMI 2.0 Enumeration variables and keeps the FMU's "
-                    f"start value {var.start}")
+        _enum_notes(report, name, settings, rewrite)
         if settings:
             ssv = f"resources/{name}.ssv"
             files[ssv] = _ssv(f"{name} parameters", settings)
@@ -232,13 +277,14 @@ def export_ssp(scenario: str | Path, out: str | Path, *,
 
 
 def _connectors(comp: ET.Element, md: Any, units: dict[str, Any], report: ExportReport,
-                name: str) -> None:
+                name: str, enum_as_integer: bool = False) -> None:
     connectors = ET.SubElement(comp, _q("ssd", "Connectors"))
     unit_defs = {u.name: u.baseUnit for u in md.unitDefinitions}
     for v in md.modelVariables:
         if v.causality not in ("input", "output"):
             continue
-        if v.type not in _CONNECTOR_TYPES:
+        vtype = "Integer" if enum_as_integer and v.type == "Enumeration" else v.type
+        if vtype not in _CONNECTOR_TYPES:
             report.notes.append(f"{name}.{v.name}: {v.type} {v.causality} has no connector "
                                 "(SSP tools such as libcosim reject it)")
             continue
@@ -249,7 +295,7 @@ def _connectors(comp: ET.Element, md: Any, units: dict[str, Any], report: Export
         if v.type == "Real" and unit:
             attrs["unit"] = unit
             units.setdefault(unit, unit_defs.get(unit))
-        ET.SubElement(c, _q("ssc", v.type), attrs)
+        ET.SubElement(c, _q("ssc", vtype), attrs)
     if not len(connectors):
         comp.remove(connectors)
 
@@ -292,7 +338,8 @@ def validate_archive(path: Path) -> None:
 # -- command line --------------------------------------------------------------------
 _EXAMPLES = """examples:
   ftcosim export-ssp scenarios/paper.toml -o out/paper.ssp
-  ftcosim export-ssp scenarios/paper.toml -o out/fdsc.ssp --set controller.mode=fdsc
+  ftcosim export-ssp scenarios/paper.toml -o out/fdsc.ssp --set controller.mode=fdsc \
+      --integer-enums
   ftcosim run out/paper.ssp --stop 2
 """
 
@@ -301,7 +348,8 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     from .cli import _parse_sets
 
     out = Path(args.output) if args.output else Path(args.scenario).with_suffix(".ssp")
-    report = export_ssp(args.scenario, out, sets=_parse_sets(args.set))
+    report = export_ssp(args.scenario, out, sets=_parse_sets(args.set),
+                        integer_enums=args.integer_enums)
     print(f"wrote {report.path}: {len(report.components)} components "
           f"({', '.join(report.components)}), {report.connections} connections"
           + (f"; signal sources as generated FMU component '{report.signals_fmu}'"
@@ -321,6 +369,9 @@ def register(sub: Any) -> None:
     p.add_argument("-o", "--output", help="archive to write (default: SCENARIO.ssp)")
     p.add_argument("--set", action="append", metavar="COMP.VAR=VALUE", default=[],
                    help="set a parameter before exporting; repeatable")
+    p.add_argument("--integer-enums", action="store_true",
+                   help="declare Enumeration variables Integer in the archive's FMI 2.0 FMU "
+                        "copies, so that libcosim (which ignores Enumerations) sets them")
     p.set_defaults(func=cmd_export_ssp)
 
 

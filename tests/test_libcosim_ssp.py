@@ -107,30 +107,38 @@ def run_libcosim_like(ssp: Path) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def paper_ssp(fmus: FmuBuilds, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("paper_ssp")
+def paper_toml(fmus: FmuBuilds, tmp_path_factory: pytest.TempPathFactory) -> Path:
     lines = [f'extends = "{PAPER}"', "[experiment]", f"stop = {STOP}",
              'algorithm = "jacobi"', "[record]", "every = 1",
              f"variables = {json.dumps(VARIABLES)}"]
     for name in COMPONENTS:
         lines += [f"[components.{name.lower()}]", f'fmu = "{fmus.path(name)}"']
-    toml = folder / "paper_short.toml"
+    toml = tmp_path_factory.mktemp("paper_ssp") / "paper_short.toml"
     toml.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    ssp = folder / "paper_short.ssp"
-    report = export_ssp(toml, ssp)
+    return toml
+
+
+@pytest.fixture(scope="module")
+def paper_ssp(paper_toml: Path) -> Path:
+    ssp = paper_toml.with_suffix(".ssp")
+    report = export_ssp(paper_toml, ssp)
     assert report.signals_fmu == "signals" and report.left_out == []
     return ssp
 
 
-@pytest.fixture(scope="module")
-def libcosim_rows(paper_ssp: Path) -> np.ndarray:
+def libcosim_rows_of(ssp: Path) -> np.ndarray:
     steps = round(STOP * 1e9 / H_NS)
-    proc = subprocess.run([sys.executable, __file__, str(paper_ssp), json.dumps(VARIABLES),
+    proc = subprocess.run([sys.executable, __file__, str(ssp), json.dumps(VARIABLES),
                            str(steps)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, f"libcosim child failed ({proc.returncode}):\n{proc.stderr}"
     out = json.loads(proc.stdout.splitlines()[-1])
     assert out["time_ns"] == steps * H_NS
     return np.array(out["rows"])
+
+
+@pytest.fixture(scope="module")
+def libcosim_rows(paper_ssp: Path) -> np.ndarray:
+    return libcosim_rows_of(paper_ssp)
 
 
 def columns(data: np.ndarray) -> np.ndarray:
@@ -159,6 +167,23 @@ def test_libcosim_vs_our_jacobi_differs_by_feedthrough_delay(paper_ssp: Path,
     np.testing.assert_allclose(ours[0, :4], libcosim_rows[0, :4], rtol=0, atol=1e-12)
     assert np.all(q > 1e-6), f"expected a feedthrough-delay difference, got {q}"
     assert np.all(q < 0.2), f"q differs by {q} rad: more than a one-step delay explains"
+
+
+def test_integer_enums_let_libcosim_set_the_mode(paper_toml: Path, libcosim_rows: np.ndarray,
+                                                 tmp_path: Path) -> None:
+    """libcosim ignores FMI 2.0 Enumerations: ``mode = fdsc`` reaches it only from an
+    archive exported with ``integer_enums`` (the FMU copy declares ``mode`` Integer)."""
+    plain, fixed = tmp_path / "plain.ssp", tmp_path / "fixed.ssp"
+    export_ssp(paper_toml, plain, sets={"controller.mode": "fdsc"})
+    report = export_ssp(paper_toml, fixed, sets={"controller.mode": "fdsc"},
+                        integer_enums=True)
+    assert any("controller.mode = 2: declared Integer" in n for n in report.notes)
+    ignored = libcosim_rows_of(plain)
+    np.testing.assert_array_equal(ignored, libcosim_rows)  # ran ffdsc, the start value
+    rows = libcosim_rows_of(fixed)
+    assert np.max(np.abs(rows - libcosim_rows)) > 1e-6  # fdsc is a different law
+    ours = columns(run_libcosim_like(fixed))
+    assert np.max(np.abs(ours - rows)) <= 1e-12
 
 
 if __name__ == "__main__":
