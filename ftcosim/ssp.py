@@ -236,14 +236,17 @@ def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | 
             pairs.append((sig_name, port.name, port.component, port.var.name))
         from fmpy import read_model_description
 
+        sig_arc = "resources/Signals.fmu"
+        while sig_arc in files:  # a component FMU of that name already
+            sig_arc = sig_arc.replace(".fmu", "_.fmu")
         with tempfile.TemporaryDirectory(prefix="ftcosim-ssp-") as tmp:
             fmu = build_signals_fmu(outputs, Path(tmp) / "Signals.fmu", scenario=sc.path.name,
                                     experiment=(exp.start, exp.stop, exp.step))
-            files["resources/Signals.fmu"] = fmu.read_bytes()
+            files[sig_arc] = fmu.read_bytes()
             # Connectors and units from its model description, as for any other FMU.
             sig_md = read_model_description(str(fmu))
         comp = ET.SubElement(elements, _q("ssd", "Component"), name=sig_name, type=FMU_TYPE,
-                             source="resources/Signals.fmu")
+                             source=sig_arc)
         _connectors(comp, sig_md, units, report, sig_name)
         report.signals_fmu = sig_name
         report.components.append(sig_name)
