@@ -177,7 +177,7 @@ def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None 
                             f"{c.get('endConnector')}: connections to the system's own "
                             "connectors are not supported")
             continue
-        if len(c):
+        if any(t.tag.endswith("Transformation") for t in c):  # not ConnectionGeometry
             problems.append(f"{label}: connection {se}.{c.get('startConnector')} -> "
                             f"{ee}.{c.get('endConnector')}: transformations are not supported")
         connections.append([f"{se}.{c.get('startConnector')}", f"{ee}.{c.get('endConnector')}"])
