@@ -62,20 +62,41 @@ def section_step_cost(steps: int) -> list[str]:
     return lines
 
 
+def _plain(stop: float) -> tuple[float, float]:
+    """(wall, CPU) of one plain paper run; master_overhead.run_plain gave only the wall once."""
+    out = master_overhead.run_plain(PAPER, stop)
+    return (float(out[0]), float(out[1])) if isinstance(out, tuple) else (float(out), math.nan)
+
+
+def _plain_wall(stop: float) -> float:
+    return _plain(stop)[0]
+
+
 def section_overhead(stop: float) -> tuple[list[str], float]:
     n = round(stop / 1e-3)
-    plain = min(master_overhead.run_plain(PAPER, stop) for _ in range(2))
-    wall, fmu, calls = master_overhead.run_timed(PAPER, stop)
+    plain, cpu = min(_plain(stop) for _ in range(2))
+    timed = master_overhead.run_timed(PAPER, stop)
+    wall, fmu, calls = timed[:3]
+    per: dict[str, float] = timed[3] if len(timed) > 3 else {}
     overhead = wall - fmu
-    return ([f"## 2. Master overhead (scenarios/paper.toml, {stop:g} s, {n} steps)", "",
+    lines = [f"## 2. Master overhead (scenarios/paper.toml, {stop:g} s, {n} steps)", "",
              "| quantity | value |", "|---|---:|",
              f"| wall, best of 2 [s] | {plain:.3f} |",
              f"| wall per step [us] | {1e6 * plain / n:.1f} |",
+             f"| CPU time of that run [s] (CPU / wall) | {cpu:.3f} ({cpu / plain:.2f}) |",
              f"| timed run: inside FMU calls [s] | {fmu:.3f} ({calls / n:.1f} calls/step) |",
              f"| timed run: master overhead [s] | {overhead:.3f} |",
-             f"| **master overhead share** | **{overhead / wall:.3f}** (goal <= 0.15) |",
-             "", "The timed run wraps every hot-path FMI call; its wrappers count as master "
-             "overhead, so the share is an upper bound."], plain)
+             f"| **master overhead share** | **{overhead / wall:.3f}** (goal <= 0.15) |"]
+    if per:
+        comps: dict[str, float] = {}
+        for key, t in per.items():
+            comps[key.split(".")[0]] = comps.get(key.split(".")[0], 0.0) + t
+        lines += ["", "| component | share of the timed run's wall inside its FMI calls |",
+                  "|---|---:|"]
+        lines += [f"| {c} | {t / wall:.3f} |" for c, t in sorted(comps.items())]
+    lines += ["", "The timed run wraps every hot-path FMI call; its wrappers count as master "
+              "overhead, so the share is an upper bound."]
+    return lines, plain
 
 
 def section_libcosim(stop: float, ours: float) -> list[str]:
@@ -258,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
             parts.append(lines)
         elif name == "libcosim":
             if math.isnan(ours):
-                ours = master_overhead.run_plain(PAPER, args.stop)
+                ours = _plain_wall(args.stop)
             parts.append(section_libcosim(args.stop, ours))
         elif name == "monolithic":
             parts.append(section_monolithic(args.stop))
