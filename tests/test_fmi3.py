@@ -23,6 +23,8 @@ from ftcosim.build3 import build3_one, fmi3_script
 from ftcosim.runner import run
 from ftcosim.validate import feedthrough_map
 
+pytest.importorskip("pythonfmu3", reason="pythonfmu3 (extra 'fmi3') is not installed")
+
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 
 
