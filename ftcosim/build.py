@@ -48,8 +48,14 @@ class Component:
         return f"{self.folder}_interface"
 
     def sources(self) -> list[Path]:
+        """The Python files bundled under ``resources/``: wrapper, support, modules."""
         return [COMPONENTS_DIR / self.folder / self.script, SUPPORT,
                 *(COMPONENTS_DIR / m for m in self.modules)]
+
+    def documentation(self) -> list[Path]:
+        """Files bundled under ``documentation/`` (reference results)."""
+        doc = COMPONENTS_DIR / self.folder / "documentation"
+        return sorted(p for p in doc.rglob("*") if p.is_file()) if doc.is_dir() else []
 
 
 COMPONENTS: dict[str, Component] = {
@@ -73,11 +79,13 @@ def load_interface(name: str) -> ModuleType:
 
 
 def expected_guid(name: str) -> str:
-    """GUID of the FMU built from the current sources (a hash of every bundled file)."""
+    """GUID of the FMU built from the current sources (a hash of every bundled file,
+    documentation included, so that regenerated reference results make a rebuild)."""
     import pythonfmu
 
     digest = hashlib.sha256(pythonfmu.__version__.encode())
-    for path in COMPONENTS[name].sources():
+    comp = COMPONENTS[name]
+    for path in [*comp.sources(), *comp.documentation()]:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     return "{" + str(uuid.uuid5(_GUID_NAMESPACE, digest.hexdigest())) + "}"

@@ -1,0 +1,165 @@
+"""``ftcosim reproduce``: the paper's Table 2 and figures from the component FMUs.
+
+Builds missing or stale FMUs, runs the five cases of Table 2 as co-simulations in
+parallel processes, and writes the table, the figures and the constraint and
+feasibility reports into one folder.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .analysis import CASES, CaseMetrics, case_metrics, table2_csv, table2_markdown
+from .build import COMPONENTS_DIR, build_all
+from .feasibility import feasibility_markdown
+from .figures import paper_figures
+
+__all__ = ["SCENARIOS_DIR", "FMU_DIR", "PLANT_MODELS", "reproduce", "case_data",
+           "constraints_markdown"]
+
+ROOT = COMPONENTS_DIR.parent
+SCENARIOS_DIR = ROOT / "scenarios"
+FMU_DIR = ROOT / "fmus"
+
+#: Parameter settings per plant model. "printed" is eq. 50 as the paper prints it, which
+#: the paper's authors most likely simulated; "corrected" is the Euler-Lagrange model.
+#: The controller's nominal model (MB mode) follows the plant it is meant to control.
+PLANT_MODELS: dict[str, dict[str, Any]] = {
+    "printed": {"plant.paper_eq50": True, "controller.paper_eq50": True},
+    "corrected": {"plant.paper_eq50": False, "controller.paper_eq50": False},
+}
+
+#: Result columns the analysis reads, by instance name in the paper scenarios.
+COLUMNS = {
+    "q1": "plant.q[1]", "q2": "plant.q[2]",
+    "yd1": "reference.yd[1]", "yd2": "reference.yd[2]",
+    "e11": "controller.e1[1]", "e12": "controller.e1[2]",
+    "b11": "controller.b1[1]", "b12": "controller.b1[2]",
+    "tau_sd1": "actuator.tau_sd[1]", "tau_sd2": "actuator.tau_sd[2]",
+    "v1": "controller.v[1]", "v2": "controller.v[2]",
+    "norm_W": "controller.norm_W", "norm_Wtau": "controller.norm_Wtau",
+}
+U_M = (13.0, 10.0)
+
+
+@dataclass(frozen=True)
+class CaseRun:
+    """What one worker process reports back."""
+
+    mode: str
+    stem: str
+    status: str
+    wall_s: float
+    csv: str
+    error: str | None = None
+
+
+def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
+              sets: Mapping[str, Any]) -> CaseRun:
+    # Runs in a worker process: import the master there, return only small data.
+    from .errors import SimulationError
+    from .runner import run
+
+    t0 = time.perf_counter()
+    try:
+        result = run(SCENARIOS_DIR / f"{stem}.toml", out=runs_dir, stop=stop, sets=dict(sets))
+        return CaseRun(mode, stem, result.status, time.perf_counter() - t0, str(result.csv_path))
+    except SimulationError as exc:
+        csv = exc.result.csv_path if getattr(exc, "result", None) is not None else None
+        return CaseRun(mode, stem, "failed", time.perf_counter() - t0, str(csv or ""), str(exc))
+
+
+def case_data(csv_path: str | Path) -> dict[str, np.ndarray]:
+    """The analysis signals of one run, read back from its CSV."""
+    data = np.genfromtxt(csv_path, delimiter=",", names=True, deletechars="", dtype=float)
+    names = {n.strip('"'): n for n in data.dtype.names}
+    out = {"t": np.asarray(data[names["time"]])}
+    for key, col in COLUMNS.items():
+        if col not in names:
+            raise KeyError(f"{csv_path}: column '{col}' missing (needed for {key})")
+        out[key] = np.asarray(data[names[col]])
+    return out
+
+
+def constraints_markdown(metrics: Mapping[str, CaseMetrics], plant_model: str) -> str:
+    """max |e1_i| / b1_i (output constraint) and max |tau_SD_i| / u_M_i (input) per case."""
+    lines = [
+        "# Constraint checks",
+        "",
+        f"Plant model: {plant_model}. The output constraint of the barrier Lyapunov function",
+        "holds when max |e1_i| / b1_i stays below 1 over the whole run; the smooth saturation",
+        "of eq. 11 keeps max |tau_SD_i| / u_M_i below 1 by construction (a value near 1 means",
+        "the actuator is saturated).",
+        "",
+        "| case | max abs(e11)/b11 | max abs(e12)/b12 | output constraint | "
+        "max abs(tau_SD1)/u_M1 | max abs(tau_SD2)/u_M2 |",
+        "|---|---|---|---|---|---|",
+    ]
+    for _stem, mode, label in CASES:
+        if mode not in metrics:
+            continue
+        m = metrics[mode]
+        ok = "holds" if max(m.barrier_ratio) < 1.0 else "VIOLATED"
+        lines.append(f"| {label} | {m.barrier_ratio[0]:.3f} | {m.barrier_ratio[1]:.3f} | {ok} | "
+                     f"{m.saturation_ratio[0]:.3f} | {m.saturation_ratio[1]:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
+              plant_model: str = "printed", build: bool = True,
+              log: Any = print) -> dict[str, CaseMetrics]:
+    """Run the five cases and write every report into ``out``; return the metrics."""
+    if plant_model not in PLANT_MODELS:
+        raise ValueError(f"plant model {plant_model!r} must be one of {', '.join(PLANT_MODELS)}")
+    out = Path(out)
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    if build:
+        for path in build_all(FMU_DIR, only_stale=True):
+            log(f"built {path}")
+    sets = PLANT_MODELS[plant_model]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+        futures = [pool.submit(_run_case, stem, mode, str(runs_dir), stop, sets)
+                   for stem, mode, _label in CASES]
+        runs = [f.result() for f in futures]
+    wall = time.perf_counter() - t0
+    cases, metrics = {}, {}
+    for r in runs:
+        if r.error:
+            log(f"{r.stem}: FAILED: {r.error}")
+        if not r.csv:
+            continue
+        cases[r.mode] = data = case_data(r.csv)
+        metrics[r.mode] = case_metrics(
+            r.mode, data["t"], (data["e11"], data["e12"]), (data["b11"], data["b12"]),
+            (data["tau_sd1"], data["tau_sd2"]), U_M)
+    horizon = f"t in [0, {stop:g}] s" if stop is not None else "t in [0, 20] s"
+    header = (f"# Table 2: max |e1| during the actuator faults\n\nPlant model: {plant_model}; "
+              f"{horizon}; co-simulation of the component FMUs, h = 1 ms.\n"
+              f"Run status: " + ", ".join(f"{r.stem} {r.status} ({r.wall_s:.1f} s)" for r in runs)
+              + f"; wall time of the five runs: {wall:.1f} s.\n\n")
+    (out / "table2.md").write_text(header + table2_markdown(metrics))
+    (out / "table2.csv").write_text(table2_csv(metrics))
+    (out / "constraints.md").write_text(constraints_markdown(metrics, plant_model))
+    (out / "feasibility.md").write_text(feasibility_markdown(U_M))
+    paper_figures(cases, out)
+    failed = [r for r in runs if r.status != "completed"]
+    if failed:
+        raise CasesFailed([f"{r.stem}: {r.error}" for r in failed], metrics)
+    return metrics
+
+
+class CasesFailed(RuntimeError):
+    """Some of the five runs failed; the reports hold what the others computed."""
+
+    def __init__(self, problems: list[str], metrics: dict[str, CaseMetrics]):
+        super().__init__("; ".join(problems))
+        self.problems = problems
+        self.metrics = metrics
