@@ -163,7 +163,7 @@ def simulate(mode: str = "ffdsc", t_end: float = 20.0, paper_eq50: bool = True,
                 raise RuntimeError(f"solve_ivp failed on [{a}, {b}]: {sol.message}")
             if len(sel):
                 ys[sel] = sol.y.T
-            y = sol.y[:, -1] if not len(sel) or t_eval[sel[-1]] != b else sol.y[:, -1]
+            y = sol.y[:, -1]
             if len(sel) and t_eval[sel[-1]] != b:  # t_eval did not end at b: integrate on
                 y = solve_ivp(loop.rhs, (float(t_eval[sel[-1]]), b), ys[sel[-1]],
                               method="DOP853", rtol=rtol, atol=atol).y[:, -1]
