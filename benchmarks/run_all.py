@@ -168,15 +168,17 @@ settle_time = {0.5 * stop}
     return path
 
 
-def _run_walls(folder: Path) -> list[float]:
-    lines = (folder / "timings.csv").read_text().splitlines()
-    return [float(line.split(",")[1]) for line in lines if line]
+def _run_times(folder: Path) -> tuple[list[float], list[float]]:
+    """(wall, CPU) seconds of each run, from the campaign's timings.csv."""
+    rows = [line.split(",") for line in (folder / "timings.csv").read_text().splitlines() if line]
+    return [float(r[1]) for r in rows], [float(r[2]) for r in rows]
 
 
 def section_campaign(runs: int, stop: float) -> list[str]:
     from ftcosim.campaign import run_campaign
 
-    walls, per_run = {}, {}
+    walls, per_run, per_cpu = {}, {}, {}
+    load = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         path = _campaign_file(Path(tmp), runs, stop)
         for workers in (1, 2):
@@ -184,24 +186,31 @@ def section_campaign(runs: int, stop: float) -> list[str]:
             summary = run_campaign(path, out=Path(tmp) / f"w{workers}", workers=workers,
                                    progress=False)
             walls[workers] = time.perf_counter() - t0
-            per_run[workers] = _run_walls(Path(tmp) / f"w{workers}")
+            per_run[workers], per_cpu[workers] = _run_times(Path(tmp) / f"w{workers}")
             assert summary.failed == 0, summary.counts
         same = (Path(tmp) / "w1" / "results.csv").read_bytes() == \
             (Path(tmp) / "w2" / "results.csv").read_bytes()
     eff = walls[1] / (2 * walls[2])
     lines = [f"## 5. Campaign throughput ({runs} runs of {stop:g} s, local process pool)", "",
-             f"Load average before: {', '.join(f'{x:.2f}' for x in os.getloadavg())}.", "",
-             "| workers | wall [s] | runs / min | speed-up | mean run [s] | busy share |",
-             "|---:|---:|---:|---:|---:|---:|"]
+             f"Load average before: {', '.join(f'{x:.2f}' for x in load)}.", "",
+             "| workers | wall [s] | runs / min | speed-up | mean run wall [s] | mean run CPU "
+             "[s] | busy share |", "|---:|---:|---:|---:|---:|---:|---:|"]
     for w in (1, 2):
-        mean = sum(per_run[w]) / len(per_run[w])
+        mean, mcpu = sum(per_run[w]) / runs, sum(per_cpu[w]) / runs
         busy = sum(per_run[w]) / (w * walls[w])
         lines.append(f"| {w} | {walls[w]:.2f} | {60 * runs / walls[w]:.1f} | "
-                     f"{walls[1] / walls[w]:.2f} | {mean:.3f} | {busy:.2f} |")
+                     f"{walls[1] / walls[w]:.2f} | {mean:.3f} | {mcpu:.3f} | {busy:.2f} |")
+    # What the pool would reach on free CPUs: the runs' own CPU time stays put when the
+    # machine is shared, while their wall time stretches.
+    t1 = walls[1] - sum(per_run[1]) + sum(per_cpu[1])
+    t2 = walls[2] - (sum(per_run[2]) - sum(per_cpu[2])) / 2
+    ideal = t1 / (2 * t2)
     lines += ["", f"**Parallel efficiency T1 / (2 T2) = {eff:.2f}**; tables identical at 1 and "
               f"2 workers: {same}. Wall includes spawning the pool and checking the scenario; "
-              "busy share = time inside runs / (workers x wall). A mean run that grows with "
-              "the workers means the CPUs were not free (see the load average)."]
+              "busy share = time inside runs / (workers x wall). When the mean run wall grows "
+              "with the workers while its CPU time does not, the CPUs were shared with other "
+              "processes (see the load average); with each run's wall replaced by its CPU "
+              f"time the efficiency would be {ideal:.2f}."]
     return lines
 
 
@@ -215,10 +224,11 @@ def memory_child(runs: int, stop: float) -> dict:
         c = load_campaign(_campaign_file(Path(tmp), runs, stop))
         scenario, limits, _files = _prepare(c, Path(tmp) / "out")
         samples[0] = rss_mb()
-        failed = 0
+        failed: list[str] = []
         for k, r in enumerate(c.runs, start=1):
             row = execute_run(RunTask(r.id, r.index, scenario, r.sets, c.metrics, limits))
-            failed += row["status"] == "failed"
+            if row["status"] == "failed":
+                failed.append(f"run {k} ({r.values}): {row['error']}")
             if k in (1, 10, runs // 4, runs // 2, 3 * runs // 4, runs):
                 samples[k] = rss_mb()
     return {"samples": samples, "failed": failed}
@@ -243,7 +253,8 @@ def section_memory(runs: int, stop: float) -> list[str]:
     lines += ["", f"**Growth from run 1 to run {runs}: {growth:.1f} MB** (goal < "
               f"{MEMORY_GOAL_MB:g} MB: {verdict}); from run 10: {after_warm:.1f} MB, "
               f"{1024 * after_warm / max(1, runs - 10):.0f} kB per run. Failed runs: "
-              f"{out['failed']}."]
+              f"{len(out['failed'])}."]
+    lines += [f"- {text}" for text in out["failed"][:5]]
     return lines
 
 
@@ -252,8 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stop", type=float, default=20.0,
                         help="horizon of the paper runs of sections 2-4 [s] (default 20)")
     parser.add_argument("--steps", type=int, default=2000, help="timed doSteps per FMU")
-    parser.add_argument("--campaign-runs", type=int, default=8)
-    parser.add_argument("--campaign-stop", type=float, default=1.0)
+    parser.add_argument("--campaign-runs", type=int, default=12)
+    parser.add_argument("--campaign-stop", type=float, default=2.0)
     parser.add_argument("--memory-runs", type=int, default=200)
     parser.add_argument("--memory-stop", type=float, default=0.2)
     parser.add_argument("--skip", nargs="+", choices=SECTIONS, default=[])

@@ -634,10 +634,10 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
             finished = len(done)
             for task, row in ex.run(execute_run, tasks, failed_row):
                 run = by_id[task.run_id]
-                wall_s = row.pop("_wall_s", math.nan)
+                wall_s, cpu_s = row.pop("_wall_s", math.nan), row.pop("_cpu_s", math.nan)
                 row.update(id=run.id, index=run.index, **run.values)
                 table.append(row)
-                timings.write(f"{run.id},{wall_s!r}\n")
+                timings.write(f"{run.id},{wall_s!r},{cpu_s!r}\n")
                 timings.flush()
                 counts[row["status"]] = counts.get(row["status"], 0) + 1
                 finished += 1

@@ -188,7 +188,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         # would bury the progress bar. Errors still show.
         level = log.level
         log.setLevel(max(log.getEffectiveLevel(), logging.ERROR))
-        wall = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         try:
             result = run(task.scenario, sets=task.sets)
         except SimulationError as exc:
@@ -212,5 +212,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
                 row["status"] = STATUS_VIOLATED
         finally:
             log.setLevel(level)
+        # Timings leave the row before it reaches the table (machine-dependent numbers).
         row["_wall_s"] = time.perf_counter() - wall
+        row["_cpu_s"] = time.process_time() - cpu
     return row
