@@ -60,9 +60,11 @@ def recovery_time(t: np.ndarray, e: np.ndarray, t_on: float, t_off: float,
     """Seconds from the fault onset ``t_on`` until |e| is back inside ``band``.
 
     0 when |e| never leaves the band in the window; NaN when it leaves and does not
-    come back before ``t_off``.
+    come back before ``t_off``, or when the run has no sample in the window.
     """
     mask = (t >= t_on) & (t < t_off)
+    if not mask.any():
+        return math.nan
     tw, ew = t[mask], np.abs(e[mask])
     outside = np.nonzero(ew >= band)[0]
     if outside.size == 0:

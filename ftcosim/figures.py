@@ -33,21 +33,29 @@ def _shade_faults(ax: plt.Axes) -> None:
 
 def _tracking(data: Case, j: int, title: str, path: Path) -> None:
     t = data["t"]
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    e, b = data[f"e1{j}"], data[f"b1{j}"]
+    fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(8, 8), sharex=True,
+                                        gridspec_kw={"height_ratios": [1.2, 1, 1]})
     ax1.plot(t, data[f"yd{j}"], "k--", lw=1.2, label=f"reference $y_{{d{j}}}$")
     ax1.plot(t, data[f"q{j}"], "tab:blue", lw=1.0, label=f"$q_{j}$")
     ax1.set_ylabel(f"$q_{j}$ [rad]")
-    _shade_faults(ax1)
-    ax1.legend(loc="upper right", fontsize=8)
-    ax2.plot(t, data[f"e1{j}"], "tab:blue", lw=1.0, label=f"$e_{{1{j}}} = q_{j} - y_{{d{j}}}$")
-    ax2.plot(t, data[f"b1{j}"], "tab:red", lw=0.8, label=r"barrier $\pm b_1$")
-    ax2.plot(t, -data[f"b1{j}"], "tab:red", lw=0.8)
-    lim = 1.3 * float(np.max(np.abs(data[f"e1{j}"][t >= 1.0]))) if np.any(t >= 1.0) else 1.0
-    ax2.set_ylim(-max(lim, 0.05), max(lim, 0.05))
+    ax2.plot(t, e, "tab:blue", lw=1.0, label=f"$e_{{1{j}}} = q_{j} - y_{{d{j}}}$")
+    ax2.plot(t, b, "tab:red", lw=0.8, label=r"barrier $\pm b_1$ (output constraint)")
+    ax2.plot(t, -b, "tab:red", lw=0.8)
+    late = t >= 0.5
+    bmax = float(np.max(b[late])) if late.any() else float(np.max(b))
+    ax2.set_ylim(-1.15 * bmax, 1.15 * bmax)
     ax2.set_ylabel(f"$e_{{1{j}}}$ [rad]")
-    ax2.set_xlabel("time [s]")
-    _shade_faults(ax2)
-    ax2.legend(loc="upper right", fontsize=8)
+    ax3.plot(t, e, "tab:blue", lw=1.0, label=f"$e_{{1{j}}}$, zoomed (t > 1 s scale)")
+    after = t >= 1.0
+    lim = 1.3 * float(np.max(np.abs(e[after]))) if after.any() else 1.3 * float(np.max(np.abs(e)))
+    ax3.set_ylim(-max(lim, 1e-4), max(lim, 1e-4))
+    ax3.set_ylabel(f"$e_{{1{j}}}$ [rad]")
+    ax3.set_xlabel("time [s]")
+    for ax in (ax1, ax2, ax3):
+        _shade_faults(ax)
+        ax.set_xlim(t[0], t[-1])
+        ax.legend(loc="upper right", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -61,6 +69,7 @@ def _inputs(data: Case, j: int, title: str, path: Path) -> None:
     ax.plot(t, data[f"tau_sd{j}"], "tab:blue", lw=1.0,
             label=rf"actuator output $\tau_{{SD{j}}}$ (eq. 11)")
     _shade_faults(ax)
+    ax.set_xlim(t[0], t[-1])
     ax.set_xlabel("time [s]")
     ax.set_ylabel("torque [N.m]")
     ax.set_title(title)
@@ -74,6 +83,7 @@ def _norm(data: Case, key: str, label: str, title: str, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(data["t"], data[key], "tab:green", lw=1.0, label=label)
     _shade_faults(ax)
+    ax.set_xlim(data["t"][0], data["t"][-1])
     ax.set_xlabel("time [s]")
     ax.set_ylabel("norm [-]")
     ax.set_title(title)
@@ -89,7 +99,8 @@ def _comparison(cases: Mapping[str, Case], j: int, title: str, path: Path) -> No
         if mode in cases:
             ax.plot(cases[mode]["t"], cases[mode][f"e1{j}"], lw=0.9, label=label)
     _shade_faults(ax)
-    ax.set_xlim(1.0, None)
+    t_end = max(float(c["t"][-1]) for c in cases.values()) if cases else 20.0
+    ax.set_xlim(1.0, t_end)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f"$e_{{1{j}}}$ [rad]")
     ax.set_title(title)

@@ -6,9 +6,10 @@ feasibility reports into one folder.
 """
 from __future__ import annotations
 
+import argparse
 import time
 from collections.abc import Mapping
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -126,9 +127,13 @@ def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
     sets = PLANT_MODELS[plant_model]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-        futures = [pool.submit(_run_case, stem, mode, str(runs_dir), stop, sets)
-                   for stem, mode, _label in CASES]
-        runs = [f.result() for f in futures]
+        futures = {pool.submit(_run_case, stem, mode, str(runs_dir), stop, sets): stem
+                   for stem, mode, _label in CASES}
+        done = {}
+        for f in as_completed(futures):
+            r = done[futures[f]] = f.result()
+            log(f"{r.stem}: {r.status} in {r.wall_s:.1f} s")
+        runs = [done[stem] for stem, _m, _l in CASES]
     wall = time.perf_counter() - t0
     cases, metrics = {}, {}
     for r in runs:
@@ -163,3 +168,45 @@ class CasesFailed(RuntimeError):
         super().__init__("; ".join(problems))
         self.problems = problems
         self.metrics = metrics
+
+
+_EXAMPLES = """examples:
+  ftcosim reproduce --out out/paper
+  ftcosim reproduce --out out/corrected --plant-model corrected
+  ftcosim reproduce --out out/quick --stop 6 --jobs 2
+"""
+
+
+def register(sub: Any) -> None:
+    """Add ``reproduce`` to the ``ftcosim`` subcommands (found via cli.PLUGIN_MODULES)."""
+    p = sub.add_parser("reproduce", help="run the five Table 2 cases, write table, figures, "
+                       "constraint and feasibility reports", epilog=_EXAMPLES,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="out/paper", help="output folder (default: out/paper)")
+    p.add_argument("--jobs", type=int, default=2, help="parallel processes (default: 2)")
+    p.add_argument("--stop", type=float, default=None,
+                   help="shorter horizon [s] (default: the scenarios' 20 s)")
+    p.add_argument("--plant-model", choices=sorted(PLANT_MODELS), default="printed",
+                   help="eq. 50 as printed (the paper's, default) or the corrected model")
+    p.add_argument("--no-build", action="store_true", help="do not rebuild stale FMUs")
+    p.set_defaults(func=cmd_reproduce)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    import sys
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    out = Path(args.out)
+    try:
+        metrics = reproduce(out, jobs=args.jobs, stop=args.stop, plant_model=args.plant_model,
+                            build=not args.no_build, log=log)
+        status = 0
+    except CasesFailed as exc:
+        metrics, status = exc.metrics, 1
+        for problem in exc.problems:
+            print(f"ftcosim: error: {problem}", file=sys.stderr)
+    print(table2_markdown(metrics))
+    print(f"results in {out.resolve()}")
+    return status
