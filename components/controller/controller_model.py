@@ -276,7 +276,6 @@ class ControlLaw:
         self.p = params
         self.nominal = nominal
         self.mode = params.mode
-        f = [float]
         self.K1, self.K2, self.K3 = (list(map(float, k)) for k in (params.K1, params.K2,
                                                                     params.K3))
         self.Kp, self.Kd = np.asarray(params.Kp, float), np.asarray(params.Kd, float)
@@ -286,7 +285,6 @@ class ControlLaw:
         self.gchi = list(map(float, params.gamma_chi))
         self.chi_min, self.chi_max = list(params.chi_min), list(params.chi_max)
         self.Lbar = list(map(float, params.Lambda_bar))
-        del f
         self.qp = params.q / params.p
         self.beta2 = 0.0 if params.mode == "fdsc" else float(params.beta2)
         self.use_W = params.mode in ("ffdsc", "fdsc", "uncompensated")
@@ -431,7 +429,7 @@ class ControlLaw:
         for i in range(2):
             y2 = a2O[i] - a2I[i]
             da2O = -alpha2 * y2
-            if beta2 != 0.0:
+            if beta2 != 0.0:  # fractional_power() on a float: the real odd root
                 da2O -= beta2 * math.copysign(abs(y2) ** qp, y2)
             e3 = tsd[i] - a2O[i]
             wbar = -self.K3[i] * e3 - e2[i] + psd_l[i] * c * v[i] + da2O
