@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import CASES, PAPER_TABLE2, case_metrics
+from .recorder import read_csv
 from .reproduce import PLANT_MODELS, SCENARIOS_DIR, U_M, case_data
 
 __all__ = ["STEPS", "main"]
@@ -53,7 +54,7 @@ def _errors(cs: dict[str, np.ndarray], mono: dict[str, np.ndarray], dq_cs: np.nd
 
 
 def _read_dq(csv: str) -> np.ndarray:
-    data = np.genfromtxt(csv, delimiter=",", names=True, deletechars="", dtype=float)
+    data = read_csv(csv)
     return np.column_stack([data["plant.dq[1]"], data["plant.dq[2]"]])
 
 

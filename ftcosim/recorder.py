@@ -18,7 +18,7 @@ import numpy as np
 
 from .system import NonFinite, System
 
-__all__ = ["Recorder", "Result", "write_csv", "write_json"]
+__all__ = ["Recorder", "Result", "read_csv", "write_csv", "write_json"]
 
 
 @dataclass
@@ -108,6 +108,16 @@ def write_csv(path: Path, data: np.ndarray) -> None:
         np.empty((0, len(names)))
     # %.17g round-trips every double, so reruns are bit-identical and readers lose nothing.
     np.savetxt(path, plain, fmt="%.17g", delimiter=",", header=header, comments="")
+
+
+def read_csv(path: str | Path) -> np.ndarray:
+    """A result CSV read back as the structured array :func:`write_csv` wrote."""
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as fh:
+        names = next(csv.reader(fh))
+    plain = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return np.ascontiguousarray(plain).view(np.dtype([(n, "f8") for n in names])).reshape(-1)
 
 
 def _jsonable(obj: Any) -> Any:

@@ -20,6 +20,7 @@ from .analysis import CASES, CaseMetrics, case_metrics, table2_csv, table2_markd
 from .build import COMPONENTS_DIR, build_all
 from .feasibility import feasibility_markdown
 from .figures import paper_figures
+from .recorder import read_csv
 
 __all__ = ["SCENARIOS_DIR", "FMU_DIR", "PLANT_MODELS", "reproduce", "case_data",
            "constraints_markdown"]
@@ -78,13 +79,13 @@ def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
 
 def case_data(csv_path: str | Path) -> dict[str, np.ndarray]:
     """The analysis signals of one run, read back from its CSV."""
-    data = np.genfromtxt(csv_path, delimiter=",", names=True, deletechars="", dtype=float)
-    names = {n.strip('"'): n for n in data.dtype.names}
-    out = {"t": np.asarray(data[names["time"]])}
+    data = read_csv(csv_path)
+    names = set(data.dtype.names)
+    out = {"t": data["time"].copy()}
     for key, col in COLUMNS.items():
         if col not in names:
             raise KeyError(f"{csv_path}: column '{col}' missing (needed for {key})")
-        out[key] = np.asarray(data[names[col]])
+        out[key] = data[col].copy()
     return out
 
 
