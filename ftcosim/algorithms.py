@@ -53,7 +53,10 @@ class Stepper:
         buf[:] = raw
         for ev in node.in_events:
             if ev.j_start <= j < ev.j_stop:
-                buf[ev.index] = ev.apply(buf[ev.index])
+                x = ev.apply(buf[ev.index])
+                if x - x != 0.0:  # a scale can overflow: no Inf reaches an FMU unnoticed
+                    raise NonFinite(node, [f"{ev.variable} (input, after {ev.action} event)"])
+                buf[ev.index] = x
         node.slave.set_inputs()
 
     def get_outputs(self, node: Node, j: int) -> None:
