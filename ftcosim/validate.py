@@ -403,6 +403,12 @@ def check(scenario: Scenario) -> Wiring:
             c.add(f"algebraic loop of direct-feedthrough outputs: {' -> '.join(loop)}")
     if c.problems:
         raise ScenarioError(c.problems)
+    exp = scenario.experiment
+    n = math.floor((exp.stop - exp.start) / exp.step + 1e-9)
+    if abs(exp.start + n * exp.step - exp.stop) > 1e-9 * exp.step:
+        wiring.warnings.append(f"{c.label}: stop - start is not a multiple of step: the grid "
+                               f"ends at t = {exp.start + n * exp.step:.9g} s, before stop = "
+                               f"{exp.stop:g} s")
     for name, md in c.models.items():
         for v in md.modelVariables:
             full = f"{name}.{v.name}"

@@ -401,3 +401,14 @@ def test_event_on_fixed_parameter_is_rejected(tmp_path, mocks, capsys):
     assert main(["check", str(path)]) == 2
     assert ("event #1 on 'int.x0': 'int.x0' must be a Real input, output or tunable "
             "parameter (is Real parameter, fixed)") in capsys.readouterr().err
+
+
+def test_grid_that_misses_stop_is_a_warning(tmp_path, mocks, capsys):
+    path = scenario(tmp_path, mocks)
+    res = ftcosim.run(path, step=0.3)
+    assert res["time"][-1] == pytest.approx(0.9)
+    assert main(["check", str(path)]) == 0
+    path.write_text(path.read_text().replace("step = 0.1", "step = 0.3"))
+    assert main(["check", str(path)]) == 0
+    assert ("chain.toml: stop - start is not a multiple of step: the grid ends at t = 0.9 s, "
+            "before stop = 1 s") in capsys.readouterr().err
