@@ -604,8 +604,7 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
     from .executors import DaskExecutor, make_executor
 
     c = campaign if isinstance(campaign, Campaign) else load_campaign(campaign)
-    folder = Path(out) if out is not None else (c.out or Path("out") / "campaigns" /
-                                                c.path.stem)
+    folder = Path(out) if out is not None else _default_out(c)
     scenario, defaults, files = _prepare(c, folder)
     table = Table(folder / RESULTS, c.columns())
     done = table.open()
@@ -708,15 +707,20 @@ failures), 1 some run failed (recorded with its error), 2 bad campaign file or f
 """
 
 
+def _default_out(c: Campaign) -> Path:
+    return c.out or Path("out") / "campaigns" / c.path.stem
+
+
 def cmd_campaign(args: argparse.Namespace) -> int:
     c = load_campaign(args.campaign)
+    out = Path(args.out) if args.out else _default_out(c)
     try:
-        summary = run_campaign(c, out=args.out, workers=args.workers, scheduler=args.scheduler,
+        summary = run_campaign(c, out=out, workers=args.workers, scheduler=args.scheduler,
                                retry_failed=args.retry_failed, limit=args.limit,
                                progress=not args.quiet)
     except KeyboardInterrupt:
-        print(f"ftcosim: interrupted; finished runs are in {args.out or 'the results folder'}; "
-              "rerun the same command to resume", file=sys.stderr)
+        print(f"ftcosim: interrupted; the finished runs are in {out / RESULTS}; rerun the "
+              "same command to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     print(summary.line(c.label))
     return EXIT_FAILED if summary.failed else EXIT_OK
