@@ -243,3 +243,16 @@ def test_interface_defaults_equal_model_defaults() -> None:
         assert tuple(start) == getattr(ap, f), f
     covered = {*itf.JOINT_PARAMS, *itf.SCALAR_PARAMS, "mode", "p", "q", "a2O_from_a2I"}
     assert covered == {f.name for f in cm.fields(p)}
+
+
+def test_freeze_sat_stops_adaptation_of_the_saturated_joint_only() -> None:
+    u = inputs(tsd=(12.9, -1.0))  # joint 1 at 99 % of u_M1 = 13
+    x = random_state(law(), 0.0)
+    dx_off = law().rhs(1.0, x, u)
+    dx_on = law(freeze_sat=0.95).rhs(1.0, x, u)
+    for key in ("W", "W_tau"):
+        off = dx_off[cm.STATE_LAYOUT[key]].reshape(256, 2)
+        on = dx_on[cm.STATE_LAYOUT[key]].reshape(256, 2)
+        assert np.all(on[:, 0] == 0.0) and np.any(off[:, 0] != 0.0)
+        np.testing.assert_array_equal(on[:, 1], off[:, 1])
+    np.testing.assert_array_equal(dx_on[:8], dx_off[:8])

@@ -70,6 +70,8 @@ SCALAR_PARAMS: dict[str, tuple[float, str | None, str]] = {
     "sign_Wtau": (1.0, "1", "+1: eq. 31 as printed, -Gamma_tau (S_tau e2 + sigma_tau W_tau)"),
     "sgn_width": (0.01, "rad/s", "sgn(e2) of eq. 23 is tanh(e2/sgn_width); 0 = sign (open)"),
     "barrier_floor": (1e-3, "1", "b1^2 - e1^2 is floored at barrier_floor*b1^2 (finite)"),
+    "freeze_sat": (0.0, "1", "Not in the paper; 0 = off: W, W_tau of joint i are frozen while "
+                   "|tau_sd_i| >= freeze_sat*u_M_i (conditional adaptation)"),
 }
 # Nominal robot model (eq. 50, Table 1) for the mb mode, same names as the Plant FMU.
 NOMINAL_PARAMS: dict[str, tuple[float, str, str]] = {

@@ -101,6 +101,9 @@ class ControllerParams:
     a2O_from_a2I: bool = False          # True: a2O(0) = a2I(0) as eq. 37 states
     # barrier guard: b1^2 - e1^2 is floored at barrier_floor * b1^2
     barrier_floor: float = 1e-3
+    # conditional adaptation (not in the paper; 0 = off): W, W_tau of joint i are frozen
+    # while |tau_SD_i| >= freeze_sat * u_M_i
+    freeze_sat: float = 0.0
 
     def problems(self) -> list[str]:
         """Every rule the parameters break, one message each (empty when valid)."""
@@ -143,7 +146,7 @@ _POSITIVE = frozenset(("K1", "K2", "K3", "sigma", "sigma_tau", "Gamma_d", "Kp", 
                         "p", "q", "alpha2", "b_inf", "Gamma", "Gamma_tau", "rbf_width",
                         "rbf_centre", "rbf_tau_scale", "barrier_floor"))
 _NONNEG = frozenset(("delta_d", "gamma_chi", "Lambda_bar", "beta2", "b_a", "b_l",
-                     "sgn_width"))
+                     "sgn_width", "freeze_sat"))
 _SIGNS = frozenset(("leak_sign_d", "sign_W", "sign_Wtau"))
 
 
@@ -175,6 +178,7 @@ class Nominal:
 
     mcg: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
     p_sd: Callable[[np.ndarray], np.ndarray]
+    u_M: tuple[float, ...] = (math.inf, math.inf)  # saturation bounds (for freeze_sat)
 
 
 def make_nominal(plant_model: Any, actuator_model: Any, plant_params: Any,
@@ -198,7 +202,7 @@ def make_nominal(plant_model: Any, actuator_model: Any, plant_params: Any,
             vv = v.tolist()
             return np.array([psd1(vv[i], *joints[i]) for i in range(len(joints))])
 
-    return Nominal(mcg=mcg, p_sd=p_sd)
+    return Nominal(mcg=mcg, p_sd=p_sd, u_M=tuple(float(x) for x in actuator_params.u_M))
 
 
 @dataclass
@@ -416,6 +420,11 @@ class ControlLaw:
             np.multiply(s["SS"].T[:, :, None], np.asarray(e2)[None, None, :], out=upd)
             upd += self._sig2 * ww
             upd *= self._gam2
+            if self.p.freeze_sat > 0.0:
+                tsd = u.tau_sd.tolist()
+                for i in range(2):
+                    if abs(tsd[i]) >= self.p.freeze_sat * self.nominal.u_M[i]:
+                        upd[:, :, i] = 0.0
         head = x[:8].tolist()
         v, a2O, lh, chi = head[0:2], head[2:4], head[4:6], head[6:8]
         if psd is None:
