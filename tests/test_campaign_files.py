@@ -357,3 +357,48 @@ def test_a_target_has_one_owner(tmp_path: Path) -> None:
     assert info.value.problems == [
         "c.toml: plant.m1 is set by both [set] and variable 'a'",
         "c.toml: plant.m2 is set by both variable 'a' and variable 'b'"]
+
+
+def test_report_of_a_random_campaign_scatters_and_lists_failures(tmp_path: Path) -> None:
+    """A hand-written results folder: random variables (scatter maps), no mode axis."""
+    import json
+
+    from ftcosim.campaign_report import write_report
+    from ftcosim.campaign_table import Table
+
+    spec = MetricSpec(keep=("e1_fault_max", "margin_min"))
+    manifest = {"campaign": "mc.toml", "description": "d", "scenario": str(tmp_path / "s.toml"),
+                "experiment": {"stop": 2.0}, "seed": 1, "runs": 6,
+                "variables": [{"name": "m1", "kind": "random", "targets": ["plant.m1"]},
+                              {"name": "D", "kind": "random", "targets": ["actuator.D"]}],
+                "metrics": {"keep": list(spec.keep), "saturation": 0.95, "settle_time": 1.0},
+                "report": {}}
+    (tmp_path / "campaign.json").write_text(json.dumps(manifest))
+    plan, columns = [], ["id", "index", "m1", "D", "status", "error", "t_end",
+                         *metric_columns(spec)]
+    table = Table(tmp_path / "results.csv", columns)
+    table.open()
+    for k in range(6):
+        rid = f"000{k}-abc"
+        plan.append({"index": k, "id": rid, "values": {"m1": 2 + k / 10, "D": k / 10},
+                     "sets": {"plant.m1": 2 + k / 10, "actuator.D": k / 10}})
+        failed = k == 5
+        margin = 0.1 - k / 20
+        table.append({"id": rid, "index": k, "m1": 2 + k / 10, "D": k / 10,
+                      "status": "failed" if failed else "violated" if margin < 0 else "ok",
+                      "error": "component 'plant' failed | boom" if failed else "",
+                      "t_end": 0.7 if failed else 2.0,
+                      **{c: math.nan if failed else (k / 100 if "e1" in c else margin)
+                         for c in metric_columns(spec)}})
+    table.close()
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    written = {p.name for p in write_report(tmp_path, metric="margin_min", worst=2)}
+    assert written == {"distributions.png", "heatmap.png", "violations.png", "report.md"}
+    report = (tmp_path / "report.md").read_text()
+    assert "| all | 6 | 3 | 2 | 1 |" in report
+    assert "## Worst 2 runs by margin_min" in report  # ascending: the most violated first
+    first = next(line for line in report.splitlines() if line.startswith("| 1 |"))
+    assert "0004-abc" in first and "--stop 2.0" in first and "plant.m1=2.4" in first
+    assert "| 0005-abc | 0.7 | component 'plant' failed \\| boom |" in report
+    with pytest.raises(CampaignError, match="--x nope: no such axis"):
+        write_report(tmp_path, x="nope")
