@@ -57,10 +57,11 @@ def window_max(t: np.ndarray, x: np.ndarray, t0: float, t1: float) -> float:
 
 def recovery_time(t: np.ndarray, e: np.ndarray, t_on: float, t_off: float,
                   band: float = RECOVERY_BAND) -> float:
-    """Seconds from the fault onset ``t_on`` until |e| is back inside ``band``.
+    """Settling time after the fault onset ``t_on``: seconds until |e| re-enters
+    ``band`` for good (it stays inside until ``t_off``).
 
-    0 when |e| never leaves the band in the window; NaN when it leaves and does not
-    come back before ``t_off``, or when the run has no sample in the window.
+    0 when |e| never leaves the band in the window; NaN when it is still outside at the
+    end of the window, or when the run has no sample in the window.
     """
     mask = (t >= t_on) & (t < t_off)
     if not mask.any():
@@ -69,10 +70,10 @@ def recovery_time(t: np.ndarray, e: np.ndarray, t_on: float, t_off: float,
     outside = np.nonzero(ew >= band)[0]
     if outside.size == 0:
         return 0.0
-    back = np.nonzero(ew[outside[0]:] < band)[0]
-    if back.size == 0:
+    last = outside[-1]
+    if last == len(tw) - 1:
         return math.nan
-    return float(tw[outside[0] + back[0]] - t_on)
+    return float(tw[last + 1] - t_on)
 
 
 @dataclass(frozen=True)
