@@ -1,195 +1,45 @@
-"""FMI glue shared by every component FMU: variables registered from an interface table.
+"""FMI 2.0 glue shared by every component FMU: variables registered from an interface table.
 
 Each component declares its interface once, as data, in ``<name>_interface.py``; the
-wrapper subclasses :class:`InterfaceSlave` and only implements the model hooks. The
-build bundles this file into every FMU under the same name, so it must stay
-byte-identical across FMUs that share a process (they share ``sys.modules``).
+wrapper subclasses :class:`InterfaceSlave` and only implements the model hooks of
+``ftcfmu_core.SlaveCore``. The build bundles this file and ``ftcfmu_core.py`` into every
+FMU under the same names, so they must stay byte-identical across FMUs that share a
+process (they share ``sys.modules``).
 """
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Sequence
-from types import ModuleType
 from typing import Any
 
+from ftcfmu_core import SlaveCore, StepFailure, rk4_steps, substeps
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Slave, Integer, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 
 __all__ = ["InterfaceSlave", "StepFailure", "rk4_steps", "substeps", "Fmi2Status"]
 
-
-class StepFailure(ArithmeticError):
-    """A step cannot produce a valid result (non-finite input or state).
-
-    pythonfmu 0.7.0 turns every Python exception into fmi2Fatal and drops the
-    instance, so :meth:`InterfaceSlave.do_step` catches this one, logs it with
-    fmi2Error status and returns False, which pythonfmu reports as fmi2Discard:
-    the master stops with the message and can still free the instance.
-    """
-
-_PY_TYPES: dict[str, type] = {"Real": float, "Integer": int, "Enumeration": int,
-                              "Boolean": bool, "String": str}
+# pythonfmu has no Enumeration variable: it is registered as Integer (FMI 2 accesses
+# enumerations with fmi2Get/SetInteger) and declared Enumeration by the build.
 _FMI_TYPES: dict[str, type] = {"Real": Real, "Integer": Integer, "Enumeration": Integer,
                                "Boolean": Boolean, "String": String}
 
 
-def substeps(h: float, h_max: float) -> int:
-    """Number of equal substeps no longer than ``h_max`` (tolerating rounding of h/h_max)."""
-    return max(1, math.ceil(h / h_max - 1e-9))
+class InterfaceSlave(SlaveCore, Fmi2Slave):
+    """An ``Fmi2Slave`` whose variables come from ``interface.VARIABLES`` (see SlaveCore)."""
 
-
-def rk4_steps(f: Callable[[float, list[float]], list[float]], t: float, x: list[float],
-              h: float, n: int) -> list[float]:
-    """Classic fourth-order Runge-Kutta, ``n`` equal substeps over [t, t + h].
-
-    Hand-written because a communication step is a few substeps on a 4-state system:
-    a scipy solver call costs more than the whole step budget. Substep times are
-    ``t + k * (h / n)``, not a running sum.
-    """
-    dt = h / n
-    for k in range(n):
-        tk = t + k * dt
-        k1 = f(tk, x)
-        x2 = [xi + 0.5 * dt * ki for xi, ki in zip(x, k1)]
-        k2 = f(tk + 0.5 * dt, x2)
-        x3 = [xi + 0.5 * dt * ki for xi, ki in zip(x, k2)]
-        k3 = f(tk + 0.5 * dt, x3)
-        x4 = [xi + dt * ki for xi, ki in zip(x, k3)]
-        k4 = f(tk + dt, x4)
-        x = [xi + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-             for xi, a, b, c, d in zip(x, k1, k2, k3, k4)]
-    return x
-
-
-class InterfaceSlave(Fmi2Slave):
-    """An ``Fmi2Slave`` whose variables come from ``interface.VARIABLES``.
-
-    Values live in ``self.values`` keyed by FMI name. Setting an input or parameter
-    marks the outputs stale; reading an output first calls :meth:`update_outputs`
-    when stale, which is how direct feedthrough outputs are valid right after an
-    input is set. Subclasses override :meth:`step` (the model's work over
-    [t, t + h]), :meth:`update_outputs`, :meth:`check` and
-    :meth:`extra_state` / :meth:`restore_extra_state`.
-    """
-
-    interface: ModuleType  # set by the subclass
+    STATUS = Fmi2Status
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        itf = self.interface
-        self.modelName = itf.MODEL_NAME
-        self.description = itf.DESCRIPTION
-        exp = itf.DEFAULT_EXPERIMENT
+        Fmi2Slave.__init__(self, **kwargs)
+        exp = self._init_core(self.interface)
         self.default_experiment = DefaultExperiment(
             start_time=exp["start"], stop_time=exp["stop"], step_size=exp["step"])
-        self.time = float(exp["start"])
-        self.values: dict[str, Any] = {}
-        self._stale = True
-        self._warned: set[str] = set()
-        for row in itf.VARIABLES:
-            self._register_row(row)
-
-    def _register_row(self, row: dict[str, Any]) -> None:
-        name, causality = row["name"], row["causality"]
-        cast = _PY_TYPES[row["type"]]
-        self.values[name] = cast(row.get("start", cast()))
-        values = self.values
-
-        if causality == "output":
-            def getter() -> Any:
-                if self._stale:
-                    self._refresh()
-                return values[name]
-        else:
-            def getter() -> Any:
-                return values[name]
-
-        def setter(value: Any) -> None:
-            values[name] = cast(value)
-            self._stale = True
-
-        var = _FMI_TYPES[row["type"]](
-            name, causality=Fmi2Causality[causality],
-            variability=Fmi2Variability[row["variability"]],
-            description=row.get("description"), getter=getter,
-            setter=None if causality == "output" else setter)
-        self.register_variable(var, nested=False)
-
-    def _refresh(self) -> None:
-        self._stale = False
-        self.update_outputs()
-
-    # -- helpers for subclasses ------------------------------------------------
-    def vec(self, names: Sequence[str]) -> list[float]:
-        """Values of several variables, in order."""
-        values = self.values
-        return [values[n] for n in names]
-
-    def put(self, names: Sequence[str], data: Sequence[Any]) -> None:
-        """Store computed outputs (does not mark them stale)."""
-        values = self.values
-        for n, x in zip(names, data):
-            values[n] = x
-
-    def warn_once(self, key: str, msg: str) -> None:
-        """Log ``msg`` as an fmi2Warning the first time ``key`` is seen."""
-        if key not in self._warned:
-            self._warned.add(key)
-            self.log(msg, Fmi2Status.warning)
-
-    def require_finite(self, what: str, data: Sequence[float]) -> None:
-        """Raise StepFailure naming ``what`` if any entry is NaN or Inf."""
-        for x in data:
-            if not math.isfinite(x):
-                raise StepFailure(f"{self.modelName} at t = {self.time!r}: {what} is not "
-                                 f"finite ({list(data)!r})")
-
-    # -- the step: template method over the subclass's step() ---------------------
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        try:
-            self.step(current_time, step_size)
-        except StepFailure as exc:
-            self.log(str(exc), Fmi2Status.error)
-            return False
-        self.time = current_time + step_size
-        self._stale = True
-        return True
-
-    def step(self, current_time: float, step_size: float) -> None:
-        """Advance the model from ``current_time`` over ``step_size``."""
-        raise NotImplementedError
-
-    # -- hooks -------------------------------------------------------------------
-    def update_outputs(self) -> None:
-        """Compute outputs from the current inputs and state (default: nothing)."""
-
-    def check(self) -> None:
-        """Raise ValueError naming the parameter and its value when one breaks its rule."""
-
-    def extra_state(self) -> dict[str, Any]:
-        """Internal state beyond the FMI variables, as JSON-able data."""
-        return {}
-
-    def restore_extra_state(self, state: dict[str, Any]) -> None:
-        """Inverse of :meth:`extra_state`."""
+        for row in self.interface.VARIABLES:
+            getter, setter = self._accessors(row)
+            self.register_variable(_FMI_TYPES[row["type"]](
+                row["name"], causality=Fmi2Causality[row["causality"]],
+                variability=Fmi2Variability[row["variability"]],
+                description=row.get("description"), getter=getter, setter=setter),
+                nested=False)
 
     def setup_experiment(self, start_time: float, stop_time: float | None,
                          tolerance: float | None) -> None:
         self.time = float(start_time)
-
-    def exit_initialization_mode(self) -> None:
-        self.check()
-        self._refresh()
-
-    # -- FMU state: FMI variables plus the subclass's internal state --------------
-    def _get_fmu_state(self) -> dict[str, Any]:
-        return {"values": dict(self.values), "time": self.time, "stale": self._stale,
-                "warned": sorted(self._warned), "extra": self.extra_state()}
-
-    def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        self.values.clear()
-        self.values.update(state["values"])
-        self.time = state["time"]
-        self._stale = state["stale"]
-        self._warned = set(state["warned"])
-        self.restore_extra_state(state["extra"])

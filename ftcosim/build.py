@@ -27,6 +27,7 @@ __all__ = ["COMPONENTS", "BuildError", "build_all", "build_one", "expected_guid"
 
 COMPONENTS_DIR = Path(components.__file__).resolve().parent
 SUPPORT = COMPONENTS_DIR / "ftcfmu_support.py"
+CORE = COMPONENTS_DIR / "ftcfmu_core.py"  # shared by the FMI 2 and FMI 3 layers
 # Fixed namespace so that the GUID is a pure function of the bundled sources.
 _GUID_NAMESPACE = uuid.UUID("6f1c2a52-3b7e-4d0c-9a55-0c7a2f1e9b41")
 
@@ -49,7 +50,7 @@ class Component:
 
     def sources(self) -> list[Path]:
         """The Python files bundled under ``resources/``: wrapper, support, modules."""
-        return [COMPONENTS_DIR / self.folder / self.script, SUPPORT,
+        return [COMPONENTS_DIR / self.folder / self.script, SUPPORT, CORE,
                 *(COMPONENTS_DIR / m for m in self.modules)]
 
     def documentation(self) -> list[Path]:
@@ -257,7 +258,7 @@ def build_one(name: str, dest: Path) -> Path:
     doc = folder / "documentation"
     fmu = FmuBuilder.build_FMU(
         folder / comp.script, dest=dest / f"{name}.fmu",
-        project_files=[SUPPORT, *(COMPONENTS_DIR / m for m in comp.modules)],
+        project_files=[SUPPORT, CORE, *(COMPONENTS_DIR / m for m in comp.modules)],
         documentation_folder=doc if doc.is_dir() else None)
     fmu = Path(fmu)
     with zipfile.ZipFile(fmu) as zf:

@@ -27,6 +27,7 @@ from xml.etree import ElementTree as ET
 from .build import (
     COMPONENTS,
     COMPONENTS_DIR,
+    CORE,
     BuildError,
     _fmt,
     _rewrite_zip,
@@ -67,7 +68,7 @@ def expected_token3(name: str) -> str:
 
     comp = COMPONENTS[name]
     digest = hashlib.sha256(f"fmi3 {pythonfmu3.__version__}".encode())
-    for path in [COMPONENTS_DIR / comp.folder / comp.script, SUPPORT3,
+    for path in [COMPONENTS_DIR / comp.folder / comp.script, SUPPORT3, CORE,
                  *(COMPONENTS_DIR / m for m in comp.modules)]:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
@@ -194,7 +195,7 @@ def build3_one(name: str, dest: Path) -> Path:
         with tempfile.TemporaryDirectory(prefix="ftcosim-fmi3-out-") as out:
             built = Path(FmuBuilder.build_FMU(
                 script3, dest=out,
-                project_files=[SUPPORT3, *(COMPONENTS_DIR / m for m in comp.modules)],
+                project_files=[SUPPORT3, CORE, *(COMPONENTS_DIR / m for m in comp.modules)],
                 documentation_folder=doc if doc.is_dir() else None))
             fmu = dest / f"{name}.fmu"
             shutil.copyfile(built, fmu)
