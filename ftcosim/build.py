@@ -163,14 +163,14 @@ def complete_model_description(xml: bytes, itf: ModuleType, guid: str) -> bytes:
     for sv, row in zip(svs, rows):
         _complete_variable(sv, row)
     _complete_structure(root.find("ModelStructure"), rows)
-    text = minidom.parseString(ET.tostring(root, encoding="UTF-8")).toprettyxml(
-        indent="  ", encoding="UTF-8")
-    return b"\n".join(line for line in text.splitlines() if line.strip()) + b"\n"
+    return pretty_xml(root)
 
 
-def _insert_type_and_unit_definitions(root: ET.Element, rows: list[dict],
-                                      enums: dict[str, tuple[str, ...]]) -> None:
-    # Schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
+def insert_unit_definitions(root: ET.Element, rows: list[dict]) -> int:
+    """Insert ``UnitDefinitions`` for the table's units; return where the next element goes.
+
+    FMI 2.0 and 3.0 both order: CoSimulation, UnitDefinitions, TypeDefinitions, ...
+    """
     pos = list(root).index(root.find("CoSimulation")) + 1
     units = sorted({r["unit"] for r in rows if r.get("unit")})
     if units:
@@ -180,6 +180,19 @@ def _insert_type_and_unit_definitions(root: ET.Element, rows: list[dict],
                           {b: str(e) for b, e in unit_exponents(u).items()})
         root.insert(pos, udefs)
         pos += 1
+    return pos
+
+
+def pretty_xml(root: ET.Element) -> bytes:
+    """The model description as indented UTF-8 XML without blank lines."""
+    text = minidom.parseString(ET.tostring(root, encoding="UTF-8")).toprettyxml(
+        indent="  ", encoding="UTF-8")
+    return b"\n".join(line for line in text.splitlines() if line.strip()) + b"\n"
+
+
+def _insert_type_and_unit_definitions(root: ET.Element, rows: list[dict],
+                                      enums: dict[str, tuple[str, ...]]) -> None:
+    pos = insert_unit_definitions(root, rows)
     if enums:
         tdefs = ET.Element("TypeDefinitions")
         for tname, items in enums.items():

@@ -21,7 +21,6 @@ import uuid
 import zipfile
 from pathlib import Path
 from types import ModuleType
-from xml.dom import minidom
 from xml.etree import ElementTree as ET
 
 from .build import (
@@ -31,8 +30,9 @@ from .build import (
     BuildError,
     _fmt,
     _rewrite_zip,
+    insert_unit_definitions,
     load_interface,
-    unit_exponents,
+    pretty_xml,
 )
 
 __all__ = ["SUPPORT3", "build3_one", "build3_all", "expected_token3", "fmi3_script",
@@ -108,23 +108,12 @@ def complete_model_description3(xml: bytes, itf: ModuleType, token: str) -> byte
     for vr, row in enumerate(rows, start=1):
         mv.append(_variable(row, vr))
     _structure(root.find("ModelStructure"), rows)
-    text = minidom.parseString(ET.tostring(root, encoding="UTF-8")).toprettyxml(
-        indent="  ", encoding="UTF-8")
-    return b"\n".join(line for line in text.splitlines() if line.strip()) + b"\n"
+    return pretty_xml(root)
 
 
 def _insert_definitions(root: ET.Element, rows: list[dict],
                         enums: dict[str, tuple[str, ...]]) -> None:
-    # FMI 3 schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
-    pos = list(root).index(root.find("CoSimulation")) + 1
-    units = sorted({r["unit"] for r in rows if r.get("unit")})
-    if units:
-        udefs = ET.Element("UnitDefinitions")
-        for u in units:
-            ET.SubElement(ET.SubElement(udefs, "Unit", name=u), "BaseUnit",
-                          {b: str(e) for b, e in unit_exponents(u).items()})
-        root.insert(pos, udefs)
-        pos += 1
+    pos = insert_unit_definitions(root, rows)
     if enums:
         tdefs = ET.Element("TypeDefinitions")
         for tname, items in enums.items():
