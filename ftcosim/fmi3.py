@@ -17,7 +17,7 @@ from typing import Any
 from fmpy.fmi1 import FMICallException
 from fmpy.model_description import ModelDescription
 
-from .slaves import Slave, _unzipped
+from .slaves import Slave
 
 __all__ = ["Fmi3Slave", "normalise_types", "is_fmi3", "FMI3_TO_FMI2"]
 
@@ -66,24 +66,12 @@ class Fmi3Slave(Slave):
         self.record_log(status, (category or b"").decode("utf-8", "replace"),
                         (message or b"").decode("utf-8", "replace"))
 
-    def _call(self, function: str, *args: Any) -> Any:
-        try:
-            return getattr(self._fmu, function)(*args)
-        except FMICallException as exc:
-            raise self.failure(exc.function, exc.status) from None
-
     def instantiate(self, start: float, stop: float) -> None:
         from fmpy.fmi3 import FMU3Slave
 
         # Same rules as Fmi2Slave: one extraction per FMU file per process, and the shared
         # library is never unloaded (a pythonfmu3 binary leaves Python objects behind).
-        self._dir = _unzipped(self.path)
-        try:
-            self._fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                                  modelIdentifier=self.md.coSimulation.modelIdentifier,
-                                  instanceName=self.name)
-        except Exception as exc:  # fmpy raises bare Exceptions when loading fails
-            raise self.failure(f"loading the shared library ({exc})", "failed") from None
+        self._load(FMU3Slave)
         try:
             self._fmu.instantiate(loggingOn=True, logMessage=self._log)
         except Exception:  # fmpy raises a bare Exception when the instance is NULL

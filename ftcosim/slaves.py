@@ -71,6 +71,23 @@ class Slave(ABC):
             self.fatal = True
         return FmiCallFailed(self.name, function, status, list(self.log_tail))
 
+    def _call(self, function: str, *args: Any) -> Any:
+        """Call fmpy's wrapper method ``function`` on ``self._fmu``; failures named."""
+        try:
+            return getattr(self._fmu, function)(*args)
+        except FMICallException as exc:
+            raise self.failure(exc.function, exc.status) from None
+
+    def _load(self, fmu_class: type) -> None:
+        """Extract once per process and load the shared library into ``self._fmu``."""
+        self._dir = _unzipped(self.path)
+        try:
+            self._fmu = fmu_class(guid=self.md.guid, unzipDirectory=self._dir,
+                                  modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                  instanceName=self.name)
+        except Exception as exc:  # fmpy raises bare Exceptions when loading fails
+            raise self.failure(f"loading the shared library ({exc})", "failed") from None
+
     @abstractmethod
     def instantiate(self, start: float, stop: float) -> None: ...
 
@@ -195,22 +212,10 @@ class Fmi2Slave(Slave):
         self._instantiated = False
         self._n_in = self._n_out = 0
 
-    def _call(self, function: str, *args: Any) -> Any:
-        try:
-            return getattr(self._fmu, function)(*args)
-        except FMICallException as exc:
-            raise self.failure(exc.function, exc.status) from None
-
     def instantiate(self, start: float, stop: float) -> None:
         from fmpy.fmi2 import FMU2Slave
 
-        self._dir = _unzipped(self.path)
-        try:
-            self._fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                                  modelIdentifier=self.md.coSimulation.modelIdentifier,
-                                  instanceName=self.name)
-        except Exception as exc:  # fmpy raises bare Exceptions when loading fails
-            raise self.failure(f"loading the shared library ({exc})", "failed") from None
+        self._load(FMU2Slave)
         self._callbacks = _shared_callbacks()
         _LIVE[self.name] = self
         try:
