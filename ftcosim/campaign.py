@@ -37,7 +37,7 @@ from .campaign_metrics import (
     metric_columns,
 )
 from .campaign_table import RESULTS, CampaignError, Table, read_results
-from .errors import ScenarioError
+from .scenario import SchemaChecker
 
 __all__ = ["CampaignError", "Campaign", "Variable", "Run", "CampaignSummary", "load_campaign",
            "run_campaign", "read_results", "reproduce_command", "add_campaign_parsers",
@@ -129,25 +129,7 @@ def _plain(x: Any) -> Any:
     return x
 
 
-class _Problems:
-    def __init__(self, label: str):
-        self.label = label
-        self.items: list[str] = []
-
-    def add(self, message: str) -> None:
-        self.items.append(f"{self.label}: {message}")
-
-    def keys(self, table: Any, allowed: set[str], where: str) -> dict[str, Any]:
-        if not isinstance(table, dict):
-            self.add(f"{where} must be a table")
-            return {}
-        for key in table:
-            if key not in allowed:
-                self.add(f"unknown key '{key}' in {where}; allowed: {', '.join(sorted(allowed))}")
-        return table
-
-
-def _targets(p: _Problems, spec: dict[str, Any], where: str) -> tuple[str, ...]:
+def _targets(p: SchemaChecker, spec: dict[str, Any], where: str) -> tuple[str, ...]:
     raw = spec.get("targets", spec.get("target"))
     if "target" in spec and "targets" in spec:
         p.add(f"{where}: give 'target' or 'targets', not both")
@@ -159,7 +141,7 @@ def _targets(p: _Problems, spec: dict[str, Any], where: str) -> tuple[str, ...]:
     return tuple(items)
 
 
-def _range_values(p: _Problems, spec: Any, where: str) -> list[float]:
+def _range_values(p: SchemaChecker, spec: Any, where: str) -> list[float]:
     if not isinstance(spec, dict) or not {"start", "stop"} <= set(spec) or \
             len({"num", "step"} & set(spec)) != 1 or set(spec) - {"start", "stop", "num", "step"}:
         p.add(f"{where}: range must be {{ start, stop, num }} or {{ start, stop, step }} "
@@ -185,7 +167,7 @@ def _range_values(p: _Problems, spec: Any, where: str) -> list[float]:
     return [round(float(start + k * step), 12) for k in range(n)]
 
 
-def _axis(p: _Problems, spec: dict[str, Any], i: int) -> Variable | None:
+def _axis(p: SchemaChecker, spec: dict[str, Any], i: int) -> Variable | None:
     where = f"[[axes]] #{i}"
     spec = p.keys(spec, _AXIS_KEYS, where)
     targets = _targets(p, spec, where)
@@ -203,7 +185,7 @@ def _axis(p: _Problems, spec: dict[str, Any], i: int) -> Variable | None:
     return Variable(str(name), targets, "grid", tuple(values), spec.get("plus"), dict(spec))
 
 
-def _draw(p: _Problems, spec: dict[str, Any], where: str, rng: np.random.Generator,
+def _draw(p: SchemaChecker, spec: dict[str, Any], where: str, rng: np.random.Generator,
           n: int) -> list[Any]:
     dist = spec.get("dist")
     if dist not in DISTRIBUTIONS:
@@ -254,7 +236,7 @@ def _draw(p: _Problems, spec: dict[str, Any], where: str, rng: np.random.Generat
     return [float(v) for v in x]
 
 
-def _random(p: _Problems, spec: dict[str, Any], i: int, rng: np.random.Generator,
+def _random(p: SchemaChecker, spec: dict[str, Any], i: int, rng: np.random.Generator,
             n: int) -> Variable | None:
     where = f"[[random]] #{i}"
     spec = p.keys(spec, _RANDOM_KEYS, where)
@@ -264,7 +246,7 @@ def _random(p: _Problems, spec: dict[str, Any], i: int, rng: np.random.Generator
     return Variable(str(name), targets, "random", tuple(draws), spec.get("plus"), dict(spec))
 
 
-def _metric_names(p: _Problems, t: dict[str, Any], kw: dict[str, Any]) -> None:
+def _metric_names(p: SchemaChecker, t: dict[str, Any], kw: dict[str, Any]) -> None:
     for key in ("error", "barrier", "torque", "fault_active"):
         if key in t:
             if not isinstance(t[key], str):
@@ -281,7 +263,7 @@ def _metric_names(p: _Problems, t: dict[str, Any], kw: dict[str, Any]) -> None:
             p.add("[metrics] limit must be a parameter name (\"actuator.u_M[{i}]\") or numbers")
 
 
-def _metric_numbers(p: _Problems, t: dict[str, Any], kw: dict[str, Any]) -> None:
+def _metric_numbers(p: SchemaChecker, t: dict[str, Any], kw: dict[str, Any]) -> None:
     for key in ("settle_time", "saturation"):
         if key in t:
             if not _is_number(t[key]):
@@ -302,7 +284,7 @@ def _metric_numbers(p: _Problems, t: dict[str, Any], kw: dict[str, Any]) -> None
             kw["windows"] = tuple((float(a), float(b)) for a, b in w)
 
 
-def _metric_spec(p: _Problems, table: Any) -> tuple[MetricSpec, int]:
+def _metric_spec(p: SchemaChecker, table: Any) -> tuple[MetricSpec, int]:
     t = p.keys(table, _METRIC_KEYS, "[metrics]")
     kw: dict[str, Any] = {}
     keep = t.get("keep", list(METRICS))
@@ -327,7 +309,7 @@ def _run_id(index: int, width: int, sets: dict[str, Any]) -> str:
     return f"{index:0{width}d}-{digest[:10]}"
 
 
-def _expand(p: _Problems, variables: list[Variable], fixed: dict[str, Any],
+def _expand(p: SchemaChecker, variables: list[Variable], fixed: dict[str, Any],
             samples: int) -> list[Run]:
     by_name = {v.name: v for v in variables}
     owner: dict[str, str] = {t: "[set]" for t in fixed}
@@ -340,7 +322,7 @@ def _expand(p: _Problems, variables: list[Variable], fixed: dict[str, Any],
         if v.plus is not None and (v.plus not in by_name or v.plus == v.name):
             p.add(f"variable '{v.name}': plus = {v.plus!r} must name another axis or random "
                   f"variable ({', '.join(by_name)})")
-    if p.items:
+    if p.problems:
         return []
     grid = [v for v in variables if v.kind == "grid"]
     rand = [v for v in variables if v.kind == "random"]
@@ -366,7 +348,7 @@ def _expand(p: _Problems, variables: list[Variable], fixed: dict[str, Any],
     return runs
 
 
-def _header(p: _Problems, doc: dict[str, Any], path: Path) -> tuple[Path, int | None, int]:
+def _header(p: SchemaChecker, doc: dict[str, Any], path: Path) -> tuple[Path, int | None, int]:
     """Base scenario, seed and number of random samples."""
     scen = doc.get("scenario")
     if not isinstance(scen, str):
@@ -392,7 +374,7 @@ def _header(p: _Problems, doc: dict[str, Any], path: Path) -> tuple[Path, int | 
 def load_campaign(path: str | Path) -> Campaign:
     """Read, check and expand a campaign file; CampaignError lists every problem."""
     path = Path(path)
-    p = _Problems(path.name)
+    p = SchemaChecker(path.name)
     if not path.is_file():
         raise CampaignError(f"{path}: campaign file not found")
     try:
@@ -434,9 +416,9 @@ def load_campaign(path: str | Path) -> Campaign:
     for key, value in report.items():
         if key != "metric" and value not in names:
             p.add(f"[report] {key} = {value!r}: no such axis or random variable")
-    runs = _expand(p, variables, dict(fixed), samples) if not p.items else []
-    if p.items:
-        raise CampaignError(p.items)
+    runs = _expand(p, variables, dict(fixed), samples) if not p.problems else []
+    if p.problems:
+        raise CampaignError(p.problems)
     return Campaign(path.resolve(), str(doc.get("description", "")), scenario, seed, samples,
                     dict(experiment), dict(fixed), variables, metrics, every,
                     (path.parent / out).resolve() if out else None, runs, dict(report))
@@ -776,29 +758,14 @@ register = add_campaign_parsers
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m ftcosim.campaign FILE ...``: the campaign subcommand on its own."""
-    parser = argparse.ArgumentParser(prog="ftcosim")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    add_campaign_parsers(sub)
+    """``python -m ftcosim.campaign FILE ...``: ``ftcosim campaign FILE ...``."""
+    from .cli import main as cli_main
+
     argv = list(sys.argv[1:] if argv is None else argv)
     at = 1 if argv[:1] == ["--debug"] else 0  # the subcommand defaults to campaign
     if len(argv) > at and argv[at] not in ("campaign", "campaign-report", "-h", "--help"):
         argv.insert(at, "campaign")
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except ScenarioError as exc:
-        if args.debug:
-            raise
-        for problem in exc.problems:
-            print(f"ftcosim: error: {problem}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except (OSError, ValueError) as exc:
-        if args.debug:
-            raise
-        print(f"ftcosim: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    return cli_main(argv)
 
 
 if __name__ == "__main__":

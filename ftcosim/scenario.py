@@ -177,7 +177,7 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-class _Checker:
+class SchemaChecker:
     """Collects schema problems so that all of them are reported at once."""
 
     def __init__(self, label: str):
@@ -204,7 +204,7 @@ class _Checker:
         return float(value)
 
 
-def _experiment(c: _Checker, doc: dict[str, Any]) -> ExperimentSpec:
+def _experiment(c: SchemaChecker, doc: dict[str, Any]) -> ExperimentSpec:
     table = c.keys(doc.get("experiment", {}), _EXPERIMENT_KEYS, "[experiment]")
     start = c.number(table, "start", "[experiment]", 0.0)
     stop = c.number(table, "stop", "[experiment]", 1.0)
@@ -225,7 +225,7 @@ def _experiment(c: _Checker, doc: dict[str, Any]) -> ExperimentSpec:
     return ExperimentSpec(start, stop, step, ALGORITHMS[algo], order)
 
 
-def _components(c: _Checker, doc: dict[str, Any]) -> dict[str, ComponentSpec]:
+def _components(c: SchemaChecker, doc: dict[str, Any]) -> dict[str, ComponentSpec]:
     table = doc.get("components", {})
     if not isinstance(table, dict) or not table:
         c.add("[components] must declare at least one component")
@@ -251,7 +251,7 @@ def _components(c: _Checker, doc: dict[str, Any]) -> dict[str, ComponentSpec]:
     return out
 
 
-def _connections(c: _Checker, doc: dict[str, Any]) -> list[ConnectionSpec]:
+def _connections(c: SchemaChecker, doc: dict[str, Any]) -> list[ConnectionSpec]:
     raw = doc.get("connections", {})
     pairs: list[tuple[Any, Any]] = []
     if isinstance(raw, dict):
@@ -275,7 +275,7 @@ def _connections(c: _Checker, doc: dict[str, Any]) -> list[ConnectionSpec]:
     return out
 
 
-def _signals(c: _Checker, doc: dict[str, Any]) -> list[SignalSpec]:
+def _signals(c: SchemaChecker, doc: dict[str, Any]) -> list[SignalSpec]:
     table = doc.get("signals", {})
     if not isinstance(table, dict):
         c.add("[signals] must be a table of \"comp.input\" = { type = ..., ... }")
@@ -304,7 +304,7 @@ def _signals(c: _Checker, doc: dict[str, Any]) -> list[SignalSpec]:
     return out
 
 
-def _events(c: _Checker, doc: dict[str, Any]) -> list[EventSpec]:
+def _events(c: SchemaChecker, doc: dict[str, Any]) -> list[EventSpec]:
     raw = doc.get("events", [])
     if not isinstance(raw, list):
         c.add("events must be an array of tables ([[events]])")
@@ -332,7 +332,7 @@ def _events(c: _Checker, doc: dict[str, Any]) -> list[EventSpec]:
     return out
 
 
-def _record(c: _Checker, doc: dict[str, Any]) -> RecordSpec:
+def _record(c: SchemaChecker, doc: dict[str, Any]) -> RecordSpec:
     table = c.keys(doc.get("record", {}), _RECORD_KEYS, "[record]")
     variables = table.get("variables")
     if variables is not None and not (isinstance(variables, list)
@@ -401,7 +401,7 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
     label = path.name
     doc = _load_document(path, label, [])
     problems = _apply_overrides(doc, label, stop, step, algorithm, sets)
-    c = _Checker(label)
+    c = SchemaChecker(label)
     c.problems.extend(problems)
     c.keys(doc, _TOP_KEYS - {"extends"}, "the top level")
     scenario = Scenario(

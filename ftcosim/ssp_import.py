@@ -192,7 +192,7 @@ def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None 
             record["variables"] = variables
         doc["record"] = record
     problems += S._apply_overrides(doc, label, stop, step, algorithm, sets)
-    c = S._Checker(label)
+    c = S.SchemaChecker(label)
     c.problems.extend(problems)
     scenario = Scenario(path=path, experiment=S._experiment(c, doc),
                         components=S._components(c, doc), connections=S._connections(c, doc),
