@@ -36,12 +36,12 @@ def _cosim(stem: str, h: float, algorithm: str, out: str, stop: float) -> str:
     return str(result.csv_path)
 
 
-def _mono(mode: str, stop: float) -> dict[str, np.ndarray]:
+def _mono(mode: str, stop: float, rtol: float = 1e-10) -> dict[str, np.ndarray]:
     from .monolithic import simulate
 
     n = int(round(stop / GRID))
     rec = simulate(mode, t_end=stop, paper_eq50=True, t_eval=np.arange(n + 1) * GRID,
-                   rtol=1e-10, atol=1e-12)
+                   rtol=rtol, atol=rtol * 1e-2)
     return {k: rec[k] for k in ("t", "q", "dq", "e1", "b1", "tau_sd")}
 
 
@@ -75,9 +75,12 @@ def main(argv: list[str] | None = None) -> int:
     jobs += [(stem, 1e-3, "jacobi") for stem, _m, _l in CASES]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         monos = {mode: pool.submit(_mono, mode, args.stop) for _s, mode, _l in CASES}
+        # The same monolithic run at a looser tolerance: how well-conditioned each case is.
+        loose = {mode: pool.submit(_mono, mode, args.stop, 1e-8) for _s, mode, _l in CASES}
         csvs = {(s, h, a): pool.submit(_cosim, s, h, a, str(args.work), args.stop)
                 for s, h, a in jobs}
         monos = {k: f.result() for k, f in monos.items()}
+        loose = {k: f.result() for k, f in loose.items()}
         csvs = {k: f.result() for k, f in csvs.items()}
     wall = time.perf_counter() - t_start
 
@@ -134,13 +137,57 @@ def main(argv: list[str] | None = None) -> int:
                 f"{(m_gs.fault_max[i] - ref) / ref:+.2%} | {m_j.fault_max[i]:.5f} | "
                 f"{(m_j.fault_max[i] - ref) / ref:+.2%} | {PAPER_TABLE2[mode][i]:.4f} | "
                 f"{eq_gs:.2e} | {eq_j:.2e} |")
-    lines.append("")
+    lines += [
+        "",
+        "## How well-conditioned each case is",
+        "",
+        "The monolithic run itself at rtol 1e-8 against rtol 1e-10: a case whose trajectory",
+        "moves by more than the co-simulation error under such a perturbation cannot be",
+        "reproduced more closely by any co-simulation step.",
+        "",
+        "| case | max abs(dq), rtol 1e-8 vs 1e-10 [rad] | first t with abs(dq) > 1e-6 [s] |",
+        "|---|---|---|",
+    ]
+    for _stem, mode, label in CASES:
+        d = np.max(np.abs(loose[mode]["q"] - monos[mode]["q"]), axis=1)
+        first = monos[mode]["t"][np.argmax(d > 1e-6)] if np.any(d > 1e-6) else math.nan
+        lines.append(f"| {label} | {float(np.max(d)):.2e} | "
+                     + ("-" if math.isnan(first) else f"{first:.3f}") + " |")
+    lines += ["", NOTES, ""]
     args.out.mkdir(parents=True, exist_ok=True)
     _plot(plot, args.out / "accuracy.png")
     lines += ["![max abs(dq) against h](accuracy.png)", ""]
     (args.out / "accuracy.md").write_text("\n".join(lines))
     print("\n".join(lines))
     return 0
+
+
+NOTES = """## Reading the tables
+
+- **Gauss-Seidel at h = 1 ms meets the goal for four of the five cases**: every Table 2
+  entry of Uncompensated, F-DSC, F-FDSC and PD is within 0.1 % of the monolithic value and
+  max abs(dq) stays below 1e-3 rad. Why it is this close: in the master's order (reference,
+  actuator, plant, controller) the plant integrates with the torque of v(t_k) and the
+  controller then integrates its states over [t_k, t_k+1] with the measurement q(t_k+1) it
+  has just received, so the only coupling error is the zero-order hold of the torque.
+- **The error is not a clean power of h**: the loops have a fast mode (a few hundred rad/s,
+  see docs/paper-notes.md), so h = 10 ms is unstable for the network modes (errors of
+  radians and more), h = 5 ms is marginal, and from 2 ms on the error falls roughly with h
+  (order about 1, the zero-order hold). Where the observed order exceeds 2 the coarser
+  step was outside the asymptotic range.
+- **MB does not converge to the monolithic run, and cannot**: its trajectory is
+  ill-conditioned. At the first fault (t = 5 s) joint 2's actuator is driven from one
+  saturation limit to the other within a few milliseconds (v reaches about 350 N.m, where
+  p_SD is nearly 0 and the e3 loop has almost no gain), and the switching instants of that
+  bang-bang phase amplify any perturbation: the monolithic run at two solver tolerances
+  already differs by the amount in the table above, as much as the co-simulation does.
+  MB's Table 2 entries therefore carry a spread of tens of percent (e11 from 0.0175 to
+  0.025 across solvers and steps) that no step size removes.
+- **Jacobi at 1 ms is much worse** for the backstepping modes: every component sees only
+  t_k values, so the controller works with q one step late and the plant with a torque two
+  exchanges old; the fast mode loses its damping (the same effect docs/paper-notes.md
+  measured in a loop with that delay). PD, which has no fast inner loop, is insensitive.
+"""
 
 
 def _plot(errors: dict[str, list[float]], path: Path) -> None:
