@@ -9,6 +9,8 @@
 5. Campaign throughput at 1 and 2 local workers, parallel efficiency T1 / (2 T2).
 6. Memory growth over 200 sequential short campaign runs in one process (RSS from
    /proc/self/statm, in a fresh child process; goal < 50 MB).
+7. ``ftcosim reproduce``: the five 20 s Table 2 cases on two processes (goal <= 15 s),
+   beside the sum of the five runs' own wall times.
 
 Figures are ratios measured within this one invocation, so they compare like with like on
 whatever machine runs it. Not a test: it always writes what it measured.
@@ -38,7 +40,7 @@ import step_cost  # noqa: E402
 
 PAPER = ROOT / "scenarios" / "paper.toml"
 MEMORY_GOAL_MB = 50.0
-SECTIONS = ("step", "overhead", "libcosim", "monolithic", "campaign", "memory")
+SECTIONS = ("step", "overhead", "libcosim", "monolithic", "campaign", "memory", "reproduce")
 
 
 def rss_mb() -> float:
@@ -258,6 +260,24 @@ def section_memory(runs: int, stop: float) -> list[str]:
     return lines
 
 
+def section_reproduce(stop: float) -> list[str]:
+    from ftcosim.reproduce import reproduce
+
+    runs: list[str] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        reproduce(Path(tmp), jobs=2, stop=stop if stop != 20.0 else None, log=runs.append)
+        wall = time.perf_counter() - t0
+    each = [float(r.rsplit(" in ", 1)[1].split()[0]) for r in runs if ": completed in " in r]
+    serial = sum(each)
+    return [f"## 7. `ftcosim reproduce` (five {stop:g} s cases, 2 processes)", "",
+            "| quantity | value |", "|---|---:|",
+            f"| wall, FMUs already built, reports and figures included [s] | {wall:.2f} |",
+            f"| sum of the five runs' wall times [s] | {serial:.2f} |",
+            f"| speed-up from the two processes | {serial / wall:.2f} |",
+            f"| goal | <= 15 s: {'met' if wall <= 15.0 else 'not met'} |"]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--stop", type=float, default=20.0,
@@ -296,6 +316,8 @@ def main(argv: list[str] | None = None) -> int:
             parts.append(section_monolithic(args.stop))
         elif name == "campaign":
             parts.append(section_campaign(args.campaign_runs, args.campaign_stop))
+        elif name == "reproduce":
+            parts.append(section_reproduce(args.stop))
         else:
             parts.append(section_memory(args.memory_runs, args.memory_stop))
     head = ["# Benchmark results", "",
