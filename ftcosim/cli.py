@@ -32,6 +32,9 @@ _EXAMPLES = """examples:
   ftcosim run scenarios/paper.toml --stop 2 --algorithm jacobi --set controller.mode=fdsc
   ftcosim info fmus/Plant.fmu
   ftcosim plot out/paper/paper.csv plant.q[1] controller.e1[1]
+  ftcosim reproduce --out out/paper
+  ftcosim campaign campaigns/monte_carlo.toml --workers 2
+  ftcosim export-ssp scenarios/paper.toml -o out/paper.ssp && ftcosim run out/paper.ssp
 """
 
 
@@ -209,7 +212,7 @@ def _add_core(sub: Any) -> None:
 
 def build_parser(plugins: list[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="ftcosim", description="Co-simulation master for FMI 2.0 Co-Simulation FMUs.",
+        prog="ftcosim", description="Co-simulation master for FMI 2.0 and 3.0 Co-Simulation FMUs.",
         epilog=_EXAMPLES + "\nexit codes: 0 done, 1 simulation failed, 2 bad input",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--log-level", default="WARNING",
