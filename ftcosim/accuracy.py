@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import multiprocessing
 import platform
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -73,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     jobs = [(stem, h, "gauss-seidel") for stem, _m, _l in CASES for h in STEPS]
     jobs += [(stem, 1e-3, "jacobi") for stem, _m, _l in CASES]
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+    # Spawned, not forked: the parent may hold FMU libraries and their threads.
+    with ProcessPoolExecutor(max_workers=args.jobs,
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
         monos = {mode: pool.submit(_mono, mode, args.stop) for _s, mode, _l in CASES}
         # The same monolithic run at a looser tolerance: how well-conditioned each case is.
         loose = {mode: pool.submit(_mono, mode, args.stop, 1e-8) for _s, mode, _l in CASES}

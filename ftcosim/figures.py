@@ -16,13 +16,22 @@ import numpy as np  # noqa: E402
 
 from ftcosim.analysis import CASES, FAULT_WINDOWS  # noqa: E402
 
-__all__ = ["SIGNALS", "paper_figures"]
+__all__ = ["SIGNALS", "GROUPS", "paper_figures", "thin"]
 
 #: Keys each case's data must provide (joint index appended where per joint).
 SIGNALS = ("t", "q1", "q2", "yd1", "yd2", "e11", "e12", "b11", "b12", "tau_sd1", "tau_sd2",
            "v1", "v2", "norm_W", "norm_Wtau")
 
 Case = Mapping[str, np.ndarray]
+
+#: Samples per line at most: a 20 s run at 1 ms has 20001; every n-th keeps the figures
+#: readable at 10 ms resolution and draws them several times faster.
+MAX_POINTS = 4000
+
+
+def thin(data: Case) -> dict[str, np.ndarray]:
+    step = max(1, len(data["t"]) // MAX_POINTS)
+    return {k: np.asarray(v)[::step] for k, v in data.items()}
 
 
 def _shade_faults(ax: plt.Axes) -> None:
@@ -100,7 +109,7 @@ def _comparison(cases: Mapping[str, Case], j: int, title: str, path: Path) -> No
             ax.plot(cases[mode]["t"], cases[mode][f"e1{j}"], lw=0.9, label=label)
     _shade_faults(ax)
     t_end = max(float(c["t"][-1]) for c in cases.values()) if cases else 20.0
-    ax.set_xlim(1.0, t_end)
+    ax.set_xlim(min(1.0, 0.5 * t_end), t_end)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f"$e_{{1{j}}}$ [rad]")
     ax.set_title(title)
@@ -110,10 +119,19 @@ def _comparison(cases: Mapping[str, Case], j: int, title: str, path: Path) -> No
     plt.close(fig)
 
 
-def paper_figures(cases: Mapping[str, Case], out: Path) -> list[Path]:
-    """Write every figure the available cases allow; return the files written."""
+GROUPS = ("mb", "nn", "compare")
+
+
+def paper_figures(cases: Mapping[str, Case], out: Path,
+                  groups: tuple[str, ...] = GROUPS) -> list[Path]:
+    """Write every figure of ``groups`` the available cases allow; return the files.
+
+    Groups: ``mb`` (Figs. 3-6), ``nn`` (Figs. 8-13, F-FDSC), ``compare`` (Figs. 14-15);
+    they are independent, so callers may draw them in parallel processes.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    cases = {mode: thin(data) for mode, data in cases.items()}
     written: list[Path] = []
 
     def emit(name: str, fn, *args) -> None:
@@ -121,7 +139,7 @@ def paper_figures(cases: Mapping[str, Case], out: Path) -> list[Path]:
         fn(*args, path)
         written.append(path)
 
-    if "mb" in cases:
+    if "mb" in groups and "mb" in cases:
         mb = cases["mb"]
         emit("fig03_mb_q1_e11.png", _tracking, mb, 1,
              "Fig. 3: joint 1 position and tracking error, model-based (MB) control")
@@ -131,7 +149,7 @@ def paper_figures(cases: Mapping[str, Case], out: Path) -> list[Path]:
              "Fig. 5: actuator command and output, joint 1, MB control")
         emit("fig06_mb_tau_v2.png", _inputs, mb, 2,
              "Fig. 6: actuator command and output, joint 2, MB control")
-    if "ffdsc" in cases:
+    if "nn" in groups and "ffdsc" in cases:
         nn = cases["ffdsc"]
         emit("fig08_nn_q1_e11.png", _tracking, nn, 1,
              "Fig. 8: joint 1 position and tracking error, NN control (F-FDSC)")
@@ -145,8 +163,9 @@ def paper_figures(cases: Mapping[str, Case], out: Path) -> list[Path]:
              "Fig. 12: norm of the model-approximating NN weights W (F-FDSC)")
         emit("fig13_nn_norm_Wtau.png", _norm, nn, "norm_Wtau", r"$\|\hat W_\tau\|$ (eq. 31)",
              "Fig. 13: norm of the fault-approximating NN weights W_tau (F-FDSC)")
-    emit("fig14_compare_e11.png", _comparison, cases, 1,
-         "Fig. 14: joint 1 tracking error, all controllers (t > 1 s)")
-    emit("fig15_compare_e12.png", _comparison, cases, 2,
-         "Fig. 15: joint 2 tracking error, all controllers (t > 1 s)")
+    if "compare" in groups:
+        emit("fig14_compare_e11.png", _comparison, cases, 1,
+             "Fig. 14: joint 1 tracking error, all controllers (t > 1 s)")
+        emit("fig15_compare_e12.png", _comparison, cases, 2,
+             "Fig. 15: joint 2 tracking error, all controllers (t > 1 s)")
     return written

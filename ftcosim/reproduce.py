@@ -7,6 +7,7 @@ feasibility reports into one folder.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import time
 from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -19,7 +20,7 @@ import numpy as np
 from .analysis import CASES, CaseMetrics, case_metrics, table2_csv, table2_markdown
 from .build import COMPONENTS_DIR, build_all
 from .feasibility import feasibility_markdown
-from .figures import paper_figures
+from .figures import GROUPS, paper_figures, thin
 from .recorder import read_csv
 
 __all__ = ["SCENARIOS_DIR", "FMU_DIR", "PLANT_MODELS", "reproduce", "case_data",
@@ -60,33 +61,44 @@ class CaseRun:
     wall_s: float
     csv: str
     error: str | None = None
+    data: dict[str, np.ndarray] | None = None  # the analysis signals (no CSV read-back)
+
+
+def _signals(data: np.ndarray) -> dict[str, np.ndarray]:
+    names = set(data.dtype.names)
+    out = {"t": data["time"].copy()}
+    for key, col in COLUMNS.items():
+        if col not in names:
+            raise KeyError(f"column '{col}' missing (needed for {key})")
+        out[key] = data[col].copy()
+    return out
 
 
 def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
               sets: Mapping[str, Any]) -> CaseRun:
-    # Runs in a worker process: import the master there, return only small data.
+    # Runs in a worker process: import the master there.
     from .errors import SimulationError
     from .runner import run
 
     t0 = time.perf_counter()
     try:
         result = run(SCENARIOS_DIR / f"{stem}.toml", out=runs_dir, stop=stop, sets=dict(sets))
-        return CaseRun(mode, stem, result.status, time.perf_counter() - t0, str(result.csv_path))
+        return CaseRun(mode, stem, result.status, time.perf_counter() - t0,
+                       str(result.csv_path), data=_signals(result.data))
     except SimulationError as exc:
-        csv = exc.result.csv_path if getattr(exc, "result", None) is not None else None
-        return CaseRun(mode, stem, "failed", time.perf_counter() - t0, str(csv or ""), str(exc))
+        partial = getattr(exc, "result", None)
+        csv = partial.csv_path if partial is not None else None
+        data = _signals(partial.data) if partial is not None and len(partial.data) else None
+        return CaseRun(mode, stem, "failed", time.perf_counter() - t0, str(csv or ""),
+                       str(exc), data)
 
 
 def case_data(csv_path: str | Path) -> dict[str, np.ndarray]:
     """The analysis signals of one run, read back from its CSV."""
-    data = read_csv(csv_path)
-    names = set(data.dtype.names)
-    out = {"t": data["time"].copy()}
-    for key, col in COLUMNS.items():
-        if col not in names:
-            raise KeyError(f"{csv_path}: column '{col}' missing (needed for {key})")
-        out[key] = data[col].copy()
-    return out
+    try:
+        return _signals(read_csv(csv_path))
+    except KeyError as exc:
+        raise KeyError(f"{csv_path}: {exc.args[0]}") from None
 
 
 def constraints_markdown(metrics: Mapping[str, CaseMetrics], plant_model: str) -> str:
@@ -127,35 +139,44 @@ def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
             log(f"built {path}")
     sets = PLANT_MODELS[plant_model]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+    # Spawned, not forked: the parent may hold FMU libraries and their threads.
+    with ProcessPoolExecutor(max_workers=max(1, jobs),
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(_run_case, stem, mode, str(runs_dir), stop, sets): stem
                    for stem, mode, _label in CASES}
+        # Five runs on two processes leave one idle at the end: the report fills it.
+        feasible = pool.submit(feasibility_markdown, U_M)
         done = {}
         for f in as_completed(futures):
             r = done[futures[f]] = f.result()
             log(f"{r.stem}: {r.status} in {r.wall_s:.1f} s")
         runs = [done[stem] for stem, _m, _l in CASES]
-    wall = time.perf_counter() - t0
-    cases, metrics = {}, {}
-    for r in runs:
-        if r.error:
-            log(f"{r.stem}: FAILED: {r.error}")
-        if not r.csv:
-            continue
-        cases[r.mode] = data = case_data(r.csv)
-        metrics[r.mode] = case_metrics(
-            r.mode, data["t"], (data["e11"], data["e12"]), (data["b11"], data["b12"]),
-            (data["tau_sd1"], data["tau_sd2"]), U_M)
-    horizon = f"t in [0, {stop:g}] s" if stop is not None else "t in [0, 20] s"
-    header = (f"# Table 2: max |e1| during the actuator faults\n\nPlant model: {plant_model}; "
-              f"{horizon}; co-simulation of the component FMUs, h = 1 ms.\n"
-              f"Run status: " + ", ".join(f"{r.stem} {r.status} ({r.wall_s:.1f} s)" for r in runs)
-              + f"; wall time of the five runs: {wall:.1f} s.\n\n")
-    (out / "table2.md").write_text(header + table2_markdown(metrics))
-    (out / "table2.csv").write_text(table2_csv(metrics))
-    (out / "constraints.md").write_text(constraints_markdown(metrics, plant_model))
-    (out / "feasibility.md").write_text(feasibility_markdown(U_M))
-    paper_figures(cases, out)
+        wall = time.perf_counter() - t0
+        cases = {r.mode: r.data for r in runs if r.data is not None}
+        # Drawing dominates what is left: the three figure groups go to the pool too.
+        shown = {mode: thin(data) for mode, data in cases.items()}
+        figures = [pool.submit(paper_figures, shown, out, (group,)) for group in GROUPS]
+        metrics = {}
+        for r in runs:
+            if r.error:
+                log(f"{r.stem}: FAILED: {r.error}")
+            if r.data is not None:
+                d = r.data
+                metrics[r.mode] = case_metrics(
+                    r.mode, d["t"], (d["e11"], d["e12"]), (d["b11"], d["b12"]),
+                    (d["tau_sd1"], d["tau_sd2"]), U_M)
+        horizon = f"t in [0, {stop:g}] s" if stop is not None else "t in [0, 20] s"
+        header = (f"# Table 2: max |e1| during the actuator faults\n\nPlant model: "
+                  f"{plant_model}; {horizon}; co-simulation of the component FMUs, h = 1 ms.\n"
+                  "Run status: " + ", ".join(f"{r.stem} {r.status} ({r.wall_s:.1f} s)"
+                                             for r in runs)
+                  + f"; wall time of the five runs: {wall:.1f} s.\n\n")
+        (out / "table2.md").write_text(header + table2_markdown(metrics))
+        (out / "table2.csv").write_text(table2_csv(metrics))
+        (out / "constraints.md").write_text(constraints_markdown(metrics, plant_model))
+        (out / "feasibility.md").write_text(feasible.result())
+        for f in figures:
+            f.result()
     failed = [r for r in runs if r.status != "completed"]
     if failed:
         raise CasesFailed([f"{r.stem}: {r.error}" for r in failed], metrics)
