@@ -11,7 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 
 from ftcosim.campaign import CampaignError, load_campaign, read_results
 from ftcosim.campaign_metrics import MetricSpec, compute_metrics, metric_columns
