@@ -126,6 +126,13 @@ def _plot_map(plt: Any, groups: dict[str, list[dict[str, str]]], x: str, y: str,
               cmap: str = "viridis", vmin: float | None = None,
               vmax: float | None = None) -> None:
     import numpy as np
+    from matplotlib.colors import LogNorm
+
+    # A metric spanning decades (errors of 0.01 rad beside an arm that was lost, hundreds
+    # of rad) shows only its outliers on a linear scale: use a log scale then.
+    norm = None
+    if vmin is not None and vmax is not None and vmin > 0 and vmax / vmin > 100:
+        norm, vmin, vmax = LogNorm(vmin=vmin, vmax=vmax), None, None
 
     fig, axes = _panels(plt, len(groups))
     for ax, (g, rows) in zip(axes, groups.items()):
@@ -135,12 +142,13 @@ def _plot_map(plt: Any, groups: dict[str, list[dict[str, str]]], x: str, y: str,
         if grid_axes:
             xs, ys, grid = _grid_cells(rows, x, y, value)
             im = ax.imshow(np.array(grid), origin="lower", aspect="auto", cmap=cmap, vmin=vmin,
-                           vmax=vmax, extent=(-0.5, len(xs) - 0.5, -0.5, len(ys) - 0.5))
+                           vmax=vmax, norm=norm,
+                           extent=(-0.5, len(xs) - 0.5, -0.5, len(ys) - 0.5))
             ax.set_xticks(range(len(xs)), [f"{v:.3g}" for v in xs], fontsize=7)
             ax.set_yticks(range(len(ys)), [f"{v:.3g}" for v in ys], fontsize=7)
         else:
             im = ax.scatter(*_positions(rows, x, y, xs, ys), c=[value(r) for r in rows],
-                            cmap=cmap, vmin=vmin, vmax=vmax, s=18)
+                            cmap=cmap, vmin=vmin, vmax=vmax, norm=norm, s=18)
         failed = [r for r in rows if r["status"] == STATUS_FAILED]
         if failed:
             ax.scatter(*_positions(failed, x, y, xs, ys), marker="x", color="red", s=30,
