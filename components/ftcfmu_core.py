@@ -127,6 +127,12 @@ class SlaveCore:
             self._warned.add(key)
             self.log(msg, self.STATUS.warning)
 
+    def refuse(self, problems: Sequence[str]) -> None:
+        """Raise one ValueError listing every parameter problem (none: return)."""
+        if problems:
+            raise ValueError(f"{self.modelName}: {len(problems)} invalid parameter(s): "
+                             + "; ".join(problems))
+
     def require_finite(self, what: str, data: Sequence[float]) -> None:
         """Raise StepFailure naming ``what`` if any entry is NaN or Inf."""
         for x in data:

@@ -59,10 +59,7 @@ class Actuator(InterfaceSlave):
 
     def check(self) -> None:
         self._compile()
-        problems = self.params.problems() + am.check_schedule(self.windows)
-        if problems:
-            raise ValueError(f"{self.modelName}: {len(problems)} invalid parameter(s): "
-                             + "; ".join(problems))
+        self.refuse(self.params.problems() + am.check_schedule(self.windows))
         self.started = True
 
     # -- outputs ---------------------------------------------------------------------

@@ -59,10 +59,7 @@ class Controller(InterfaceSlave):
         act = actuator_model.ActuatorParams(**{f: tuple(v[n] for n in itf.names(f))
                                                for f in itf.ACTUATOR_PARAMS})
         plant.check()
-        problems = act.problems()
-        if problems:
-            raise ValueError(f"{self.modelName}: {len(problems)} invalid parameter(s): "
-                             + "; ".join(problems))
+        self.refuse(act.problems())
         h_max = v["h_max"]
         if not (math.isfinite(h_max) and h_max > 0.0):
             raise ValueError(f"parameter h_max = {h_max!r} must be finite and > 0")

@@ -30,10 +30,7 @@ class Reference(InterfaceSlave):
 
     def check(self) -> None:
         self.params = self.reference_params()
-        problems = self.params.problems()
-        if problems:
-            raise ValueError(f"{self.modelName}: {len(problems)} invalid parameter(s): "
-                             + "; ".join(problems))
+        self.refuse(self.params.problems())
         self.started = True
 
     def update_outputs(self) -> None:
