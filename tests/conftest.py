@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from fixtures.mock_fmus import mock_dir
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import (
     FMU2Slave,
@@ -225,3 +226,9 @@ def instantiate(fmus: FmuBuilds) -> Iterator[Callable[..., Instance]]:
             inst.fmu.freeInstance()
         except Exception:  # noqa: S110
             pass
+
+
+@pytest.fixture(scope="session")
+def mocks() -> Path:
+    """Folder of the small pythonfmu mock FMUs of tests/fixtures (built once per session)."""
+    return mock_dir()

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fixtures.mock_fmus import mock_dir
 
 import ftcosim
 from ftcosim.cli import main
@@ -33,11 +32,6 @@ parameters = {{ k = 3.0 }}
 "src.y" = "int.u"
 "int.x" = "gain.u"
 """
-
-
-@pytest.fixture(scope="session")
-def mocks() -> Path:
-    return mock_dir()
 
 
 def scenario(tmp_path: Path, mocks: Path, extra: str = "", experiment: str = "",

@@ -5,7 +5,6 @@ import textwrap
 from pathlib import Path
 
 import pytest
-from fixtures.mock_fmus import mock_dir
 
 from ftcosim.cli import main
 
@@ -25,11 +24,6 @@ fmu = "{m}/Integrator.fmu"
 "src.y" = "int.u"
 "int.x" = "gain.u"
 """
-
-
-@pytest.fixture(scope="session")
-def mocks() -> Path:
-    return mock_dir()
 
 
 def write(tmp_path: Path, mocks: Path, text: str, name: str = "s.toml",
