@@ -8,7 +8,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ftcosim.build import COMPONENTS, BuildError, build_all  # noqa: E402
+from ftcosim.fmubuild.build import COMPONENTS, BuildError, build_all  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     fmus = Path(__file__).resolve().parent / "fmus"
     if args.fmi == "3":
-        from ftcosim.build3 import build3_all as build
+        from ftcosim.fmubuild.build3 import build3_all as build
 
         dest = args.dest or fmus / "fmi3"
     else:

@@ -4,7 +4,7 @@
 1. Per-FMU step cost (``step_cost.measure``: doStep, batched getReal / setReal).
 2. Master overhead share on the paper run (``master_overhead.run_timed``).
 3. Our master against libcosim on the same FMUs (``master_overhead.libcosim_run``).
-4. The 20 s paper run beside the monolithic reference (ftcosim.monolithic, RK4 at the same
+4. The 20 s paper run beside the monolithic reference (ftcosim.paper.monolithic, RK4 at the same
    h): wall time and Table 2's max |e1| in the fault windows.
 5. Campaign throughput at 1 and 2 local workers, parallel efficiency T1 / (2 T2).
 6. Memory growth over 200 sequential short campaign runs in one process (RSS from
@@ -120,7 +120,7 @@ def section_monolithic(stop: float) -> list[str]:
     import numpy as np
 
     import ftcosim
-    from ftcosim import monolithic
+    from ftcosim.paper import monolithic
 
     windows = tuple((a, b) for a, b in ((5.0, 10.0), (13.0, 18.0)) if a < stop)
     t0 = time.perf_counter()
@@ -177,7 +177,7 @@ def _run_times(folder: Path) -> tuple[list[float], list[float]]:
 
 
 def section_campaign(runs: int, stop: float) -> list[str]:
-    from ftcosim.campaign import run_campaign
+    from ftcosim.campaign.campaign import run_campaign
 
     walls, per_run, per_cpu = {}, {}, {}
     load = os.getloadavg()
@@ -218,8 +218,8 @@ def section_campaign(runs: int, stop: float) -> list[str]:
 
 def memory_child(runs: int, stop: float) -> dict:
     """In this (fresh) process: ``runs`` sequential campaign runs, RSS along the way."""
-    from ftcosim.campaign import _prepare, load_campaign
-    from ftcosim.campaign_metrics import RunTask, execute_run
+    from ftcosim.campaign.campaign import _prepare, load_campaign
+    from ftcosim.campaign.metrics import RunTask, execute_run
 
     samples = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -261,7 +261,7 @@ def section_memory(runs: int, stop: float) -> list[str]:
 
 
 def section_reproduce(stop: float) -> list[str]:
-    from ftcosim.reproduce import reproduce
+    from ftcosim.paper.reproduce import reproduce
 
     runs: list[str] = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -30,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from ftcosim.build import COMPONENTS, COMPONENTS_DIR, build_one  # noqa: E402
+from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR, build_one  # noqa: E402
 
 H = 1e-3
 #: Budget of one doStep in microseconds (a 20 s scenario at 1 ms is 20000 steps per FMU).

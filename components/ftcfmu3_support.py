@@ -2,7 +2,7 @@
 
 A component wrapper written for ``ftcfmu_support`` (values dict, ``step``,
 ``update_outputs``, ``check``, ``extra_state``) runs unchanged on top of this class; the
-FMI 3 build (``ftcosim.build3``) only rewrites its import line. The behaviour lives in
+FMI 3 build (``ftcosim.fmubuild.build3``) only rewrites its import line. The behaviour lives in
 ``ftcfmu_core`` (shared with the FMI 2 layer); this module only registers the variables
 with pythonfmu3. It has its own name because FMI 2 and FMI 3 FMUs may share one process
 and so one ``sys.modules``.

@@ -4,10 +4,10 @@
 """
 from __future__ import annotations
 
-from .errors import FtcosimError, ScenarioError, SimulationError
-from .recorder import Result
-from .runner import check_scenario, run
-from .scenario import load_scenario
+from ftcosim.master.errors import FtcosimError, ScenarioError, SimulationError
+from ftcosim.master.recorder import Result
+from ftcosim.master.runner import check_scenario, run
+from ftcosim.master.scenario import load_scenario
 
 __version__ = "0.1.0"
 

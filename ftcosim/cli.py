@@ -18,11 +18,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .errors import ScenarioError, SimulationError
+from ftcosim.master.errors import ScenarioError, SimulationError
 
 __all__ = ["main", "build_parser", "PLUGIN_MODULES"]
 
-PLUGIN_MODULES = ["ftcosim.reproduce", "ftcosim.campaign", "ftcosim.ssp"]
+PLUGIN_MODULES = ["ftcosim.paper.reproduce", "ftcosim.campaign.campaign", "ftcosim.ssp.export"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -68,7 +68,7 @@ class Progress:
 
 
 def _parse_sets(items: list[str]) -> dict[str, Any]:
-    from .scenario import parse_value
+    from ftcosim.master.scenario import parse_value
 
     out = {}
     for item in items or []:
@@ -80,7 +80,7 @@ def _parse_sets(items: list[str]) -> dict[str, Any]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .runner import run
+    from ftcosim.master.runner import run
 
     progress = Progress()
     try:
@@ -96,9 +96,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from .scenario import load_scenario
-    from .system import step_order
-    from .validate import check
+    from ftcosim.master.scenario import load_scenario
+    from ftcosim.master.system import step_order
+    from ftcosim.master.validate import check
 
     wiring = check(load_scenario(args.scenario))
     for warning in wiring.warnings:
@@ -112,7 +112,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from .validate import feedthrough_map, read_fmu
+    from ftcosim.master.validate import feedthrough_map, read_fmu
 
     path = Path(args.fmu)
     try:

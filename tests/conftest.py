@@ -27,7 +27,7 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 from fmpy.model_description import ModelDescription
 
-from ftcosim.build import COMPONENTS, COMPONENTS_DIR, build_one
+from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR, build_one
 
 STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 

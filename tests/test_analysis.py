@@ -8,7 +8,7 @@ import pytest
 
 from components.actuator import actuator_model as am
 from components.plant import plant_model as pm
-from ftcosim.analysis import (
+from ftcosim.paper.analysis import (
     PAPER_TABLE2,
     case_metrics,
     recovery_time,
@@ -16,7 +16,7 @@ from ftcosim.analysis import (
     table2_markdown,
     window_max,
 )
-from ftcosim.feasibility import feasibility, required_torque
+from ftcosim.paper.feasibility import feasibility, required_torque
 
 T = np.arange(20001) * 1e-3  # t_k = k h
 

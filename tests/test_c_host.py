@@ -20,7 +20,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from ftcosim.build import COMPONENTS, build_one
+from ftcosim.fmubuild.build import COMPONENTS, build_one
 
 HERE = Path(__file__).resolve().parent
 FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"

@@ -17,15 +17,15 @@ from pathlib import Path
 
 import pytest
 
-from ftcosim.build import COMPONENTS, COMPONENTS_DIR
-from ftcosim.campaign import (
+from ftcosim.campaign.campaign import (
     RESULTS,
     load_campaign,
     main,
     read_results,
     run_campaign,
 )
-from ftcosim.campaign_metrics import compute_metrics
+from ftcosim.campaign.metrics import compute_metrics
+from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 LOOP = ("Reference", "Controller", "Actuator", "Plant")
@@ -120,7 +120,7 @@ def _data_rows(path: Path) -> int:
 def test_killed_campaign_resumes_without_duplicates_or_losses(loop: Path,
                                                               reference: Path) -> None:
     out = loop / "killed"
-    cmd = [sys.executable, "-m", "ftcosim.campaign", str(loop / "eight.toml"), "--out",
+    cmd = [sys.executable, "-m", "ftcosim.campaign.campaign", str(loop / "eight.toml"), "--out",
            str(out), "--workers", "1", "--quiet"]
     proc = subprocess.Popen(cmd, env=_env(), start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -179,9 +179,9 @@ def test_failing_run_is_recorded_and_the_others_finish(loop: Path, capsys) -> No
 
 def test_report_files_and_worst_case_command_reproduces_the_row(loop: Path,
                                                                  reference: Path) -> None:
-    from ftcosim.campaign_report import write_report
+    from ftcosim.campaign.report import write_report
     from ftcosim.cli import _parse_sets, build_parser
-    from ftcosim.runner import run
+    from ftcosim.master.runner import run
 
     written = {p.name for p in write_report(reference)}
     assert written == {"distributions.png", "heatmap.png", "violations.png", "report.md"}

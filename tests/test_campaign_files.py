@@ -17,9 +17,9 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from ftcosim.campaign import CampaignError, load_campaign, read_results
-from ftcosim.campaign_metrics import MetricSpec, compute_metrics, metric_columns
-from ftcosim.campaign_table import Table, repair_tail
+from ftcosim.campaign.campaign import CampaignError, load_campaign, read_results
+from ftcosim.campaign.metrics import MetricSpec, compute_metrics, metric_columns
+from ftcosim.campaign.table import Table, repair_tail
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -226,7 +226,7 @@ def test_table_drops_a_half_written_last_line_and_keeps_the_last_row_per_id(
 
 
 def _interface_names() -> dict[str, set[str]]:
-    from ftcosim.build import COMPONENTS, COMPONENTS_DIR, load_interface
+    from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR, load_interface
 
     out = {}
     for name, comp in COMPONENTS.items():
@@ -270,7 +270,7 @@ def _die_on_three(x: int) -> dict:
 
 
 def test_pool_reruns_the_victims_of_a_dead_worker_and_records_only_the_culprit() -> None:
-    from ftcosim.executors import ProcessPoolExecutorBackend
+    from ftcosim.campaign.executors import ProcessPoolExecutorBackend
 
     pool = ProcessPoolExecutorBackend(2, recycle=2)  # pools of 4 runs: also tests recycling
     with pool:
@@ -281,8 +281,8 @@ def test_pool_reruns_the_victims_of_a_dead_worker_and_records_only_the_culprit()
 
 
 def test_sets_reach_event_values_and_times(tmp_path: Path) -> None:
-    from ftcosim.errors import ScenarioError
-    from ftcosim.scenario import load_scenario
+    from ftcosim.master.errors import ScenarioError
+    from ftcosim.master.scenario import load_scenario
 
     path = tmp_path / "s.toml"
     path.write_text(textwrap.dedent("""
@@ -327,7 +327,7 @@ def test_ftcosim_cli_has_both_subcommands_with_examples(tmp_path: Path, capsys) 
     ({}, [13.0, 10.0]), ({"u_M[2]": 8.0}, [13.0, 8.0]), ({"u_M": [11.0, 9.0]}, [11.0, 9.0]),
     ({"u_M": 12.0}, [12.0, 12.0])])
 def test_saturation_limit_follows_the_runs_parameters(params: dict, expected: list) -> None:
-    from ftcosim.campaign_metrics import RunTask, _limits
+    from ftcosim.campaign.metrics import RunTask, _limits
 
     task = RunTask("0000-x", 0, "s.toml", {}, MetricSpec(), limits=(13.0, 10.0))
     meta = {"scenario": {"components": {"actuator": {"parameters": params}}}}
@@ -336,7 +336,7 @@ def test_saturation_limit_follows_the_runs_parameters(params: dict, expected: li
 
 def test_unreachable_scheduler_is_bad_input() -> None:
     pytest.importorskip("distributed")
-    from ftcosim.executors import DaskExecutor, ExecutorError
+    from ftcosim.campaign.executors import DaskExecutor, ExecutorError
 
     with pytest.raises(ExecutorError, match="cannot reach the Dask scheduler at "
                                             "tcp://127.0.0.1:9"):
@@ -367,8 +367,8 @@ def test_report_of_a_random_campaign_scatters_and_lists_failures(tmp_path: Path)
     """A hand-written results folder: random variables (scatter maps), no mode axis."""
     import json
 
-    from ftcosim.campaign_report import write_report
-    from ftcosim.campaign_table import Table
+    from ftcosim.campaign.report import write_report
+    from ftcosim.campaign.table import Table
 
     spec = MetricSpec(keep=("e1_fault_max", "margin_min"))
     manifest = {"campaign": "mc.toml", "description": "d", "scenario": str(tmp_path / "s.toml"),

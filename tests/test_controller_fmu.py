@@ -12,7 +12,7 @@ from components.actuator import actuator_model as am
 from components.controller import controller_interface as itf
 from components.controller import controller_model as cm
 from components.plant import plant_model as pm
-from ftcosim import monolithic as mono
+from ftcosim.paper import monolithic as mono
 
 pytestmark = pytest.mark.skipif(not available("Controller"), reason="no Controller.py yet")
 

@@ -1,7 +1,7 @@
 """FMI 3.0: pythonfmu3 builds of the components, and FMI 3.0 slaves in the master.
 
 The FMI 3 FMUs come from the same model and wrapper code as the FMI 2 ones
-(``ftcosim.build3``), so the two must agree on the contract and, run by the master, on
+(``ftcosim.fmubuild.build3``), so the two must agree on the contract and, run by the master, on
 every recorded value (bit for bit: the same Python arithmetic runs behind both APIs).
 """
 from __future__ import annotations
@@ -18,10 +18,10 @@ from conftest import FmuBuilds, available, component_params
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from ftcosim.build import BuildError, load_interface
-from ftcosim.build3 import build3_one, fmi3_script
-from ftcosim.runner import run
-from ftcosim.validate import feedthrough_map
+from ftcosim.fmubuild.build import BuildError, load_interface
+from ftcosim.fmubuild.build3 import build3_one, fmi3_script
+from ftcosim.master.runner import run
+from ftcosim.master.validate import feedthrough_map
 
 pytest.importorskip("pythonfmu3", reason="pythonfmu3 (extra 'fmi3') is not installed")
 
@@ -231,7 +231,7 @@ def test_fmi3_failure_is_reported_and_freed_safely(tmp_path: Path,
     (pythonfmu3 would free the Python slave twice), so repeated failures do not crash."""
     import gc
 
-    from ftcosim.errors import SimulationError
+    from ftcosim.master.errors import SimulationError
 
     scenario = write(tmp_path / "bad.toml", f"""
         [experiment]

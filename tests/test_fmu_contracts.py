@@ -1,6 +1,6 @@
 """Every built FMU against its interface table (the one declaration of its contract).
 
-Parametrised over the components of ``ftcosim.build.COMPONENTS``; a component is skipped
+Parametrised over the components of ``ftcosim.fmubuild.build.COMPONENTS``; a component is skipped
 only while its wrapper script does not exist.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ from conftest import Instance, component_params
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from ftcosim.build import COMPONENTS, build_one, expected_guid, load_interface
+from ftcosim.fmubuild.build import COMPONENTS, build_one, expected_guid, load_interface
 
 H = 1e-3
 
@@ -221,18 +221,19 @@ def test_two_instances_do_not_interfere(instantiate, name: str) -> None:
 @pytest.mark.parametrize("name", component_params())
 def test_reproduces_committed_reference_result(fmus, name: str) -> None:
     """The FMU built from the current sources reproduces ``<Model>_ref.csv`` (written by
-    ``python -m ftcosim.crosscheck``): any change of results shows up here."""
+    ``python -m ftcosim.fmubuild.crosscheck``): any change of results shows up here."""
     import numpy as np
     from fmpy import simulate_fmu
     from fmpy.util import read_csv
 
-    from ftcosim.crosscheck import documentation_dir, read_opt
+    from ftcosim.fmubuild.crosscheck import documentation_dir, read_opt
 
     doc = documentation_dir(name)
     opt_file, ref_file, in_file = (doc / f"{name}{s}" for s in ("_ref.opt", "_ref.csv",
                                                                 "_in.csv"))
     assert opt_file.is_file() and ref_file.is_file(), (
-        f"no reference result for {name}: run `python -m ftcosim.crosscheck --only {name}` "
+        f"no reference result for {name}: run "
+        f"`python -m ftcosim.fmubuild.crosscheck --only {name}` "
         "and commit components/*/documentation/")
     opt = read_opt(opt_file)
     ref = read_csv(ref_file)

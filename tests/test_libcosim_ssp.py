@@ -31,11 +31,11 @@ import numpy as np
 import pytest
 from conftest import FmuBuilds, available
 
-from ftcosim.algorithms import Stepper
-from ftcosim.recorder import Recorder
-from ftcosim.runner import check_scenario, run
-from ftcosim.ssp import export_ssp
-from ftcosim.system import build_system
+from ftcosim.master.algorithms import Stepper
+from ftcosim.master.recorder import Recorder
+from ftcosim.master.runner import check_scenario, run
+from ftcosim.master.system import build_system
+from ftcosim.ssp.export import export_ssp
 
 pytest.importorskip("libcosimpy", reason="libcosimpy (extra 'interop') is not installed")
 

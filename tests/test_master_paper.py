@@ -12,8 +12,8 @@ import pytest
 from fixtures.cplant.build_cplant import cplant_fmu
 
 import ftcosim
-from ftcosim.build import COMPONENTS, COMPONENTS_DIR
 from ftcosim.cli import main
+from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"

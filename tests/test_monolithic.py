@@ -1,11 +1,11 @@
-"""Closed-loop runs of the pure models (ftcosim/monolithic.py): short, every mode."""
+"""Closed-loop runs of the pure models (ftcosim/paper/monolithic.py): short, every mode."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from components.controller import controller_model as cm
-from ftcosim import monolithic as mono
+from ftcosim.paper import monolithic as mono
 
 
 @pytest.mark.parametrize("mode", cm.MODES)

@@ -8,12 +8,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ftcosim import monolithic
-from ftcosim.analysis import CASES
 from ftcosim.cli import main
-from ftcosim.recorder import read_csv
-from ftcosim.reproduce import case_data, reproduce
-from ftcosim.scenario_refs import SCENARIOS, STOP, compare
+from ftcosim.master.recorder import read_csv
+from ftcosim.paper import monolithic
+from ftcosim.paper.analysis import CASES
+from ftcosim.paper.references import SCENARIOS, STOP, compare
+from ftcosim.paper.reproduce import case_data, reproduce
 
 FIGURES = ("fig03_mb_q1_e11.png", "fig04_mb_q2_e12.png", "fig05_mb_tau_v1.png",
            "fig06_mb_tau_v2.png", "fig08_nn_q1_e11.png", "fig09_nn_q2_e12.png",
@@ -76,8 +76,8 @@ def test_case_matches_stored_reference(repro, stem: str) -> None:
 
 
 def test_fault_free_matches_stored_reference() -> None:
-    from ftcosim.reproduce import SCENARIOS_DIR
-    from ftcosim.runner import run
+    from ftcosim.master.runner import run
+    from ftcosim.paper.reproduce import SCENARIOS_DIR
 
     result = run(SCENARIOS_DIR / "fault_free.toml", stop=STOP)
     assert compare("fault_free", result.data) == []

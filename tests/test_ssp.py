@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from conftest import FmuBuilds, available
 
-from ftcosim.errors import ScenarioError
-from ftcosim.runner import run
-from ftcosim.scenario import load_scenario
-from ftcosim.ssp import NS, export_ssp, load_ssp
+from ftcosim.master.errors import ScenarioError
+from ftcosim.master.runner import run
+from ftcosim.master.scenario import load_scenario
+from ftcosim.ssp.export import NS, export_ssp, load_ssp
 
 pytestmark = pytest.mark.skipif(not available("Actuator"), reason="Actuator wrapper missing")
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from types import ModuleType
 from xml.etree import ElementTree as ET
 
-from .build import (
+from ftcosim.fmubuild.build import (
     COMPONENTS,
     COMPONENTS_DIR,
     CORE,

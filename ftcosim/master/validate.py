@@ -3,7 +3,7 @@
 :func:`check` reads every model description, resolves every name (with vector shorthand
 ``q`` for ``q[1]``, ``q[2]``), and collects every problem before raising one
 :class:`ScenarioError`; nothing is instantiated. The result, :class:`Wiring`, is the scenario
-in scalar terms, ready for :mod:`ftcosim.system`.
+in scalar terms, ready for :mod:`ftcosim.master.system`.
 """
 from __future__ import annotations
 
@@ -19,10 +19,10 @@ import fmpy
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
-from .errors import ScenarioError
-from .events import Event, to_index
-from .scenario import Scenario
-from .signals import make_sources
+from ftcosim.master.errors import ScenarioError
+from ftcosim.master.events import Event, to_index
+from ftcosim.master.scenario import Scenario
+from ftcosim.master.signals import make_sources
 
 __all__ = ["Port", "Wiring", "check", "resolve_names", "read_fmu", "feedthrough_map"]
 
@@ -380,7 +380,9 @@ def check(scenario: Scenario) -> Wiring:
             c.add(f"component '{name}': {exc}")
             continue
         if c.models[name].fmiVersion.startswith("3."):
-            from .fmi3 import normalise_types  # FMI 3 type names -> the FMI 2 names used here
+            from ftcosim.master.fmi3 import (
+                normalise_types,  # FMI 3 type names -> the FMI 2 names used here
+            )
 
             for problem in normalise_types(c.models[name]):
                 c.add(f"component '{name}': {problem}")

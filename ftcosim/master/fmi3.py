@@ -17,7 +17,7 @@ from typing import Any
 from fmpy.fmi1 import FMICallException
 from fmpy.model_description import ModelDescription
 
-from .slaves import Slave
+from ftcosim.master.slaves import Slave
 
 __all__ = ["Fmi3Slave", "normalise_types", "is_fmi3", "FMI3_TO_FMI2"]
 

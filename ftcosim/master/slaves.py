@@ -298,7 +298,9 @@ def open_slave(name: str, path: Path, md: ModelDescription) -> Slave:
     if md.fmiVersion.startswith("2."):
         return Fmi2Slave(name, path, md)
     if md.fmiVersion.startswith("3."):
-        from .fmi3 import Fmi3Slave  # imports this module: import here, not at the top
+        from ftcosim.master.fmi3 import (
+            Fmi3Slave,  # imports this module: import here, not at the top
+        )
 
         return Fmi3Slave(name, path, md)
     raise ValueError(f"{path.name}: FMI {md.fmiVersion} is not supported yet")

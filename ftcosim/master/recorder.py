@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .system import NonFinite, System
+from ftcosim.master.system import NonFinite, System
 
 __all__ = ["Recorder", "Result", "read_csv", "write_csv", "write_json"]
 

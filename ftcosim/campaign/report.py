@@ -1,6 +1,6 @@
 """``ftcosim campaign-report DIR``: summary plots and the worst cases of a campaign.
 
-Reads what :mod:`ftcosim.campaign` wrote (``campaign.json``, ``plan.json``,
+Reads what :mod:`ftcosim.campaign.campaign` wrote (``campaign.json``, ``plan.json``,
 ``results.csv``) and writes into the same folder:
 
 * ``distributions.png``: each kept metric's distribution per group (controller mode);
@@ -18,8 +18,14 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from .campaign import MANIFEST, PLAN, CampaignError, read_results, reproduce_command
-from .campaign_metrics import METRICS, STATUS_FAILED, STATUS_OK, STATUS_VIOLATED
+from ftcosim.campaign.campaign import (
+    MANIFEST,
+    PLAN,
+    CampaignError,
+    read_results,
+    reproduce_command,
+)
+from ftcosim.campaign.metrics import METRICS, STATUS_FAILED, STATUS_OK, STATUS_VIOLATED
 
 __all__ = ["write_report", "load_report_data"]
 

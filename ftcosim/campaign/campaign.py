@@ -5,7 +5,7 @@ axes and random variables over any ``comp.var`` parameter, and the metrics to ke
 :func:`load_campaign` expands it up front into a list of :class:`Run` (random draws from
 ``numpy.random.default_rng(seed)`` happen here, never in workers), each with a
 deterministic id ``<index>-<hash of its settings>``. :func:`run_campaign` executes the runs
-not yet in the results table on an executor (:mod:`ftcosim.executors`) and appends each
+not yet in the results table on an executor (:mod:`ftcosim.campaign.executors`) and appends each
 finished row at once (flush + fsync), so an interrupted campaign resumes where it stopped.
 """
 from __future__ import annotations
@@ -29,7 +29,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from .campaign_metrics import (
+from ftcosim.campaign.metrics import (
     METRICS,
     STATUS_FAILED,
     STATUS_OK,
@@ -40,8 +40,8 @@ from .campaign_metrics import (
     failed_row,
     metric_columns,
 )
-from .campaign_table import RESULTS, CampaignError, Table, read_results
-from .scenario import SchemaChecker
+from ftcosim.campaign.table import RESULTS, CampaignError, Table, read_results
+from ftcosim.master.scenario import SchemaChecker
 
 __all__ = ["CampaignError", "Campaign", "Variable", "Run", "CampaignSummary", "load_campaign",
            "run_campaign", "read_results", "reproduce_command", "add_campaign_parsers",
@@ -476,7 +476,7 @@ def _model_defaults(wiring: Any, spec: MetricSpec) -> tuple[float, ...]:
 
 def _fingerprint(c: Campaign, scenario: Path, wiring: Any) -> str:
     """Everything but the runs' own settings that decides the numbers in the table."""
-    from .scenario import load_scenario
+    from ftcosim.master.scenario import load_scenario
 
     # The derived scenario without any run's settings (the check ran with run 0's).
     doc = {"scenario": load_scenario(scenario).resolved, "fixed": c.fixed,
@@ -544,7 +544,7 @@ class _Progress:
 
 def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...], list[str]]:
     """Write the derived scenario, check it with run 0's settings, guard against mixing."""
-    from .runner import check_scenario
+    from ftcosim.master.runner import check_scenario
 
     out.mkdir(parents=True, exist_ok=True)
     scenario = out / SCENARIO
@@ -558,7 +558,7 @@ def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...], list[str]]
             raise CampaignError(f"{out} holds results of another campaign definition (base "
                                 "scenario, FMUs, fixed settings or metrics changed); use "
                                 "another --out folder or delete it")
-    from . import __version__
+    from ftcosim import __version__
 
     info = {"campaign": str(c.path), "description": c.description, "scenario": str(c.scenario),
             "experiment": c.experiment, "fixed": c.fixed, "seed": c.seed, "samples": c.samples,
@@ -585,9 +585,9 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
     ``workers``: local pool size (default: CPUs; 0 = in this process); ``scheduler``: a
     Dask scheduler address instead. ``retry_failed`` reruns runs recorded as failed;
     ``limit`` stops after that many new runs (for trying a file out). ``executor``: an
-    :class:`ftcosim.executors.Executor` to use instead (tests, benchmarks).
+    :class:`ftcosim.campaign.executors.Executor` to use instead (tests, benchmarks).
     """
-    from .executors import DaskExecutor, make_executor
+    from ftcosim.campaign.executors import DaskExecutor, make_executor
 
     c = campaign if isinstance(campaign, Campaign) else load_campaign(campaign)
     folder = Path(out) if out is not None else _default_out(c)
@@ -645,7 +645,7 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
 # -- reproducing one run -------------------------------------------------------------------
 
 def _cli_value(value: Any) -> str:
-    from .scenario import parse_value
+    from ftcosim.master.scenario import parse_value
 
     if isinstance(value, str) and parse_value(value) == value:
         return value  # --set reads a bare word as a string: ffdsc, not "ffdsc"
@@ -713,7 +713,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign_report(args: argparse.Namespace) -> int:
-    from .campaign_report import write_report
+    from ftcosim.campaign.report import write_report
 
     paths = write_report(args.folder, x=args.x, y=args.y, metric=args.metric, by=args.by,
                          worst=args.worst)
@@ -762,8 +762,8 @@ register = add_campaign_parsers
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m ftcosim.campaign FILE ...``: ``ftcosim campaign FILE ...``."""
-    from .cli import main as cli_main
+    """``python -m ftcosim.campaign.campaign FILE ...``: ``ftcosim campaign FILE ...``."""
+    from ftcosim.cli import main as cli_main
 
     argv = list(sys.argv[1:] if argv is None else argv)
     at = 1 if argv[:1] == ["--debug"] else 0  # the subcommand defaults to campaign

@@ -9,13 +9,13 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from .algorithms import Stepper
-from .errors import SimulationError
-from .recorder import Recorder, Result, write_csv, write_json
-from .scenario import Scenario, load_scenario
-from .slaves import FmiCallFailed
-from .system import NonFinite, build_system
-from .validate import Wiring, check
+from ftcosim.master.algorithms import Stepper
+from ftcosim.master.errors import SimulationError
+from ftcosim.master.recorder import Recorder, Result, write_csv, write_json
+from ftcosim.master.scenario import Scenario, load_scenario
+from ftcosim.master.slaves import FmiCallFailed
+from ftcosim.master.system import NonFinite, build_system
+from ftcosim.master.validate import Wiring, check
 
 __all__ = ["run", "check_scenario", "run_wiring"]
 
@@ -39,7 +39,7 @@ def check_scenario(path: str | Path, **overrides: Any) -> Wiring:
 
 
 def _meta(scenario: Scenario, wiring: Wiring, stepper: Stepper | None) -> dict[str, Any]:
-    from . import __version__
+    from ftcosim import __version__
 
     fmus = {}
     for name, md in wiring.models.items():

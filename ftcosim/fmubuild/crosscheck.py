@@ -14,9 +14,9 @@ the FMU, so each FMU ships with its own reference result, as the Reference-FMUs 
 
 Examples::
 
-    python -m ftcosim.crosscheck                 # build every available FMU, write all
-    python -m ftcosim.crosscheck --only Plant    # one component
-    python -m ftcosim.crosscheck --fmu-dir fmus  # use FMUs already built (must be current)
+    python -m ftcosim.fmubuild.crosscheck                 # build every available FMU, write all
+    python -m ftcosim.fmubuild.crosscheck --only Plant    # one component
+    python -m ftcosim.fmubuild.crosscheck --fmu-dir fmus  # use FMUs already built (must be current)
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ftcosim.build import COMPONENTS, COMPONENTS_DIR, BuildError, build_one, is_stale
+from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR, BuildError, build_one, is_stale
 
 __all__ = ["CASES", "CrossCheck", "input_signals", "simulate", "write_reference", "main",
            "read_opt", "documentation_dir"]
@@ -266,9 +266,9 @@ def available() -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m ftcosim.crosscheck", description=__doc__.split("\n\n")[0],
-        epilog="examples: python -m ftcosim.crosscheck --only Plant Actuator; "
-               "python -m ftcosim.crosscheck --fmu-dir fmus",
+        prog="python -m ftcosim.fmubuild.crosscheck", description=__doc__.split("\n\n")[0],
+        epilog="examples: python -m ftcosim.fmubuild.crosscheck --only Plant Actuator; "
+               "python -m ftcosim.fmubuild.crosscheck --fmu-dir fmus",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--only", nargs="+", choices=sorted(COMPONENTS), metavar="NAME",
                         help=f"only these components ({', '.join(COMPONENTS)})")

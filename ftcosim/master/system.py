@@ -9,9 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from .events import Event
-from .slaves import Slave, open_slave
-from .validate import Wiring
+from ftcosim.master.events import Event
+from ftcosim.master.slaves import Slave, open_slave
+from ftcosim.master.validate import Wiring
 
 __all__ = ["NonFinite", "Node", "System", "build_system", "step_order", "init_order"]
 

@@ -13,7 +13,7 @@ Loop (Sec. 4): yd = (sin t, cos t), Lambda = (0.5 sin t + 1, 0.5 cos t + 0.5) as
 plant's tau_ext, tau_sd = eq. 11 of the controller's v, phi from the eq. 52 schedule,
 plant torque tau_sd + phi + Lambda, q(0) = (0, 1), dq(0) = (1, 0) (eq. 51).
 
-Run with cwd = the repository root: ``python -m ftcosim.monolithic --mode ffdsc``.
+Run with cwd = the repository root: ``python -m ftcosim.paper.monolithic --mode ffdsc``.
 """
 from __future__ import annotations
 

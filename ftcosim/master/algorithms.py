@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from .recorder import Recorder
-from .system import Node, NonFinite, System
+from ftcosim.master.recorder import Recorder
+from ftcosim.master.system import Node, NonFinite, System
 
 __all__ = ["NonFinite", "Stepper"]
 

@@ -5,7 +5,7 @@ experiment (StartTime, StopTime, StepSize) and ``S_ref.csv`` a recorded subset o
 co-simulation result on a short horizon that covers the first fault (t in [0, 6] s).
 A test reruns each scenario and compares with :func:`compare`, so a change that moves
 the results is seen. Regenerate (after an intended change) with
-``python -m ftcosim.scenario_refs``.
+``python -m ftcosim.paper.references``.
 """
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .crosscheck import read_opt
-from .reproduce import SCENARIOS_DIR
+from ftcosim.fmubuild.crosscheck import read_opt
+from ftcosim.paper.reproduce import SCENARIOS_DIR
 
 __all__ = ["SCENARIOS", "REF_DIR", "STOP", "COLUMNS", "write", "compare", "load"]
 
@@ -40,7 +40,7 @@ def _sampled(data: np.ndarray) -> np.ndarray:
 
 def write(stem: str) -> Path:
     """Run scenario ``stem`` on [0, STOP] and store its reference files."""
-    from .runner import run
+    from ftcosim.master.runner import run
 
     result = run(SCENARIOS_DIR / f"{stem}.toml", stop=STOP, step=STEP)
     REF_DIR.mkdir(parents=True, exist_ok=True)

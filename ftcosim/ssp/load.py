@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from .errors import ScenarioError
-from .scenario import Scenario
-from .ssp import ANNOTATION_TYPE, FMU_TYPE, NS, validate_archive
+from ftcosim.master.errors import ScenarioError
+from ftcosim.master.scenario import Scenario
+from ftcosim.ssp.export import ANNOTATION_TYPE, FMU_TYPE, NS, validate_archive
 
 __all__ = ["load_ssp"]
 
@@ -133,8 +133,8 @@ def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None 
     Supports one flat system of FMU components with scalar connections and parameter
     bindings (external ``.ssv`` or inline). Raises ScenarioError listing every problem.
     """
-    from . import scenario as S
-    from .validate import read_fmu
+    import ftcosim.master.scenario as S
+    from ftcosim.master.validate import read_fmu
 
     path = Path(path).resolve()
     label = path.name

@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from .analysis import CASES, CaseMetrics, case_metrics, table2_csv, table2_markdown
-from .build import COMPONENTS_DIR, build_all
-from .feasibility import feasibility_markdown
-from .figures import GROUPS, paper_figures, thin
-from .recorder import read_csv
+from ftcosim.fmubuild.build import COMPONENTS_DIR, build_all
+from ftcosim.master.recorder import read_csv
+from ftcosim.paper.analysis import CASES, CaseMetrics, case_metrics, table2_csv, table2_markdown
+from ftcosim.paper.feasibility import feasibility_markdown
+from ftcosim.paper.figures import GROUPS, paper_figures, thin
 
 __all__ = ["SCENARIOS_DIR", "FMU_DIR", "PLANT_MODELS", "reproduce", "case_data",
            "constraints_markdown"]
@@ -77,8 +77,8 @@ def _signals(data: np.ndarray) -> dict[str, np.ndarray]:
 def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
               sets: Mapping[str, Any]) -> CaseRun:
     # Runs in a worker process: import the master there.
-    from .errors import SimulationError
-    from .runner import run
+    from ftcosim.master.errors import SimulationError
+    from ftcosim.master.runner import run
 
     t0 = time.perf_counter()
     try:

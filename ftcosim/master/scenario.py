@@ -2,7 +2,7 @@
 
 This layer knows nothing about FMUs: it checks the file against the schema (unknown keys,
 value types, experiment bounds) and returns a :class:`Scenario` whose paths are absolute.
-Wiring against the model descriptions is :mod:`ftcosim.validate`'s job.
+Wiring against the model descriptions is :mod:`ftcosim.master.validate`'s job.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from .errors import ScenarioError
+from ftcosim.master.errors import ScenarioError
 
 __all__ = [
     "ALGORITHMS",
@@ -397,8 +397,8 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
     :class:`ScenarioError` with every schema problem found.
     """
     path = Path(path)
-    if path.suffix.lower() == ".ssp":  # an SSP archive (ftcosim.ssp reads it)
-        from .ssp import load_ssp
+    if path.suffix.lower() == ".ssp":  # an SSP archive (ftcosim.ssp.export reads it)
+        from ftcosim.ssp.export import load_ssp
 
         return load_ssp(path, stop=stop, step=step, algorithm=algorithm, sets=sets)
     label = path.name

@@ -16,7 +16,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from .errors import ScenarioError
+from ftcosim.master.errors import ScenarioError
 
 __all__ = ["Executor", "InProcessExecutor", "ProcessPoolExecutorBackend", "DaskExecutor",
            "make_executor", "ExecutorError"]
@@ -158,7 +158,7 @@ class DaskExecutor(Executor):
 
     def check_workers(self, paths: list[str]) -> None:
         """Fail early when a worker lacks ftcosim or cannot see the campaign's files."""
-        from . import __version__
+        from ftcosim import __version__
 
         def probe(paths: list[str]) -> tuple[str, list[str]]:
             import os

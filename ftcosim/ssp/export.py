@@ -9,9 +9,9 @@ per component holding the scenario's parameter and start values, and the FMUs un
 events have no SSP form: they are left out and reported by name. What only ftcosim uses
 (algorithm, Gauss-Seidel order, what to record) goes into an ``org.ftcosim`` annotation.
 
-Import (:func:`load_ssp`, in :mod:`ftcosim.ssp_import`, used by ``ftcosim run system.ssp``)
+Import (:func:`load_ssp`, in :mod:`ftcosim.ssp.load`, used by ``ftcosim run system.ssp``)
 reads such an archive, or any flat SSP 1.0 system of FMU components, into the same
-:class:`~ftcosim.scenario.Scenario` a TOML file gives. Without our annotation the algorithm
+:class:`~ftcosim.master.scenario.Scenario` a TOML file gives. Without our annotation the algorithm
 is Jacobi (what libcosim does).
 """
 from __future__ import annotations
@@ -28,8 +28,8 @@ from typing import Any
 from xml.dom import minidom
 from xml.etree import ElementTree as ET
 
-from .errors import ScenarioError
-from .scenario import Scenario, load_scenario
+from ftcosim.master.errors import ScenarioError
+from ftcosim.master.scenario import Scenario, load_scenario
 
 __all__ = ["ExportReport", "export_ssp", "integer_enum_copy", "load_ssp", "register",
            "add_ssp_parsers", "cmd_export_ssp", "validate_archive", "NS"]
@@ -182,8 +182,8 @@ def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | 
     variables as Integer (:func:`integer_enum_copy`), so that libcosim can set them.
     Raises ScenarioError if the scenario is invalid.
     """
-    from .sourcefmu import SignalOutput, build_signals_fmu, source_spec
-    from .validate import check
+    from ftcosim.fmubuild.sourcefmu import SignalOutput, build_signals_fmu, source_spec
+    from ftcosim.master.validate import check
 
     sc = load_scenario(scenario, sets=sets)
     wiring = check(sc)
@@ -263,7 +263,7 @@ def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | 
     _default_experiment(root, exp)
     order = sc.experiment.order
     if report.signals_fmu:
-        from .system import step_order
+        from ftcosim.master.system import step_order
 
         # Stepped last in Gauss-Seidel, the Signals FMU hands every consumer f(t_k) for the
         # step from t_k, as the master's own sources do; stepped first it would be f(t_k+1).
@@ -348,7 +348,7 @@ _EXAMPLES = """examples:
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
-    from .cli import _parse_sets
+    from ftcosim.cli import _parse_sets
 
     out = Path(args.output) if args.output else Path(args.scenario).with_suffix(".ssp")
     report = export_ssp(args.scenario, out, sets=_parse_sets(args.set),
@@ -382,7 +382,7 @@ add_ssp_parsers = register
 
 
 def load_ssp(path: str | Path, **overrides: Any) -> Scenario:
-    """Read an SSP archive into a Scenario; see :func:`ftcosim.ssp_import.load_ssp`."""
-    from .ssp_import import load_ssp as _load
+    """Read an SSP archive into a Scenario; see :func:`ftcosim.ssp.load.load_ssp`."""
+    from ftcosim.ssp.load import load_ssp as _load
 
     return _load(path, **overrides)

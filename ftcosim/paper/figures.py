@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ftcosim.analysis import CASES, FAULT_WINDOWS  # noqa: E402
+from ftcosim.paper.analysis import CASES, FAULT_WINDOWS  # noqa: E402
 
 __all__ = ["SIGNALS", "GROUPS", "paper_figures", "thin"]
 
