@@ -32,8 +32,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import ftcosim  # noqa: E402
+from ftcosim.master.fmi2 import Fmi2Slave  # noqa: E402
 from ftcosim.master.runner import check_scenario, run_wiring  # noqa: E402
-from ftcosim.master.slaves import Fmi2Slave  # noqa: E402
 
 
 def run_plain(scenario: Path, stop: float) -> tuple[float, float]:

@@ -4,12 +4,17 @@
 """
 from __future__ import annotations
 
-from ftcosim.master.errors import FtcosimError, ScenarioError, SimulationError
-from ftcosim.master.recorder import Result
-from ftcosim.master.runner import check_scenario, run
-from ftcosim.master.scenario import load_scenario
-
-__version__ = "0.1.0"
+import ftcosim.ssp  # noqa: F401  (registers the .ssp scenario loader)
+from ftcosim._version import __version__
+from ftcosim.master import (
+    FtcosimError,
+    Result,
+    ScenarioError,
+    SimulationError,
+    check_scenario,
+    load_scenario,
+    run,
+)
 
 __all__ = ["FtcosimError", "Result", "ScenarioError", "SimulationError", "__version__",
            "check_scenario", "load_scenario", "run"]

@@ -19,10 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from ftcosim.master.errors import ScenarioError, SimulationError
+from ftcosim.master.scenario import parse_sets as _parse_sets
 
 __all__ = ["main", "build_parser", "PLUGIN_MODULES"]
 
-PLUGIN_MODULES = ["ftcosim.paper.reproduce", "ftcosim.campaign.campaign", "ftcosim.ssp.export"]
+PLUGIN_MODULES = ["ftcosim.paper.reproduce", "ftcosim.campaign.cli", "ftcosim.ssp.export"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -65,18 +66,6 @@ class Progress:
         if self.shown:
             self.stream.write("\n")
             self.stream.flush()
-
-
-def _parse_sets(items: list[str]) -> dict[str, Any]:
-    from ftcosim.master.scenario import parse_value
-
-    out = {}
-    for item in items or []:
-        key, eq, value = item.partition("=")
-        if not eq or "." not in key:
-            raise ScenarioError(f"--set {item}: expected comp.var=value")
-        out[key.strip()] = parse_value(value.strip())
-    return out
 
 
 def cmd_run(args: argparse.Namespace) -> int:

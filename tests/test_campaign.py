@@ -20,10 +20,10 @@ import pytest
 from ftcosim.campaign.campaign import (
     RESULTS,
     load_campaign,
-    main,
     read_results,
     run_campaign,
 )
+from ftcosim.campaign.cli import main
 from ftcosim.campaign.metrics import compute_metrics
 from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR
 
@@ -120,7 +120,7 @@ def _data_rows(path: Path) -> int:
 def test_killed_campaign_resumes_without_duplicates_or_losses(loop: Path,
                                                               reference: Path) -> None:
     out = loop / "killed"
-    cmd = [sys.executable, "-m", "ftcosim.campaign.campaign", str(loop / "eight.toml"), "--out",
+    cmd = [sys.executable, "-m", "ftcosim.campaign", str(loop / "eight.toml"), "--out",
            str(out), "--workers", "1", "--quiet"]
     proc = subprocess.Popen(cmd, env=_env(), start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -13,7 +13,7 @@ from conftest import FmuBuilds, available
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.runner import run
 from ftcosim.master.scenario import load_scenario
-from ftcosim.ssp.export import NS, export_ssp, load_ssp
+from ftcosim.ssp import NS, export_ssp, load_ssp
 
 pytestmark = pytest.mark.skipif(not available("Actuator"), reason="Actuator wrapper missing")
 

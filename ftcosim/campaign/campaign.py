@@ -10,7 +10,6 @@ finished row at once (flush + fsync), so an interrupted campaign resumes where i
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import itertools
 import json
@@ -41,11 +40,10 @@ from ftcosim.campaign.metrics import (
     metric_columns,
 )
 from ftcosim.campaign.table import RESULTS, CampaignError, Table, read_results
-from ftcosim.master.scenario import SchemaChecker
+from ftcosim.master import SchemaChecker
 
 __all__ = ["CampaignError", "Campaign", "Variable", "Run", "CampaignSummary", "load_campaign",
-           "run_campaign", "read_results", "reproduce_command", "add_campaign_parsers",
-           "register", "cmd_campaign", "cmd_campaign_report", "DISTRIBUTIONS", "RESULTS",
+           "run_campaign", "read_results", "reproduce_command", "DISTRIBUTIONS", "RESULTS",
            "PLAN", "MANIFEST"]
 
 PLAN, MANIFEST, TIMINGS, SCENARIO = "plan.json", "campaign.json", "timings.csv", "scenario.toml"
@@ -476,7 +474,7 @@ def _model_defaults(wiring: Any, spec: MetricSpec) -> tuple[float, ...]:
 
 def _fingerprint(c: Campaign, scenario: Path, wiring: Any) -> str:
     """Everything but the runs' own settings that decides the numbers in the table."""
-    from ftcosim.master.scenario import load_scenario
+    from ftcosim.master import load_scenario
 
     # The derived scenario without any run's settings (the check ran with run 0's).
     doc = {"scenario": load_scenario(scenario).resolved, "fixed": c.fixed,
@@ -544,7 +542,7 @@ class _Progress:
 
 def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...], list[str]]:
     """Write the derived scenario, check it with run 0's settings, guard against mixing."""
-    from ftcosim.master.runner import check_scenario
+    from ftcosim.master import check_scenario
 
     out.mkdir(parents=True, exist_ok=True)
     scenario = out / SCENARIO
@@ -558,7 +556,7 @@ def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...], list[str]]
             raise CampaignError(f"{out} holds results of another campaign definition (base "
                                 "scenario, FMUs, fixed settings or metrics changed); use "
                                 "another --out folder or delete it")
-    from ftcosim import __version__
+    from ftcosim._version import __version__
 
     info = {"campaign": str(c.path), "description": c.description, "scenario": str(c.scenario),
             "experiment": c.experiment, "fixed": c.fixed, "seed": c.seed, "samples": c.samples,
@@ -574,6 +572,10 @@ def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...], list[str]]
     files = [str(scenario), str(c.scenario),
              *(str(comp.fmu) for comp in wiring.scenario.components.values())]
     return str(scenario), _model_defaults(wiring, c.metrics), files
+
+
+def _default_out(c: Campaign) -> Path:
+    return c.out or Path("out") / "campaigns" / c.path.stem
 
 
 def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = None,
@@ -645,7 +647,7 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
 # -- reproducing one run -------------------------------------------------------------------
 
 def _cli_value(value: Any) -> str:
-    from ftcosim.master.scenario import parse_value
+    from ftcosim.master import parse_value
 
     if isinstance(value, str) and parse_value(value) == value:
         return value  # --set reads a bare word as a string: ffdsc, not "ffdsc"
@@ -675,102 +677,3 @@ def reproduce_command(manifest: dict[str, Any], sets: dict[str, Any],
     for target, value in sets.items():
         args += ["--set", f"{target}={_cli_value(value)}"]
     return " ".join(shlex.quote(a) for a in args)
-
-
-# -- command line ------------------------------------------------------------------------------
-
-_EXAMPLES = """examples:
-  ftcosim campaign campaigns/fault_severity.toml --out out/fault_severity
-  ftcosim campaign campaigns/monte_carlo.toml --workers 8
-  ftcosim campaign campaigns/monte_carlo.toml --scheduler tcp://10.0.0.5:8786
-  ftcosim campaign campaigns/fault_severity.toml --limit 3     # try the first 3 runs
-  ftcosim campaign-report out/fault_severity --x D --y bias --metric e1_fault_max
-
-A rerun with the same --out resumes: runs already in results.csv are skipped.
-exit codes: 0 every run recorded and none failed (constraint violations are results, not
-failures), 1 some run failed (recorded with its error), 2 bad campaign file or folder,
-130 interrupted (finished runs are kept; rerun to resume).
-"""
-
-
-def _default_out(c: Campaign) -> Path:
-    return c.out or Path("out") / "campaigns" / c.path.stem
-
-
-def cmd_campaign(args: argparse.Namespace) -> int:
-    c = load_campaign(args.campaign)
-    out = Path(args.out) if args.out else _default_out(c)
-    try:
-        summary = run_campaign(c, out=out, workers=args.workers, scheduler=args.scheduler,
-                               retry_failed=args.retry_failed, limit=args.limit,
-                               progress=not args.quiet)
-    except KeyboardInterrupt:
-        print(f"ftcosim: interrupted; the finished runs are in {out / RESULTS}; rerun the "
-              "same command to resume", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    print(summary.line(c.label))
-    return EXIT_FAILED if summary.failed else EXIT_OK
-
-
-def cmd_campaign_report(args: argparse.Namespace) -> int:
-    from ftcosim.campaign.report import write_report
-
-    paths = write_report(args.folder, x=args.x, y=args.y, metric=args.metric, by=args.by,
-                         worst=args.worst)
-    for p in paths:
-        print(f"wrote {p}")
-    return EXIT_OK
-
-
-def add_campaign_parsers(subparsers: Any) -> None:
-    """Add ``campaign`` and ``campaign-report`` to an argparse subparsers object."""
-    fmt = argparse.RawDescriptionHelpFormatter
-    p = subparsers.add_parser("campaign", help="run many co-simulations from a campaign file",
-                              description="Run every run of a campaign file (grid axes x "
-                              "random draws over scenario parameters) and append one row per "
-                              "finished run to OUT/results.csv.", epilog=_EXAMPLES,
-                              formatter_class=fmt)
-    p.add_argument("campaign", help="campaign TOML file (see docs/campaigns.md)")
-    p.add_argument("--out", help="results folder (default: the file's 'out', else "
-                   "out/campaigns/<name>)")
-    p.add_argument("--workers", type=int, help="local worker processes (default: number of "
-                   "CPUs; 0 = run in this process)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed "
-                   "scheduler, e.g. tcp://host:8786 (needs ftcosim[cluster])")
-    p.add_argument("--retry-failed", action="store_true", help="rerun runs recorded as failed")
-    p.add_argument("--limit", type=int, help="run at most this many new runs")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_campaign)
-    p = subparsers.add_parser("campaign-report", help="plots and worst cases of a campaign",
-                              description="Summary plots (metric per mode, heat map over two "
-                              "axes, constraint-violation map) and report.md with the worst "
-                              "runs and the command that reproduces each.", epilog=_EXAMPLES,
-                              formatter_class=fmt)
-    p.add_argument("folder", help="results folder written by ftcosim campaign")
-    p.add_argument("--x", help="axis for the heat maps' x (default: first numeric axis)")
-    p.add_argument("--y", help="axis for the heat maps' y (default: second numeric axis)")
-    p.add_argument("--by", help="axis that groups the distributions (default: the one "
-                   "setting controller.mode, else none)")
-    p.add_argument("--metric", help="metric of the heat map and the worst-case ranking "
-                   "(default: the file's [report] metric, else e1_fault_max)")
-    p.add_argument("--worst", type=int, default=10, help="rows in the worst-case table")
-    p.set_defaults(func=cmd_campaign_report)
-
-
-#: ftcosim.cli's plugin hook (``PLUGIN_MODULES``) calls ``register(subparsers)``.
-register = add_campaign_parsers
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m ftcosim.campaign.campaign FILE ...``: ``ftcosim campaign FILE ...``."""
-    from ftcosim.cli import main as cli_main
-
-    argv = list(sys.argv[1:] if argv is None else argv)
-    at = 1 if argv[:1] == ["--debug"] else 0  # the subcommand defaults to campaign
-    if len(argv) > at and argv[at] not in ("campaign", "campaign-report", "-h", "--help"):
-        argv.insert(at, "campaign")
-    return cli_main(argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -16,7 +16,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from ftcosim.master.errors import ScenarioError
+from ftcosim.master import ScenarioError
 
 __all__ = ["Executor", "InProcessExecutor", "ProcessPoolExecutorBackend", "DaskExecutor",
            "make_executor", "ExecutorError"]
@@ -158,14 +158,14 @@ class DaskExecutor(Executor):
 
     def check_workers(self, paths: list[str]) -> None:
         """Fail early when a worker lacks ftcosim or cannot see the campaign's files."""
-        from ftcosim import __version__
+        from ftcosim._version import __version__
 
         def probe(paths: list[str]) -> tuple[str, list[str]]:
             import os
 
-            import ftcosim
+            from ftcosim._version import __version__ as worker_version
 
-            return ftcosim.__version__, [p for p in paths if not os.path.exists(p)]
+            return worker_version, [p for p in paths if not os.path.exists(p)]
 
         try:
             answers = self.client.run(probe, paths)

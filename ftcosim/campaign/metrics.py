@@ -179,8 +179,7 @@ def failed_row(task: RunTask, error: str, t_end: float = math.nan) -> dict[str, 
 
 def execute_run(task: RunTask) -> dict[str, Any]:
     """Run one task and return its row; never raises for a failing run (records it)."""
-    from ftcosim.master.errors import ScenarioError, SimulationError
-    from ftcosim.master.runner import run
+    from ftcosim.master import ScenarioError, SimulationError, run
 
     log = logging.getLogger("ftcosim")
     with _RUN_LOCK:

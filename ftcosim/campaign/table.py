@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ftcosim.master.errors import ScenarioError
+from ftcosim.master import ScenarioError
 
 __all__ = ["CampaignError", "RESULTS", "Table", "read_results", "repair_tail", "cell"]
 

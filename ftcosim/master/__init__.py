@@ -1,4 +1,19 @@
 """The co-simulation master: scenario, wiring check, system, algorithms, recording.
 
-Knows nothing of the paper, campaigns or SSP.
+It knows nothing of the paper, campaigns, SSP or the command line (tests/test_architecture.py
+keeps it so). What other layers may use of it is exported here; its modules are internals.
 """
+from ftcosim.master.errors import FtcosimError, ScenarioError, SimulationError
+from ftcosim.master.recorder import Result, read_csv
+from ftcosim.master.runner import check_scenario, run
+from ftcosim.master.scenario import (
+    SchemaChecker,
+    load_scenario,
+    parse_sets,
+    parse_value,
+    register_loader,
+)
+
+__all__ = ["FtcosimError", "Result", "ScenarioError", "SchemaChecker", "SimulationError",
+           "check_scenario", "load_scenario", "parse_sets", "parse_value", "read_csv",
+           "register_loader", "run"]

@@ -39,7 +39,7 @@ def check_scenario(path: str | Path, **overrides: Any) -> Wiring:
 
 
 def _meta(scenario: Scenario, wiring: Wiring, stepper: Stepper | None) -> dict[str, Any]:
-    from ftcosim import __version__
+    from ftcosim._version import __version__
 
     fmus = {}
     for name, md in wiring.models.items():

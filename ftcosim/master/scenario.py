@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,9 @@ __all__ = [
     "Scenario",
     "SignalSpec",
     "load_scenario",
+    "parse_sets",
     "parse_value",
+    "register_loader",
 ]
 
 ALGORITHMS = {"gauss-seidel": "gauss-seidel", "gs": "gauss-seidel", "jacobi": "jacobi"}
@@ -127,6 +130,30 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+
+
+def parse_sets(items: list[str] | None) -> dict[str, Any]:
+    """``["comp.var=value", ...]`` (the ``--set`` options) as ``{"comp.var": value}``."""
+    out = {}
+    for item in items or []:
+        key, eq, value = item.partition("=")
+        if not eq or "." not in key:
+            raise ScenarioError(f"--set {item}: expected comp.var=value")
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+#: Readers of scenario files other than TOML, by lower-case suffix. Higher layers register
+#: theirs (``ftcosim.ssp`` adds ".ssp"), so the master imports nothing of them.
+LOADERS: dict[str, Callable[..., Any]] = {}
+
+
+def register_loader(suffix: str, loader: Callable[..., Any]) -> None:
+    """Make :func:`load_scenario` read files ending in ``suffix`` with ``loader``.
+
+    ``loader(path, *, stop, step, algorithm, sets)`` returns a :class:`Scenario`.
+    """
+    LOADERS[suffix.lower()] = loader
 
 
 def _deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -397,10 +424,9 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
     :class:`ScenarioError` with every schema problem found.
     """
     path = Path(path)
-    if path.suffix.lower() == ".ssp":  # an SSP archive (ftcosim.ssp.export reads it)
-        from ftcosim.ssp.export import load_ssp
-
-        return load_ssp(path, stop=stop, step=step, algorithm=algorithm, sets=sets)
+    loader = LOADERS.get(path.suffix.lower())
+    if loader is not None:
+        return loader(path, stop=stop, step=step, algorithm=algorithm, sets=sets)
     label = path.name
     doc = _load_document(path, label, [])
     problems = _apply_overrides(doc, label, stop, step, algorithm, sets)

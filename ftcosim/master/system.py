@@ -7,13 +7,27 @@ bias never accumulates. ``out_buf`` holds the outputs as last read (events appli
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
+from fmpy.model_description import ModelDescription
+
 from ftcosim.master.events import Event
-from ftcosim.master.slaves import Slave, open_slave
+from ftcosim.master.fmi2 import Fmi2Slave
+from ftcosim.master.fmi3 import Fmi3Slave
+from ftcosim.master.slaves import Slave
 from ftcosim.master.validate import Wiring
 
 __all__ = ["NonFinite", "Node", "System", "build_system", "step_order", "init_order"]
+
+
+def open_slave(name: str, path: Path, md: ModelDescription) -> Slave:
+    """The slave class for the FMU's FMI version (validation has rejected others)."""
+    if md.fmiVersion.startswith("2."):
+        return Fmi2Slave(name, path, md)
+    if md.fmiVersion.startswith("3."):
+        return Fmi3Slave(name, path, md)
+    raise ValueError(f"{path.name}: FMI {md.fmiVersion} is not supported yet")
 
 
 class NonFinite(Exception):

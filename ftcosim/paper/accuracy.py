@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcosim.master.recorder import read_csv
+from ftcosim.master import read_csv
 from ftcosim.paper.analysis import CASES, PAPER_TABLE2, case_metrics
 from ftcosim.paper.reproduce import PLANT_MODELS, SCENARIOS_DIR, U_M, case_data
 
@@ -29,7 +29,7 @@ ROOT = SCENARIOS_DIR.parent
 
 
 def _cosim(stem: str, h: float, algorithm: str, out: str, stop: float) -> str:
-    from ftcosim.master.runner import run
+    from ftcosim.master import run
 
     folder = Path(out) / f"{stem}_{algorithm}_{h * 1e3:g}ms"
     result = run(SCENARIOS_DIR / f"{stem}.toml", out=folder, step=h, stop=stop,

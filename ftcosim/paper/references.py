@@ -40,7 +40,7 @@ def _sampled(data: np.ndarray) -> np.ndarray:
 
 def write(stem: str) -> Path:
     """Run scenario ``stem`` on [0, STOP] and store its reference files."""
-    from ftcosim.master.runner import run
+    from ftcosim.master import run
 
     result = run(SCENARIOS_DIR / f"{stem}.toml", stop=STOP, step=STEP)
     REF_DIR.mkdir(parents=True, exist_ok=True)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ftcosim.fmubuild.build import COMPONENTS_DIR, build_all
-from ftcosim.master.recorder import read_csv
+from ftcosim.master import read_csv
 from ftcosim.paper.analysis import CASES, CaseMetrics, case_metrics, table2_csv, table2_markdown
 from ftcosim.paper.feasibility import feasibility_markdown
 from ftcosim.paper.figures import GROUPS, paper_figures, thin
@@ -77,8 +77,7 @@ def _signals(data: np.ndarray) -> dict[str, np.ndarray]:
 def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
               sets: Mapping[str, Any]) -> CaseRun:
     # Runs in a worker process: import the master there.
-    from ftcosim.master.errors import SimulationError
-    from ftcosim.master.runner import run
+    from ftcosim.master import SimulationError, run
 
     t0 = time.perf_counter()
     try:

@@ -28,27 +28,14 @@ from typing import Any
 from xml.dom import minidom
 from xml.etree import ElementTree as ET
 
-from ftcosim.master.errors import ScenarioError
-from ftcosim.master.scenario import Scenario, load_scenario
+from ftcosim.master.scenario import Scenario, load_scenario, parse_sets
+from ftcosim.ssp.archive import ANNOTATION_TYPE, FMU_TYPE, NS, validate_archive
 
-__all__ = ["ExportReport", "export_ssp", "integer_enum_copy", "load_ssp", "register",
-           "add_ssp_parsers", "cmd_export_ssp", "validate_archive", "NS"]
+__all__ = ["ExportReport", "export_ssp", "integer_enum_copy", "register", "add_ssp_parsers",
+           "cmd_export_ssp"]
 
-NS = {
-    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-    "ftc": "urn:ftcosim:ssp-annotation:1",
-}
-for _prefix, _uri in NS.items():
-    # libcosim reads the SSD with boost::property_tree: it matches the literal prefixes
-    # "ssd:", "ssc:", "ssv:", "osp:", so these exact prefixes must be written.
-    ET.register_namespace(_prefix, _uri)
-
-FMU_TYPE = "application/x-fmu-sharedlibrary"
-ANNOTATION_TYPE = "org.ftcosim"
 SIGNALS = "signals"
+
 _CONNECTOR_TYPES = ("Real", "Integer", "Boolean", "String")  # libcosim rejects the others
 
 
@@ -328,16 +315,6 @@ def _annotation(root: ET.Element, sc: Scenario, report: ExportReport,
         ET.SubElement(node, _q("ftc", "LeftOut"), what=item)
 
 
-def validate_archive(path: Path) -> None:
-    """fmpy's SSP reader validates the SSD and every referenced SSV against the schemas."""
-    from fmpy.ssp.ssd import read_ssd
-
-    try:
-        read_ssd(str(path), validate=True)
-    except Exception as exc:  # fmpy raises bare Exception with the schema messages
-        raise ScenarioError(f"{path.name}: {exc}") from None
-
-
 # -- command line --------------------------------------------------------------------
 _EXAMPLES = """examples:
   ftcosim export-ssp scenarios/paper.toml -o out/paper.ssp
@@ -348,10 +325,8 @@ _EXAMPLES = """examples:
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
-    from ftcosim.cli import _parse_sets
-
     out = Path(args.output) if args.output else Path(args.scenario).with_suffix(".ssp")
-    report = export_ssp(args.scenario, out, sets=_parse_sets(args.set),
+    report = export_ssp(args.scenario, out, sets=parse_sets(args.set),
                         integer_enums=args.integer_enums)
     print(f"wrote {report.path}: {len(report.components)} components "
           f"({', '.join(report.components)}), {report.connections} connections"
@@ -380,9 +355,3 @@ def register(sub: Any) -> None:
 
 add_ssp_parsers = register
 
-
-def load_ssp(path: str | Path, **overrides: Any) -> Scenario:
-    """Read an SSP archive into a Scenario; see :func:`ftcosim.ssp.load.load_ssp`."""
-    from ftcosim.ssp.load import load_ssp as _load
-
-    return _load(path, **overrides)

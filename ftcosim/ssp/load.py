@@ -18,7 +18,7 @@ from xml.etree import ElementTree as ET
 
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.scenario import Scenario
-from ftcosim.ssp.export import ANNOTATION_TYPE, FMU_TYPE, NS, validate_archive
+from ftcosim.ssp.archive import ANNOTATION_TYPE, FMU_TYPE, NS, validate_archive
 
 __all__ = ["load_ssp"]
 
