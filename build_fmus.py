@@ -1,5 +1,10 @@
 #!/usr/bin/env python3
-"""Build every component FMU into fmus/ (or --dest); fails on any validator problem."""
+"""Build the component FMUs (default: all 16); fails on any compiler or validator problem.
+
+Native C FMUs (what every scenario uses): FMI 2.0 in fmus/, FMI 3.0 in fmus/fmi3/.
+pythonfmu FMUs of the same components (the Python models inside): FMI 2.0 in
+fmus/python/, FMI 3.0 in fmus/python/fmi3/.
+"""
 from __future__ import annotations
 
 import argparse
@@ -8,33 +13,34 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ftcosim.fmubuild.build import COMPONENTS, BuildError, build_all  # noqa: E402
+from ftcosim.fmubuild.build import COMPONENTS, BuildError  # noqa: E402
+from ftcosim.fmubuild.flavours import FLAVOURS, build_flavour  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, epilog="example: python build_fmus.py "
-                                     "--only Plant Controller --dest /tmp/fmus; "
-                                     "python build_fmus.py --fmi 3")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  python build_fmus.py\n"
+               "  python build_fmus.py --flavour native --fmi 2 --only Plant Controller\n"
+               "  python build_fmus.py --stale --dest /tmp/fmus")
     parser.add_argument("--dest", type=Path,
-                        help="output folder (default: fmus/, or fmus/fmi3/ with --fmi 3)")
-    parser.add_argument("--fmi", choices=["2", "3"], default="2",
-                        help="FMI version: 2 (pythonfmu, default) or 3 (pythonfmu3, same "
-                             "model code)")
+                        help="root folder (default: fmus/); the layout below it is the same")
+    parser.add_argument("--flavour", choices=["native", "python", "all"], default="all",
+                        help="native C FMUs, pythonfmu FMUs, or both (default)")
+    parser.add_argument("--fmi", choices=["2", "3", "all"], default="all",
+                        help="FMI version (default: both)")
     parser.add_argument("--only", nargs="+", choices=sorted(COMPONENTS), metavar="NAME",
                         help=f"build only these ({', '.join(COMPONENTS)})")
     parser.add_argument("--stale", action="store_true",
                         help="skip FMUs already built from the current sources")
     args = parser.parse_args(argv)
-    fmus = Path(__file__).resolve().parent / "fmus"
-    if args.fmi == "3":
-        from ftcosim.fmubuild.build3 import build3_all as build
-
-        dest = args.dest or fmus / "fmi3"
-    else:
-        build, dest = build_all, args.dest or fmus
+    root = args.dest or Path(__file__).resolve().parent / "fmus"
+    flavours = [f for f in FLAVOURS
+                if args.flavour in ("all", f.kind) and args.fmi in ("all", str(f.fmi))]
     try:
-        for path in build(dest, args.only, only_stale=args.stale):
-            print(f"built {path} (0 validator problems)")
+        for flavour in flavours:
+            for path in build_flavour(flavour, root, args.only, only_stale=args.stale):
+                print(f"built {path} (0 validator problems)")
     except BuildError as exc:
         print(f"build_fmus.py: error: {exc}", file=sys.stderr)
         return 1

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ftcosim.master.errors import ScenarioError, SimulationError
+from ftcosim.master.scenario import FMU_FLAVOURS
 from ftcosim.master.scenario import parse_sets as _parse_sets
 
 __all__ = ["main", "build_parser", "PLUGIN_MODULES"]
@@ -74,7 +75,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     progress = Progress()
     try:
         result = run(args.scenario, out=args.out, stop=args.stop, step=args.step,
-                     algorithm=args.algorithm, sets=_parse_sets(args.set), progress=progress)
+                     algorithm=args.algorithm, sets=_parse_sets(args.set), fmus=args.fmus,
+                     progress=progress)
     finally:
         progress.close()
     meta = result.meta
@@ -89,7 +91,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     from ftcosim.master.system import step_order
     from ftcosim.master.validate import check
 
-    wiring = check(load_scenario(args.scenario))
+    wiring = check(load_scenario(args.scenario, fmus=args.fmus))
     for warning in wiring.warnings:
         print(f"ftcosim: warning: {warning}", file=sys.stderr)
     n_in = sum(len(node) for node in [wiring.connections, wiring.signals])
@@ -171,6 +173,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+_FMUS_HELP = ("native: the FMUs the scenario names (default); python: the pythonfmu twin "
+              "of each, <dir>/python/<Name>.fmu ([experiment] fmus)")
+
+
 def _add_core(sub: Any) -> None:
     fmt = argparse.RawDescriptionHelpFormatter
     p = sub.add_parser("run", help="run a scenario", epilog=_EXAMPLES, formatter_class=fmt)
@@ -182,10 +188,12 @@ def _add_core(sub: Any) -> None:
     p.add_argument("--algorithm", choices=["gs", "gauss-seidel", "jacobi"])
     p.add_argument("--set", action="append", metavar="COMP.VAR=VALUE", default=[],
                    help="set a parameter (TOML value: 1e-3, true, \"fdsc\"); repeatable")
+    p.add_argument("--fmus", choices=FMU_FLAVOURS, help=_FMUS_HELP)
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check", help="validate a scenario without running it",
                        epilog=_EXAMPLES, formatter_class=fmt)
     p.add_argument("scenario")
+    p.add_argument("--fmus", choices=FMU_FLAVOURS, help=_FMUS_HELP)
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("info", help="list an FMU's variables and contract",
                        epilog=_EXAMPLES, formatter_class=fmt)

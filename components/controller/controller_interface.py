@@ -191,4 +191,37 @@ def _parameters() -> list[dict]:
     return rows
 
 
-VARIABLES = tuple(_inputs() + _outputs() + _parameters())
+_POSITIVE = ("K1", "K2", "K3", "sigma", "sigma_tau", "Gamma_d", "Kp", "Kd", "c", "alpha2",
+             "b_inf", "Gamma", "Gamma_tau", "rbf_width", "rbf_centre", "rbf_tau_scale",
+             "m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "u_M", "k", "r", "h_max")
+_NONNEG = ("delta_d", "gamma_chi", "Lambda_bar", "beta2", "b_a", "b_l", "sgn_width",
+           "freeze_sat", "zeta_l", "zeta_r")
+_SIGNS = ("leak_sign_d", "sign_W", "sign_Wtau")
+#: Declared ranges (FMI ``min``/``max``), so that an importer can refuse a value before
+#: instantiation. The model's check states the exact rule: ``min = 0`` stands for "> 0"
+#: where zero is refused too.
+RANGES: dict = {"mode": (1, len(ENUMERATIONS["ControlMode"])), "ft_p": (1, None),
+                "ft_q": (1, None), "barrier_floor": (0.0, 1.0)}
+for _field in (*_POSITIVE, *_NONNEG):
+    for _name in ((_field,) if _field in SCALAR_PARAMS or _field in NOMINAL_PARAMS
+                  or _field == "h_max" else names(_field)):
+        RANGES[_name] = (0.0, None)
+for _field in _SIGNS:
+    RANGES[_field] = (-1.0, 1.0)
+
+
+def _with_ranges(rows: tuple, ranges: dict) -> tuple:
+    """Rows with FMI ``min``/``max`` from ``ranges`` (name -> (min, max), None = open)."""
+    out = []
+    for row in rows:
+        lo, hi = ranges.get(row["name"], (None, None))
+        row = dict(row)
+        if lo is not None:
+            row["min"] = lo
+        if hi is not None:
+            row["max"] = hi
+        out.append(row)
+    return tuple(out)
+
+
+VARIABLES = _with_ranges(tuple(_inputs() + _outputs() + _parameters()), RANGES)

@@ -23,7 +23,8 @@ from xml.etree import ElementTree as ET
 import components
 
 __all__ = ["COMPONENTS", "BuildError", "build_all", "build_one", "expected_guid", "is_stale",
-           "load_interface", "COMPONENTS_DIR"]
+           "load_interface", "COMPONENTS_DIR",
+           "range_attributes"]
 
 COMPONENTS_DIR = Path(components.__file__).resolve().parent
 SUPPORT = COMPONENTS_DIR / "ftcfmu_support.py"
@@ -141,14 +142,19 @@ def _fmt(value: object) -> str:
 
 
 # -- model description completion ---------------------------------------------
-def complete_model_description(xml: bytes, itf: ModuleType, guid: str) -> bytes:
-    """Return the model description completed from the interface table ``itf``."""
+def complete_model_description(xml: bytes, itf: ModuleType, guid: str,
+                               needs_execution_tool: bool = True) -> bytes:
+    """Return the model description completed from the interface table ``itf``.
+
+    ``needs_execution_tool``: a pythonfmu FMU needs one (a Python with numpy in the
+    importing process), a native FMU does not.
+    """
     root = ET.fromstring(xml)
     root.set("guid", guid)
     root.attrib.pop("generationDateAndTime", None)
     cs = root.find("CoSimulation")
     state = "true" if getattr(itf, "CAN_GET_AND_SET_STATE", False) else "false"
-    cs.set("needsExecutionTool", "false")
+    cs.set("needsExecutionTool", "true" if needs_execution_tool else "false")
     cs.set("canHandleVariableCommunicationStepSize", "true")
     cs.set("canInterpolateInputs", "false")
     cs.set("canBeInstantiatedOnlyOncePerProcess", "false")
@@ -202,6 +208,12 @@ def _insert_type_and_unit_definitions(root: ET.Element, rows: list[dict],
         root.insert(pos, tdefs)
 
 
+def range_attributes(row: dict) -> dict[str, str]:
+    """The row's declared ``min`` / ``max`` as model-description attributes."""
+    return {key: _fmt(float(row[key]) if row["type"] == "Real" else int(row[key]))
+            for key in ("min", "max") if row.get(key) is not None}
+
+
 def _complete_variable(sv: ET.Element, row: dict) -> None:
     causality = row["causality"]
     sv.set("variability", row["variability"])
@@ -213,6 +225,7 @@ def _complete_variable(sv: ET.Element, row: dict) -> None:
         attrs["declaredType"] = row["declared_type"]
     if row.get("unit"):
         attrs["unit"] = row["unit"]
+    attrs.update(range_attributes(row))
     if causality in ("input", "parameter") or row.get("initial") == "exact":
         attrs["start"] = _fmt(row["start"])
     if causality == "output":

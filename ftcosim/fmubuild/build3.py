@@ -33,6 +33,7 @@ from ftcosim.fmubuild.build import (
     insert_unit_definitions,
     load_interface,
     pretty_xml,
+    range_attributes,
 )
 
 __all__ = ["SUPPORT3", "build3_one", "build3_all", "expected_token3", "fmi3_script",
@@ -80,7 +81,7 @@ def complete_model_description3(xml: bytes, itf: ModuleType, token: str) -> byte
     """Return the FMI 3 model description rebuilt around the interface table ``itf``.
 
     pythonfmu3 0.3.4 writes no units, no ``dependencies``, ``canHandleVariable...`` from
-    an unrelated loop variable, and ``needsExecutionTool="true"``; everything the table
+    an unrelated loop variable; everything the table
     knows is rewritten here. Value reference 0 is ``time``, row i has reference i.
     """
     root = ET.fromstring(xml)
@@ -88,7 +89,8 @@ def complete_model_description3(xml: bytes, itf: ModuleType, token: str) -> byte
     root.attrib.pop("generationDateAndTime", None)
     cs = root.find("CoSimulation")
     state = "true" if getattr(itf, "CAN_GET_AND_SET_STATE", False) else "false"
-    for key, value in (("needsExecutionTool", "false"),
+    # needsExecutionTool: the FMU runs only inside a Python with numpy (pythonfmu3).
+    for key, value in (("needsExecutionTool", "true"),
                        ("canHandleVariableCommunicationStepSize", "true"),
                        ("canBeInstantiatedOnlyOncePerProcess", "false"),
                        ("canGetAndSetFMUState", state), ("canSerializeFMUState", state)):
@@ -139,14 +141,15 @@ def _variable(row: dict, vr: int) -> ET.Element:
         attrs["initial"] = "calculated"
     if causality in ("input", "parameter") or row.get("initial") == "exact":
         attrs["start"] = _fmt(row["start"])
+    attrs.update(range_attributes(row))
     el = ET.Element(_TYPE3[row["type"]], attrs)
     if row["type"] == "String" and "start" in attrs:
         ET.SubElement(el, "Start", value=attrs.pop("start"))
     return el
 
 
-def _structure(structure: ET.Element, rows: list[dict]) -> None:
-    vr = {r["name"]: i for i, r in enumerate(rows, start=1)}
+def _structure(structure: ET.Element, rows: list[dict], first_vr: int = 1) -> None:
+    vr = {r["name"]: i for i, r in enumerate(rows, start=first_vr)}
     for child in list(structure):
         structure.remove(child)
     for r in rows:

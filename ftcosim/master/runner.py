@@ -130,14 +130,16 @@ def _simulation_error(exc: Exception, stepper: Stepper) -> SimulationError:
 
 def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | None = None,
         step: float | None = None, algorithm: str | None = None,
-        sets: dict[str, Any] | None = None,
+        sets: dict[str, Any] | None = None, fmus: str | None = None,
         progress: Callable[[int, int], None] | None = None) -> Result:
     """Run ``scenario`` (a TOML path) and return its :class:`Result`.
 
     ``stop``, ``step``, ``algorithm`` override the experiment; ``sets`` maps
-    ``"comp.var"`` to a parameter value. With ``out``, writes ``<stem>.csv`` and
+    ``"comp.var"`` to a parameter value; ``fmus = "python"`` runs the pythonfmu twin of
+    every FMU instead of the native FMU the scenario names. With ``out``, writes ``<stem>.csv`` and
     ``<stem>.json`` there (also when the run fails). Raises ScenarioError on bad input and
     SimulationError (with ``.result``, the results up to the last good step) on failure.
     """
-    wiring = check_scenario(scenario, stop=stop, step=step, algorithm=algorithm, sets=sets)
+    wiring = check_scenario(scenario, stop=stop, step=step, algorithm=algorithm, sets=sets,
+                            fmus=fmus)
     return run_wiring(wiring, out=out, progress=progress)

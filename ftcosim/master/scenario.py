@@ -10,7 +10,7 @@ import copy
 import math
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,7 @@ __all__ = [
     "RecordSpec",
     "Scenario",
     "SignalSpec",
+    "flavour_path",
     "load_scenario",
     "parse_sets",
     "parse_value",
@@ -40,7 +41,10 @@ ALGORITHMS = {"gauss-seidel": "gauss-seidel", "gs": "gauss-seidel", "jacobi": "j
 
 _TOP_KEYS = {"extends", "description", "experiment", "components", "connections", "signals",
              "events", "record"}
-_EXPERIMENT_KEYS = {"start", "stop", "step", "algorithm", "order"}
+_EXPERIMENT_KEYS = {"start", "stop", "step", "algorithm", "order", "fmus"}
+#: ``[experiment] fmus`` / ``--fmus``: the FMUs as written (native), or the pythonfmu
+#: twin of each, found one folder down: ``<dir>/python/<Name>.fmu``.
+FMU_FLAVOURS = ("native", "python")
 _COMPONENT_KEYS = {"fmu", "parameters", "start", "description"}
 _RECORD_KEYS = {"variables", "every"}
 _EVENT_KEYS = {"target", "action", "value", "start", "stop"}
@@ -105,6 +109,7 @@ class ExperimentSpec:
     step: float = 1e-3
     algorithm: str = "gauss-seidel"
     order: list[str] | None = None
+    fmus: str = "native"
 
 
 @dataclass
@@ -252,7 +257,27 @@ def _experiment(c: SchemaChecker, doc: dict[str, Any]) -> ExperimentSpec:
                                   and all(isinstance(x, str) for x in order)):
         c.add("[experiment] order must be a list of component names")
         order = None
-    return ExperimentSpec(start, stop, step, ALGORITHMS[algo], order)
+    fmus = table.get("fmus", "native")
+    if fmus not in FMU_FLAVOURS:
+        c.add(f"[experiment] fmus = {fmus!r} unknown; allowed: {', '.join(FMU_FLAVOURS)}")
+        fmus = "native"
+    return ExperimentSpec(start, stop, step, ALGORITHMS[algo], order, fmus)
+
+
+def flavour_path(fmu: Path, flavour: str) -> Path:
+    """Where the ``flavour`` twin of the FMU file ``fmu`` is (``native``: ``fmu`` itself)."""
+    return fmu if flavour == "native" else fmu.parent / flavour / fmu.name
+
+
+def _apply_flavour(c: SchemaChecker, components: dict[str, ComponentSpec],
+                   flavour: str) -> None:
+    for name, spec in components.items():
+        twin = flavour_path(spec.fmu, flavour)
+        if twin != spec.fmu and not twin.is_file():
+            c.add(f"[components.{name}]: fmus = {flavour!r}: no {flavour} twin of "
+                  f"{spec.fmu.name} at {twin} (build it with: python build_fmus.py "
+                  f"--flavour {flavour})")
+        components[name] = replace(spec, fmu=twin)
 
 
 def _components(c: SchemaChecker, doc: dict[str, Any]) -> dict[str, ComponentSpec]:
@@ -392,11 +417,13 @@ def _set_event(doc: dict[str, Any], label: str, key: str, index: int, field_name
 
 
 def _apply_overrides(doc: dict[str, Any], label: str, stop: float | None, step: float | None,
-                     algorithm: str | None, sets: dict[str, Any] | None) -> list[str]:
+                     algorithm: str | None, sets: dict[str, Any] | None,
+                     fmus: str | None = None) -> list[str]:
     problems = []
     exp = doc.setdefault("experiment", {})
     if isinstance(exp, dict):
-        for key, val in (("stop", stop), ("step", step), ("algorithm", algorithm)):
+        for key, val in (("stop", stop), ("step", step), ("algorithm", algorithm),
+                         ("fmus", fmus)):
             if val is not None:
                 exp[key] = val
     comps = doc.get("components", {})
@@ -416,20 +443,25 @@ def _apply_overrides(doc: dict[str, Any], label: str, stop: float | None, step: 
 
 
 def load_scenario(path: str | Path, *, stop: float | None = None, step: float | None = None,
-                  algorithm: str | None = None, sets: dict[str, Any] | None = None) -> Scenario:
+                  algorithm: str | None = None, sets: dict[str, Any] | None = None,
+                  fmus: str | None = None) -> Scenario:
     """Load ``path``, resolve ``extends`` and overrides, check the schema.
 
     ``sets`` maps ``"comp.var"`` to a parameter value, or ``"events[i].value"`` (also
-    ``.start``, ``.stop``; i 1-based) to a field of event i (as ``--set`` does). Raises
-    :class:`ScenarioError` with every schema problem found.
+    ``.start``, ``.stop``; i 1-based) to a field of event i (as ``--set`` does).
+    ``fmus = "python"`` runs the pythonfmu twin of every FMU (``[experiment] fmus``).
+    Raises :class:`ScenarioError` with every schema problem found.
     """
     path = Path(path)
     loader = LOADERS.get(path.suffix.lower())
     if loader is not None:
+        if fmus not in (None, "native"):
+            raise ScenarioError(f"{path.name}: fmus = {fmus!r} applies to TOML scenarios "
+                                "only (an archive carries its own FMUs)")
         return loader(path, stop=stop, step=step, algorithm=algorithm, sets=sets)
     label = path.name
     doc = _load_document(path, label, [])
-    problems = _apply_overrides(doc, label, stop, step, algorithm, sets)
+    problems = _apply_overrides(doc, label, stop, step, algorithm, sets, fmus)
     c = SchemaChecker(label)
     c.problems.extend(problems)
     c.keys(doc, _TOP_KEYS - {"extends"}, "the top level")
@@ -443,6 +475,7 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
         record=_record(c, doc),
         resolved=doc,
     )
+    _apply_flavour(c, scenario.components, scenario.experiment.fmus)
     if c.problems:
         raise ScenarioError(c.problems)
     return scenario

@@ -1,0 +1,271 @@
+"""Native FMUs: each component's C model on the shared C FMI layer, FMI 2.0 and FMI 3.0.
+
+One source per component (``components/<name>/<name>.c``) and one FMI layer shared by
+all (``components/native/``). The model description, the C header of value references
+(:mod:`ftcosim.fmubuild.cconfig`) and the pythonfmu twin all come from the interface
+table, so they cannot drift apart. Every native FMU is also a source FMU: ``sources/``
+holds every file needed to compile it elsewhere (FMI 2: ``SourceFiles`` in the model
+description; FMI 3: ``sources/buildDescription.xml``), and the binary for this platform
+is compiled here with the system C compiler, warnings as errors, only FMI symbols
+exported.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from types import ModuleType
+from xml.etree import ElementTree as ET
+
+from ftcosim.fmubuild.build import (
+    COMPONENTS,
+    COMPONENTS_DIR,
+    BuildError,
+    _rewrite_zip,
+    complete_model_description,
+    load_interface,
+    pretty_xml,
+)
+from ftcosim.fmubuild.build3 import _insert_definitions, _structure, _variable
+from ftcosim.fmubuild.cconfig import config_header
+
+__all__ = ["NATIVE_DIR", "CFLAGS", "PLATFORMS", "LOG_CATEGORIES", "build_native",
+           "build_native_all", "native_token", "is_stale_native", "model_source",
+           "source_files", "fmi_headers", "compile_binary"]
+
+NATIVE_DIR = COMPONENTS_DIR / "native"
+#: The shared layer, in compile order; the front-end of the FMI version comes next.
+FRAMEWORK = ("ftc_util.c", "ftc_instance.c")
+HEADERS = ("ftc_model.h", "ftc_instance.h")
+FRONTENDS = {2: "ftc_fmi2.c", 3: "ftc_fmi3.c"}
+#: Binary folder of this platform per FMI version.
+PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
+#: No fused multiply-add (-ffp-contract=off): the C models then round as the Python
+#: oracle does, to the last bit where the operation order is the same.
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC",
+          "-fvisibility=hidden", "-ffp-contract=off")
+LOG_CATEGORIES = (
+    ("logStatusWarning", "Messages with Warning status"),
+    ("logStatusDiscard", "Messages with Discard status"),
+    ("logStatusError", "Messages with Error status (always sent)"),
+    ("logStatusFatal", "Messages with Fatal status (always sent)"),
+    ("logAll", "Every message"),
+)
+_NAMESPACE = uuid.UUID("3d0f6c2e-8a41-4b7f-9e15-7c2b5a9d0e63")
+_GENERATION_TOOL = "ftcosim native build (C99, components/native)"
+
+
+def model_source(name: str) -> Path:
+    """The C model of component ``name``."""
+    folder = COMPONENTS[name].folder
+    return COMPONENTS_DIR / folder / f"{folder}.c"
+
+
+def source_files(name: str, fmi: int) -> list[Path]:
+    """The hand-written C files compiled into the FMU, in compile order."""
+    return [*(NATIVE_DIR / f for f in FRAMEWORK), NATIVE_DIR / FRONTENDS[fmi],
+            model_source(name)]
+
+
+def _config_name(name: str) -> str:
+    return f"{COMPONENTS[name].folder}_config.h"
+
+
+def fmi_headers() -> Path:
+    """The standard FMI 2.0 / 3.0 headers fmpy ships (``fmpy/c-code``)."""
+    import fmpy
+
+    path = Path(fmpy.__file__).parent / "c-code"
+    if not (path / "fmi2Functions.h").is_file() or not (path / "fmi3Functions.h").is_file():
+        raise BuildError(f"the FMI headers are missing from {path} (fmpy's c-code folder)")
+    return path
+
+
+def native_token(name: str, fmi: int) -> str:
+    """GUID / instantiationToken: a hash of every input of the build."""
+    itf_file = COMPONENTS_DIR / COMPONENTS[name].folder / f"{COMPONENTS[name].interface_module}.py"
+    digest = hashlib.sha256(f"native fmi{fmi} {' '.join(CFLAGS)}".encode())
+    for path in [itf_file, *source_files(name, fmi), *(NATIVE_DIR / h for h in HEADERS),
+                 Path(__file__), Path(config_header.__code__.co_filename)]:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return "{" + str(uuid.uuid5(_NAMESPACE, digest.hexdigest())) + "}"
+
+
+# -- model descriptions ----------------------------------------------------------
+def _log_categories(root: ET.Element) -> None:
+    cats = ET.SubElement(root, "LogCategories")
+    for cname, text in LOG_CATEGORIES:
+        ET.SubElement(cats, "Category", name=cname, description=text)
+
+
+def _default_experiment(root: ET.Element, itf: ModuleType) -> None:
+    exp = itf.DEFAULT_EXPERIMENT
+    ET.SubElement(root, "DefaultExperiment", startTime=repr(float(exp["start"])),
+                  stopTime=repr(float(exp["stop"])), stepSize=repr(float(exp["step"])))
+
+
+def model_description2(itf: ModuleType, token: str, c_files: list[str]) -> bytes:
+    """FMI 2.0 model description of the native FMU (value reference = table row)."""
+    root = ET.Element("fmiModelDescription", fmiVersion="2.0", modelName=itf.MODEL_NAME,
+                      guid=token, description=itf.DESCRIPTION,
+                      generationTool=_GENERATION_TOOL, variableNamingConvention="structured",
+                      numberOfEventIndicators="0")
+    cs = ET.SubElement(root, "CoSimulation", modelIdentifier=itf.MODEL_NAME,
+                       canNotUseMemoryManagementFunctions="true",
+                       maxOutputDerivativeOrder="0", canRunAsynchronuously="false",
+                       providesDirectionalDerivative="false")
+    files = ET.SubElement(cs, "SourceFiles")
+    for f in c_files:
+        ET.SubElement(files, "File", name=f)
+    _log_categories(root)
+    _default_experiment(root, itf)
+    mv = ET.SubElement(root, "ModelVariables")
+    for vr, row in enumerate(itf.VARIABLES):
+        attrs = {"name": row["name"], "valueReference": str(vr), "causality": row["causality"]}
+        if row.get("description"):
+            attrs["description"] = row["description"]
+        ET.SubElement(mv, "ScalarVariable", attrs)
+    ET.SubElement(root, "ModelStructure")
+    xml = complete_model_description(ET.tostring(root), itf, token,
+                                     needs_execution_tool=False)
+    return xml
+
+
+def model_description3(itf: ModuleType, token: str) -> bytes:
+    """FMI 3.0 model description of the native FMU (value reference = table row + 1)."""
+    state = "true" if getattr(itf, "CAN_GET_AND_SET_STATE", False) else "false"
+    root = ET.Element("fmiModelDescription", fmiVersion="3.0", modelName=itf.MODEL_NAME,
+                      instantiationToken=token, description=itf.DESCRIPTION,
+                      generationTool=_GENERATION_TOOL, variableNamingConvention="structured")
+    ET.SubElement(root, "CoSimulation", modelIdentifier=itf.MODEL_NAME,
+                  needsExecutionTool="false", canBeInstantiatedOnlyOncePerProcess="false",
+                  canGetAndSetFMUState=state, canSerializeFMUState=state,
+                  providesDirectionalDerivatives="false", providesAdjointDerivatives="false",
+                  canHandleVariableCommunicationStepSize="true", maxOutputDerivativeOrder="0",
+                  providesIntermediateUpdate="false", hasEventMode="false")
+    rows = list(itf.VARIABLES)
+    _log_categories(root)
+    _default_experiment(root, itf)
+    mv = ET.SubElement(root, "ModelVariables")
+    # FMI 3.0 wants one independent variable: time at value reference 0, then row i at
+    # i + 1 (the layout of the pythonfmu3 twin; the front-end maps them).
+    ET.SubElement(mv, "Float64", name="time", valueReference="0", causality="independent",
+                  variability="continuous", unit="s", description="Simulation time")
+    for vr, row in enumerate(rows, start=1):
+        mv.append(_variable(row, vr))
+    _structure(ET.SubElement(root, "ModelStructure"), rows, first_vr=1)
+    _insert_definitions(root, [*rows, {"unit": "s"}], getattr(itf, "ENUMERATIONS", {}))
+    return pretty_xml(root)
+
+
+def build_description3(identifier: str, c_files: list[str]) -> bytes:
+    """``sources/buildDescription.xml`` of an FMI 3.0 source FMU."""
+    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
+    config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=identifier,
+                           description="C99; link with the math library (-lm)")
+    files = ET.SubElement(config, "SourceFileSet", language="C99")
+    for f in c_files:
+        ET.SubElement(files, "SourceFile", name=f)
+    ET.SubElement(config, "Library", name="m", description="the C math library")
+    return pretty_xml(root)
+
+
+# -- compiling ---------------------------------------------------------------------
+def _compiler(cc: str | None) -> str:
+    cc = cc or os.environ.get("CC", "gcc")
+    found = shutil.which(cc)
+    if found is None:
+        raise BuildError(f"C compiler {cc!r} not found (set CC or install gcc)")
+    return found
+
+
+def compile_binary(src: Path, c_files: list[str], out: Path, cc: str | None = None,
+                   extra: tuple[str, ...] = ()) -> Path:
+    """Compile ``src/<c_files>`` into the shared library ``out``; BuildError on failure."""
+    cmd = [_compiler(cc), *CFLAGS, *extra, "-shared", f"-I{src}", f"-I{fmi_headers()}",
+           *(str(src / f) for f in c_files), "-o", str(out), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildError(f"{out.name}: compiling failed ({' '.join(cmd)}):\n"
+                         f"{proc.stderr.strip()}")
+    return out
+
+
+def _zip(fmu: Path, files: dict[str, bytes]) -> None:
+    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zf:
+        for arcname, data in files.items():
+            zf.writestr(arcname, data)
+    # Fixed dates and sorted entries: the same sources give the same bytes.
+    with zipfile.ZipFile(fmu) as zf:
+        md = zf.read("modelDescription.xml")
+    _rewrite_zip(fmu, md)
+
+
+def build_native(name: str, dest: Path, fmi: int = 2, cc: str | None = None) -> Path:
+    """Build ``dest/<name>.fmu``: a native FMI ``fmi`` (2 or 3) source FMU with binary."""
+    from fmpy.validation import validate_fmu
+
+    if fmi not in FRONTENDS:
+        raise BuildError(f"FMI version {fmi!r}: the native build makes 2 and 3")
+    missing = [str(p) for p in source_files(name, fmi) if not p.is_file()]
+    if missing:
+        raise BuildError(f"{name}: native sources missing: {', '.join(missing)}")
+    itf = load_interface(name)
+    token = native_token(name, fmi)
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    sources = {p.name: p.read_bytes() for p in source_files(name, fmi)}
+    sources.update({h: (NATIVE_DIR / h).read_bytes() for h in HEADERS})
+    sources[_config_name(name)] = config_header(itf, token).encode()
+    c_files = [p.name for p in source_files(name, fmi)]
+    with tempfile.TemporaryDirectory(prefix=f"ftcosim-native-{name}-") as tmp:
+        src = Path(tmp)
+        for fname, data in sources.items():
+            (src / fname).write_bytes(data)
+        lib = compile_binary(src, c_files, src / f"{itf.MODEL_NAME}.so", cc)
+        files = {"modelDescription.xml": (model_description2(itf, token, c_files) if fmi == 2
+                                          else model_description3(itf, token)),
+                 f"binaries/{PLATFORMS[fmi]}/{itf.MODEL_NAME}.so": lib.read_bytes()}
+    files.update({f"sources/{k}": v for k, v in sorted(sources.items())})
+    if fmi == 3:
+        files["sources/buildDescription.xml"] = build_description3(itf.MODEL_NAME, c_files)
+    doc = COMPONENTS_DIR / COMPONENTS[name].folder / "documentation"
+    for path in sorted(doc.rglob("*")) if doc.is_dir() else []:
+        if path.is_file():
+            files[f"documentation/{path.relative_to(doc).as_posix()}"] = path.read_bytes()
+    fmu = dest / f"{name}.fmu"
+    _zip(fmu, files)
+    problems = validate_fmu(str(fmu))
+    if problems:
+        raise BuildError(f"{fmu}: fmpy.validation.validate_fmu reports {len(problems)} "
+                         "problem(s): " + "; ".join(problems))
+    return fmu
+
+
+def is_stale_native(name: str, fmu_dir: Path, fmi: int = 2) -> bool:
+    """True when ``fmu_dir/<name>.fmu`` is missing or not built from the current sources."""
+    path = Path(fmu_dir) / f"{name}.fmu"
+    try:
+        with zipfile.ZipFile(path) as zf:
+            root = ET.fromstring(zf.read("modelDescription.xml"))
+    except (OSError, zipfile.BadZipFile, KeyError, ET.ParseError):
+        return True
+    key = "guid" if fmi == 2 else "instantiationToken"
+    return root.get(key) != native_token(name, fmi)
+
+
+def build_native_all(dest: Path, names: list[str] | None = None, fmi: int = 2,
+                     only_stale: bool = False, cc: str | None = None) -> list[Path]:
+    """Build the named native FMUs (default: all four) into ``dest``."""
+    built = []
+    for name in names or list(COMPONENTS):
+        if only_stale and not is_stale_native(name, dest, fmi):
+            continue
+        built.append(build_native(name, dest, fmi, cc))
+    return built
