@@ -1,5 +1,8 @@
 """Shared fixtures: each available FMU built once per session, fmpy instances with log capture.
 
+Every test that takes ``fmus`` (or ``instantiate``) runs twice: against the native C FMU
+and against its pythonfmu twin (FMI 2.0 both), which share one interface contract.
+
 A component is *available* when its wrapper script exists; its tests are skipped only until
 then. Once the script exists, a build failure is a test failure, not a skip.
 """
@@ -28,6 +31,9 @@ from fmpy.logging import addLoggerProxy
 from fmpy.model_description import ModelDescription
 
 from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR, build_one
+from ftcosim.fmubuild.native import build_native
+
+FLAVOURS = ("native", "python")
 
 STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 
@@ -52,6 +58,12 @@ def component_params(names: list[str] | None = None) -> list[Any]:
     return params
 
 
+#: How an FMU refuses bad parameters at fmi2ExitInitializationMode: pythonfmu 0.7.0 turns
+#: every Python exception into fmi2Fatal (docs/design.md); the native FMUs return fmi2Error
+#: and stay freeable.
+REFUSAL = {"native": (3, "ERROR"), "python": (4, "FATAL")}
+
+
 class FmuBuilds:
     """Builds an FMU the first time it is asked for, then hands out the same file.
 
@@ -60,8 +72,9 @@ class FmuBuilds:
     hide a nondeterministic build).
     """
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, flavour: str = "python") -> None:
         self.root = root
+        self.flavour = flavour
         self._paths: dict[str, Path] = {}
         self._errors: dict[str, BaseException] = {}
         self._unzipped: dict[str, tuple[str, ModelDescription]] = {}
@@ -71,7 +84,9 @@ class FmuBuilds:
             raise self._errors[name]
         if name not in self._paths:
             try:
-                self._paths[name] = build_one(name, self.root / "build")
+                build = self.root / "build"
+                self._paths[name] = (build_native(name, build) if self.flavour == "native"
+                                     else build_one(name, build))
             except Exception as exc:  # remembered and re-raised for every test of name
                 self._errors[name] = exc
                 raise
@@ -86,10 +101,11 @@ class FmuBuilds:
         return self._unzipped[name]
 
 
-@pytest.fixture(scope="session")
-def fmus(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FmuBuilds]:
-    root = tmp_path_factory.mktemp("fmus")
-    yield FmuBuilds(root)
+@pytest.fixture(scope="session", params=FLAVOURS)
+def fmus(request: pytest.FixtureRequest,
+         tmp_path_factory: pytest.TempPathFactory) -> Iterator[FmuBuilds]:
+    root = tmp_path_factory.mktemp(f"fmus_{request.param}")
+    yield FmuBuilds(root, request.param)
     # pythonfmu instances keep the unzip dirs' modules imported; removing them is safe
     # only because every instance is freed by the fixtures below.
     shutil.rmtree(root, ignore_errors=True)

@@ -243,14 +243,15 @@ def test_state_round_trip_bit_identical_with_stuck_latch(instantiate, k_state: i
     assert {n for _, n in first} >= {3}  # the stuck window is part of what was replayed
 
 
-def test_serialized_state_carries_latch_to_fresh_instance(instantiate) -> None:
+def test_serialized_state_carries_latch_to_fresh_instance(fmus, instantiate) -> None:
     h = 0.01
     a = instantiate("Actuator", ALL_KINDS, instance_name="a")
     run(a, 0, 120, h)  # latched at t = 1.1
     state = a.fmu.getFMUstate()
     blob = a.fmu.serializeFMUstate(state)
     a.fmu.freeFMUstate(state)
-    assert json.loads(bytes(blob).decode("utf-8"))["extra"]["stuck_window"] == 3
+    if fmus.flavour == "python":  # pythonfmu's state is JSON (design.md)
+        assert json.loads(bytes(blob).decode("utf-8"))["extra"]["stuck_window"] == 3
     b = instantiate("Actuator", ALL_KINDS, instance_name="b")
     restored = b.fmu.deSerializeFMUstate(blob)
     b.fmu.setFMUstate(restored)

@@ -20,6 +20,7 @@ from fmpy.validation import validate_fmu
 
 from ftcosim.fmubuild.build import BuildError, load_interface
 from ftcosim.fmubuild.build3 import build3_one, fmi3_script
+from ftcosim.fmubuild.native import build_native
 from ftcosim.master.runner import run
 from ftcosim.master.validate import feedthrough_map
 
@@ -29,13 +30,15 @@ PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 
 
 @pytest.fixture(scope="module")
-def fmus3(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], Path]:
-    root = tmp_path_factory.mktemp("fmus3")
+def fmus3(fmus: FmuBuilds, tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], Path]:
+    """The FMI 3.0 build of the flavour under test (native C, or pythonfmu3)."""
+    root = tmp_path_factory.mktemp(f"fmus3_{fmus.flavour}")
     built: dict[str, Path] = {}
 
     def get(name: str) -> Path:
         if name not in built:
-            built[name] = build3_one(name, root)
+            built[name] = (build_native(name, root, fmi=3) if fmus.flavour == "native"
+                           else build3_one(name, root))
         return built[name]
 
     return get
@@ -65,7 +68,7 @@ def test_fmi3_build_is_valid_and_has_the_fmi2_contract(name: str, fmus: FmuBuild
     md2 = read_model_description(str(fmus.path(name)))
     assert md3.fmiVersion == "3.0"
     assert md3.coSimulation.modelIdentifier == md2.coSimulation.modelIdentifier == name
-    assert md3.coSimulation.needsExecutionTool is False
+    assert md3.coSimulation.needsExecutionTool is (fmus.flavour == "python")
 
     def contract(md):  # noqa: ANN001, ANN202 - fmpy types
         return [(v.name, v.causality, v.variability, v.unit, v.declaredType and
@@ -220,15 +223,20 @@ def test_build_fmus_cli_fmi3(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert module.main(["--fmi", "3", "--only", "Plant", "--dest", str(tmp_path)]) == 0
-    assert "(0 validator problems)" in capsys.readouterr().out
-    assert read_model_description(str(tmp_path / "Plant.fmu")).fmiVersion == "3.0"
+    out = capsys.readouterr().out
+    assert out.count("(0 validator problems)") == 2, out
+    for folder, tool in (("fmi3", "ftcosim native"), ("python/fmi3", "PythonFMU3")):
+        md = read_model_description(str(tmp_path / folder / "Plant.fmu"))
+        assert md.fmiVersion == "3.0" and md.generationTool.startswith(tool)
+    assert not (tmp_path / "Plant.fmu").exists()  # FMI 2.0 was not asked for
 
 
-def test_fmi3_failure_is_reported_and_freed_safely(tmp_path: Path,
+def test_fmi3_failure_is_reported_and_freed_safely(tmp_path: Path, fmus: FmuBuilds,
                                                    fmus3: Callable[[str], Path]) -> None:
-    """A bad parameter fails fmi3ExitInitializationMode with Fatal: one SimulationError
-    naming the component and the FMU's message; the instance is not freed after Fatal
-    (pythonfmu3 would free the Python slave twice), so repeated failures do not crash."""
+    """A bad parameter fails fmi3ExitInitializationMode (Error native, Fatal pythonfmu3):
+    one SimulationError naming the component and the FMU's message; after Fatal the
+    instance is not freed (pythonfmu3 would free the Python slave twice), so repeated
+    failures do not crash."""
     import gc
 
     from ftcosim.master.errors import SimulationError
@@ -246,5 +254,6 @@ def test_fmi3_failure_is_reported_and_freed_safely(tmp_path: Path,
             run(scenario)
         gc.collect()
     err = info.value
-    assert err.component == "arm" and err.status == "Fatal"
+    expected = "Error" if fmus.flavour == "native" else "Fatal"
+    assert err.component == "arm" and err.status == expected
     assert "m1 = -1.0" in str(err)

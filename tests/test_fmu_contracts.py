@@ -16,6 +16,8 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from ftcosim.fmubuild.build import COMPONENTS, build_one, expected_guid, load_interface
+from ftcosim.fmubuild.cconfig import config_header
+from ftcosim.fmubuild.native import HEADERS, NATIVE_DIR, build_native, native_token, source_files
 
 H = 1e-3
 
@@ -91,6 +93,9 @@ def test_variables_match_interface_table(fmus, name: str) -> None:
         assert parse_start(v.start, row["type"]) == expected_start(row), where
         declared = v.declaredType.name if v.declaredType is not None else None
         assert declared == row.get("declared_type"), where
+        for key in ("min", "max"):  # declared ranges, so importers can refuse bad values
+            text = getattr(v, key)
+            assert (None if text is None else float(text)) == row.get(key), (where, key)
 
 
 @pytest.mark.parametrize("name", component_params())
@@ -119,7 +124,8 @@ def test_capabilities(fmus, name: str) -> None:
     md = read_model_description(str(fmus.path(name)))
     cs = md.coSimulation
     claims_state = bool(getattr(load_interface(name), "CAN_GET_AND_SET_STATE", False))
-    assert cs.needsExecutionTool is False
+    # A pythonfmu FMU runs only inside a Python with numpy; a native one needs nothing.
+    assert cs.needsExecutionTool is (fmus.flavour == "python")
     assert cs.canInterpolateInputs is False
     assert cs.canBeInstantiatedOnlyOncePerProcess is False
     assert cs.canHandleVariableCommunicationStepSize is True
@@ -127,15 +133,23 @@ def test_capabilities(fmus, name: str) -> None:
     assert cs.canSerializeFMUstate is claims_state
 
 
+def _guid(flavour: str, name: str) -> str:
+    return native_token(name, 2) if flavour == "native" else expected_guid(name)
+
+
+def _build(flavour: str, name: str, dest: Path) -> Path:
+    return build_native(name, dest) if flavour == "native" else build_one(name, dest)
+
+
 @pytest.mark.parametrize("name", component_params())
 def test_guid_is_hash_of_sources(fmus, name: str) -> None:
-    assert read_model_description(str(fmus.path(name))).guid == expected_guid(name)
+    assert read_model_description(str(fmus.path(name))).guid == _guid(fmus.flavour, name)
 
 
 @pytest.mark.parametrize("name", component_params())
 def test_build_is_reproducible(fmus, tmp_path: Path, name: str) -> None:
-    a = build_one(name, tmp_path / "a")
-    b = build_one(name, tmp_path / "b")
+    a = _build(fmus.flavour, name, tmp_path / "a")
+    b = _build(fmus.flavour, name, tmp_path / "b")
     with zipfile.ZipFile(a) as za, zipfile.ZipFile(b) as zb:
         md_a, md_b = za.read("modelDescription.xml"), zb.read("modelDescription.xml")
     assert md_a == md_b  # includes the GUID: no date, no random uuid
@@ -147,8 +161,18 @@ def test_build_is_reproducible(fmus, tmp_path: Path, name: str) -> None:
 @pytest.mark.parametrize("name", component_params())
 def test_bundled_sources_are_the_repository_files(fmus, name: str) -> None:
     with zipfile.ZipFile(fmus.path(name)) as zf:
-        for src in COMPONENTS[name].sources():
-            assert zf.read(f"resources/{src.name}") == src.read_bytes(), src.name
+        if fmus.flavour == "python":
+            for src in COMPONENTS[name].sources():
+                assert zf.read(f"resources/{src.name}") == src.read_bytes(), src.name
+            return
+        for src in [*source_files(name, 2), *(NATIVE_DIR / h for h in HEADERS)]:
+            assert zf.read(f"sources/{src.name}") == src.read_bytes(), src.name
+        header = f"sources/{COMPONENTS[name].folder}_config.h"
+        assert zf.read(header).decode() == config_header(load_interface(name),
+                                                          _guid("native", name))
+        files = read_model_description(str(fmus.path(name))).buildConfigurations
+        assert files[0].sourceFileSets[0].sourceFiles == [p.name for p in
+                                                          source_files(name, 2)]
 
 
 # -- run time behaviour ---------------------------------------------------------------

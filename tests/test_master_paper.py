@@ -95,7 +95,7 @@ def test_mode_by_name_or_value(paper):
     assert not np.array_equal(ffdsc["controller.v[1]"], by_name["controller.v[1]"])
 
 
-def test_c_plant_swapped_into_paper_loop(paper, tmp_path):
+def test_c_plant_swapped_into_paper_loop(fmus, paper, tmp_path):
     swap = tmp_path / "paper_cplant.toml"
     swap.write_text(textwrap.dedent(f"""
         extends = "{paper}"
@@ -105,6 +105,7 @@ def test_c_plant_swapped_into_paper_loop(paper, tmp_path):
     py = ftcosim.run(paper, stop=2.0)
     c = ftcosim.run(swap, stop=2.0)
     assert c.meta["fmus"]["plant"]["modelName"] == "CPlant"
-    assert py.meta["fmus"]["plant"]["generationTool"].startswith("PythonFMU")
+    tool = "PythonFMU" if fmus.flavour == "python" else "ftcosim native"
+    assert py.meta["fmus"]["plant"]["generationTool"].startswith(tool)
     for name in ("plant.q[1]", "plant.q[2]"):
         assert np.max(np.abs(c[name] - py[name])) <= 1e-6

@@ -188,8 +188,8 @@ def test_unknown_key(tmp_path, mocks, capsys):
     path = write(tmp_path, mocks, BASE.replace("step = 0.1", "step = 0.1\nstpo = 2"),
                  base=False)
     assert errors_of(path, capsys) == [
-        "s.toml: unknown key 'stpo' in [experiment]; allowed: algorithm, order, start, step, "
-        "stop"]
+        "s.toml: unknown key 'stpo' in [experiment]; allowed: algorithm, fmus, order, start, "
+        "step, stop"]
 
 
 def test_algebraic_loop_is_named(tmp_path, mocks, capsys):

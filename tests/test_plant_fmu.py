@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import REFUSAL
 from fmpy.fmi1 import FMICallException
 from scipy.integrate import solve_ivp
 
@@ -108,17 +109,17 @@ def test_start_values_set_initial_state(instantiate) -> None:
 
 @pytest.mark.parametrize(("name", "value"), [("m1", -1.0), ("lc2", math.nan), ("I1", 0.0),
                                              ("h_max", 0.0), ("g", math.inf)])
-def test_bad_parameter_fails_initialisation_with_named_message(instantiate, name: str,
+def test_bad_parameter_fails_initialisation_with_named_message(fmus, instantiate, name: str,
                                                               value: float) -> None:
     inst = instantiate("Plant", {name: value}, initialize=False)
     inst.fmu.enterInitializationMode()
-    # pythonfmu 0.7.0 turns the ValueError of check() into fmi2Fatal (status 4).
+    status, level = REFUSAL[fmus.flavour]
     with pytest.raises(FMICallException) as info:
         inst.fmu.exitInitializationMode()
-    assert info.value.status == 4
-    fatal = [m for s, m in inst.messages if s == "FATAL"]
-    assert len(fatal) == 1, inst.log_text()
-    assert f"parameter {name} = {value!r} must be finite" in fatal[0]
+    assert info.value.status == status
+    refused = [m for s, m in inst.messages if s == level]
+    assert len(refused) == 1, inst.log_text()
+    assert f"parameter {name} = {value!r} must be finite" in refused[0]
 
 
 def test_non_finite_initial_state_fails_initialisation(instantiate) -> None:
@@ -167,7 +168,7 @@ def test_state_round_trip_bit_identical(instantiate) -> None:
     assert first == second  # float lists: exact equality, bit for bit
 
 
-def test_serialized_state_restores_into_fresh_instance(instantiate) -> None:
+def test_serialized_state_restores_into_fresh_instance(fmus, instantiate) -> None:
     a = instantiate("Plant", instance_name="a")
     a.set({"tau[1]": 0.7})
     for k in range(5):
@@ -175,7 +176,8 @@ def test_serialized_state_restores_into_fresh_instance(instantiate) -> None:
     state = a.fmu.getFMUstate()
     blob = a.fmu.serializeFMUstate(state)
     a.fmu.freeFMUstate(state)
-    json.loads(bytes(blob).decode("utf-8"))  # pythonfmu's state is JSON (design.md)
+    if fmus.flavour == "python":
+        json.loads(bytes(blob).decode("utf-8"))  # pythonfmu's state is JSON (design.md)
     b = instantiate("Plant", instance_name="b")
     restored = b.fmu.deSerializeFMUstate(blob)
     b.fmu.setFMUstate(restored)

@@ -37,7 +37,8 @@ static const char *identifier(void) {
 }
 
 static fmi3Status unsupported(fmi3Instance instance, const char *fn, const char *why) {
-    return status_of(ftc_error(instance, "%s: not supported by %s (%s)", fn, identifier(), why));
+    return status_of(ftc_error(instance, "%s: not supported by %s (%s)", fn, identifier(),
+                               why));
 }
 
 static FtcHost host_of(fmi3String instanceName, fmi3InstanceEnvironment env,
@@ -85,16 +86,12 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName,
                   "fmi3InstantiateModelExchange", "is a Co-Simulation FMU only");
 }
 
-fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName,
-                                         fmi3String instantiationToken,
-                                         fmi3String resourcePath, fmi3Boolean visible,
-                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
-                                         fmi3Boolean earlyReturnAllowed,
-                                         const fmi3ValueReference requiredIntermediateVariables[],
-                                         size_t nRequiredIntermediateVariables,
-                                         fmi3InstanceEnvironment instanceEnvironment,
-                                         fmi3LogMessageCallback logMessage,
-                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
+fmi3Instance fmi3InstantiateCoSimulation(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+    fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
+    size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
     static const char fn[] = "fmi3InstantiateCoSimulation";
     FtcHost host = host_of(instanceName, instanceEnvironment, logMessage);
     /* Early return is a permission, not a duty: we never return early, so any value
@@ -280,53 +277,53 @@ fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
 
 fmi3Status fmi3GetFloat32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float32 values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3GetFloat32", valueReferences, nValueReferences,
                         "Float32");
 }
 
 fmi3Status fmi3GetInt8(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                        size_t nValueReferences, fmi3Int8 values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3GetInt8", valueReferences, nValueReferences, "Int8");
 }
 
 fmi3Status fmi3GetUInt8(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, fmi3UInt8 values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3GetUInt8", valueReferences, nValueReferences, "UInt8");
 }
 
 fmi3Status fmi3GetInt16(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, fmi3Int16 values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3GetInt16", valueReferences, nValueReferences, "Int16");
 }
 
 fmi3Status fmi3GetUInt16(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, fmi3UInt16 values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3GetUInt16", valueReferences, nValueReferences,
                         "UInt16");
 }
 
 fmi3Status fmi3GetUInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, fmi3UInt32 values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3GetUInt32", valueReferences, nValueReferences,
                         "UInt32");
 }
 
 fmi3Status fmi3GetUInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, fmi3UInt64 values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3GetUInt64", valueReferences, nValueReferences,
                         "UInt64");
 }
 
 fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, fmi3String values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3GetString", valueReferences, nValueReferences,
                         "String");
 }
@@ -334,7 +331,7 @@ fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueRe
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, size_t valueSizes[], fmi3Binary values[],
                          size_t nValues) {
-    (void)valueSizes, (void)values, (void)nValues;
+    (void)valueSizes; (void)values; (void)nValues;
     return no_such_type(instance, "fmi3GetBinary", valueReferences, nValueReferences,
                         "Binary");
 }
@@ -348,33 +345,33 @@ fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueRef
 fmi3Status fmi3SetFloat32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float32 values[],
                           size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3SetFloat32", valueReferences, nValueReferences,
                         "Float32");
 }
 
 fmi3Status fmi3SetInt8(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                        size_t nValueReferences, const fmi3Int8 values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3SetInt8", valueReferences, nValueReferences, "Int8");
 }
 
 fmi3Status fmi3SetUInt8(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, const fmi3UInt8 values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3SetUInt8", valueReferences, nValueReferences, "UInt8");
 }
 
 fmi3Status fmi3SetInt16(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, const fmi3Int16 values[], size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3SetInt16", valueReferences, nValueReferences, "Int16");
 }
 
 fmi3Status fmi3SetUInt16(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, const fmi3UInt16 values[],
                          size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3SetUInt16", valueReferences, nValueReferences,
                         "UInt16");
 }
@@ -382,7 +379,7 @@ fmi3Status fmi3SetUInt16(fmi3Instance instance, const fmi3ValueReference valueRe
 fmi3Status fmi3SetUInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, const fmi3UInt32 values[],
                          size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3SetUInt32", valueReferences, nValueReferences,
                         "UInt32");
 }
@@ -390,7 +387,7 @@ fmi3Status fmi3SetUInt32(fmi3Instance instance, const fmi3ValueReference valueRe
 fmi3Status fmi3SetUInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, const fmi3UInt64 values[],
                          size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3SetUInt64", valueReferences, nValueReferences,
                         "UInt64");
 }
@@ -398,7 +395,7 @@ fmi3Status fmi3SetUInt64(fmi3Instance instance, const fmi3ValueReference valueRe
 fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, const fmi3String values[],
                          size_t nValues) {
-    (void)values, (void)nValues;
+    (void)values; (void)nValues;
     return no_such_type(instance, "fmi3SetString", valueReferences, nValueReferences,
                         "String");
 }
@@ -406,7 +403,7 @@ fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueRe
 fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, const size_t valueSizes[],
                          const fmi3Binary values[], size_t nValues) {
-    (void)valueSizes, (void)values, (void)nValues;
+    (void)valueSizes; (void)values; (void)nValues;
     return no_such_type(instance, "fmi3SetBinary", valueReferences, nValueReferences,
                         "Binary");
 }
@@ -422,7 +419,7 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueRef
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance,
                                                fmi3ValueReference valueReference,
                                                size_t *nDependencies) {
-    (void)valueReference, (void)nDependencies;
+    (void)valueReference; (void)nDependencies;
     return unsupported(instance, "fmi3GetNumberOfVariableDependencies",
                        "the model description states the dependencies");
 }
@@ -433,8 +430,8 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
                                        size_t elementIndicesOfIndependents[],
                                        fmi3DependencyKind dependencyKinds[],
                                        size_t nDependencies) {
-    (void)dependent, (void)elementIndicesOfDependent, (void)independents;
-    (void)elementIndicesOfIndependents, (void)dependencyKinds, (void)nDependencies;
+    (void)dependent; (void)elementIndicesOfDependent; (void)independents;
+    (void)elementIndicesOfIndependents; (void)dependencyKinds; (void)nDependencies;
     return unsupported(instance, "fmi3GetVariableDependencies",
                        "the model description states the dependencies");
 }
@@ -444,8 +441,8 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance,
                                         const fmi3ValueReference knowns[], size_t nKnowns,
                                         const fmi3Float64 seed[], size_t nSeed,
                                         fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed;
-    (void)sensitivity, (void)nSensitivity;
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
     return unsupported(instance, "fmi3GetDirectionalDerivative",
                        "providesDirectionalDerivatives = false");
 }
@@ -454,8 +451,8 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueRefere
                                     size_t nUnknowns, const fmi3ValueReference knowns[],
                                     size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
                                     fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed;
-    (void)sensitivity, (void)nSensitivity;
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
     return unsupported(instance, "fmi3GetAdjointDerivative",
                        "providesAdjointDerivatives = false");
 }
@@ -464,7 +461,7 @@ fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance,
                                     const fmi3ValueReference valueReferences[],
                                     size_t nValueReferences, const fmi3Int32 orders[],
                                     fmi3Float64 values[], size_t nValues) {
-    (void)valueReferences, (void)nValueReferences, (void)orders, (void)values, (void)nValues;
+    (void)valueReferences; (void)nValueReferences; (void)orders; (void)values; (void)nValues;
     return unsupported(instance, "fmi3GetOutputDerivatives", "maxOutputDerivativeOrder = 0");
 }
 
@@ -536,7 +533,7 @@ fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance,
                                   const fmi3ValueReference valueReferences[],
                                   size_t nValueReferences, fmi3Float64 intervals[],
                                   fmi3IntervalQualifier qualifiers[]) {
-    (void)intervals, (void)qualifiers;
+    (void)intervals; (void)qualifiers;
     return no_such_type(instance, "fmi3GetIntervalDecimal", valueReferences,
                         nValueReferences, "Clock");
 }
@@ -546,7 +543,7 @@ fmi3Status fmi3GetIntervalFraction(fmi3Instance instance,
                                    size_t nValueReferences, fmi3UInt64 counters[],
                                    fmi3UInt64 resolutions[],
                                    fmi3IntervalQualifier qualifiers[]) {
-    (void)counters, (void)resolutions, (void)qualifiers;
+    (void)counters; (void)resolutions; (void)qualifiers;
     return no_such_type(instance, "fmi3GetIntervalFraction", valueReferences,
                         nValueReferences, "Clock");
 }
@@ -563,7 +560,7 @@ fmi3Status fmi3GetShiftFraction(fmi3Instance instance,
                                 const fmi3ValueReference valueReferences[],
                                 size_t nValueReferences, fmi3UInt64 counters[],
                                 fmi3UInt64 resolutions[]) {
-    (void)counters, (void)resolutions;
+    (void)counters; (void)resolutions;
     return no_such_type(instance, "fmi3GetShiftFraction", valueReferences, nValueReferences,
                         "Clock");
 }
@@ -580,7 +577,7 @@ fmi3Status fmi3SetIntervalFraction(fmi3Instance instance,
                                    const fmi3ValueReference valueReferences[],
                                    size_t nValueReferences, const fmi3UInt64 counters[],
                                    const fmi3UInt64 resolutions[]) {
-    (void)counters, (void)resolutions;
+    (void)counters; (void)resolutions;
     return no_such_type(instance, "fmi3SetIntervalFraction", valueReferences,
                         nValueReferences, "Clock");
 }
@@ -597,7 +594,7 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance,
                                 const fmi3ValueReference valueReferences[],
                                 size_t nValueReferences, const fmi3UInt64 counters[],
                                 const fmi3UInt64 resolutions[]) {
-    (void)counters, (void)resolutions;
+    (void)counters; (void)resolutions;
     return no_such_type(instance, "fmi3SetShiftFraction", valueReferences, nValueReferences,
                         "Clock");
 }
@@ -613,9 +610,9 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance,
                                     fmi3Boolean *valuesOfContinuousStatesChanged,
                                     fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
-    (void)discreteStatesNeedUpdate, (void)terminateSimulation;
-    (void)nominalsOfContinuousStatesChanged, (void)valuesOfContinuousStatesChanged;
-    (void)nextEventTimeDefined, (void)nextEventTime;
+    (void)discreteStatesNeedUpdate; (void)terminateSimulation;
+    (void)nominalsOfContinuousStatesChanged; (void)valuesOfContinuousStatesChanged;
+    (void)nextEventTimeDefined; (void)nextEventTime;
     return unsupported(instance, "fmi3UpdateDiscreteStates", "no event mode");
 }
 
@@ -631,7 +628,7 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
                                        fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode,
                                        fmi3Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint, (void)enterEventMode, (void)terminateSimulation;
+    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
     return unsupported(instance, "fmi3CompletedIntegratorStep", NO_ME);
 }
 
@@ -642,31 +639,31 @@ fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
                                    size_t nContinuousStates) {
-    (void)continuousStates, (void)nContinuousStates;
+    (void)continuousStates; (void)nContinuousStates;
     return unsupported(instance, "fmi3SetContinuousStates", NO_ME);
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
                                              size_t nContinuousStates) {
-    (void)derivatives, (void)nContinuousStates;
+    (void)derivatives; (void)nContinuousStates;
     return unsupported(instance, "fmi3GetContinuousStateDerivatives", NO_ME);
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
                                   size_t nEventIndicators) {
-    (void)eventIndicators, (void)nEventIndicators;
+    (void)eventIndicators; (void)nEventIndicators;
     return unsupported(instance, "fmi3GetEventIndicators", NO_ME);
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
                                    size_t nContinuousStates) {
-    (void)continuousStates, (void)nContinuousStates;
+    (void)continuousStates; (void)nContinuousStates;
     return unsupported(instance, "fmi3GetContinuousStates", NO_ME);
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
                                              size_t nContinuousStates) {
-    (void)nominals, (void)nContinuousStates;
+    (void)nominals; (void)nContinuousStates;
     return unsupported(instance, "fmi3GetNominalsOfContinuousStates", NO_ME);
 }
 
@@ -710,6 +707,6 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 
 fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
                                       fmi3Float64 activationTime) {
-    (void)clockReference, (void)activationTime;
+    (void)clockReference; (void)activationTime;
     return unsupported(instance, "fmi3ActivateModelPartition", "Co-Simulation only");
 }

@@ -12,15 +12,26 @@
  * so the one line listing every parameter problem is never cut. */
 #define LOG_MAX 8192
 
-enum { CAT_WARNING, CAT_DISCARD, CAT_ERROR, CAT_FATAL, CAT_ALL };
+/* Debug-logging categories, in the order of CATEGORY_NAMES. */
+enum { CAT_WARNING, CAT_DISCARD, CAT_ERROR, CAT_FATAL, CAT_ALL, N_CATEGORIES };
 #define CAT_BIT(c) (1u << (unsigned)(c))
-#define ALL_CATEGORIES ((1u << FTC_N_CATEGORIES) - 1u)
+#define ALL_CATEGORIES ((1u << N_CATEGORIES) - 1u)
+
+/* Call-sequence states. The numeric values are stored in FMU-state blobs:
+ * never renumber (or bump SNAP_VERSION). */
+typedef enum {
+    FTC_MODE_INSTANTIATED = 0,
+    FTC_MODE_INIT = 1,        /* initialization mode */
+    FTC_MODE_STEP = 2,        /* step mode (FMI 2: slaveInitialized) */
+    FTC_MODE_TERMINATED = 3,
+    FTC_MODE_ERROR = 4        /* a call failed: only get, reset and free remain */
+} FtcMode;
 
 #define MODE_BIT(m) (1u << (unsigned)(m))
 #define SNAPSHOT_MODES (MODE_BIT(FTC_MODE_INSTANTIATED) | MODE_BIT(FTC_MODE_INIT) | \
                         MODE_BIT(FTC_MODE_STEP) | MODE_BIT(FTC_MODE_TERMINATED))
 
-static const char *const CATEGORY_NAMES[FTC_N_CATEGORIES] = {
+static const char *const CATEGORY_NAMES[N_CATEGORIES] = {
     "logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll"};
 
 static const char *const MODE_NAMES[] = {
@@ -46,10 +57,6 @@ struct FtcInstance {
 };
 
 /* ---- logging -------------------------------------------------------------------- */
-
-const char *ftc_category_name(int index) {
-    return index >= 0 && index < FTC_N_CATEGORIES ? CATEGORY_NAMES[index] : NULL;
-}
 
 static FtcStatus clamp_status(FtcStatus s) {
     /* a model passing an out-of-range level still gets heard, as an error */
@@ -129,7 +136,7 @@ void ftc_host_log(const FtcHost *host, FtcStatus status, const char *fmt, ...) {
 }
 
 static int category_index(const char *name) {
-    for (int i = 0; name != NULL && i < FTC_N_CATEGORIES; i++)
+    for (int i = 0; name != NULL && i < N_CATEGORIES; i++)
         if (strcmp(name, CATEGORY_NAMES[i]) == 0) return i;
     return -1;
 }
@@ -286,7 +293,6 @@ FtcStatus ftc_exit_init(FtcInstance *inst, const char *fn) {
         inst->mode = FTC_MODE_ERROR;
         return FTC_ERROR;
     }
-    inst->time = inst->start_time;
     st = inst->model->initialize(inst->values, inst->state, inst->start_time, &inst->log);
     if (st != FTC_OK && st != FTC_WARNING) {
         inst->mode = FTC_MODE_ERROR;
@@ -364,9 +370,11 @@ static FtcStatus check_settable(FtcInstance *inst, const char *fn, const FtcVar 
                          "can only be set in instantiated state or initialization mode",
                          fn, var->name, vr, MODE_NAMES[inst->mode]);
     case FTC_INPUT:
-        if (inst->mode == FTC_MODE_INIT || inst->mode == FTC_MODE_STEP) return FTC_OK;
+        /* FMI 3.0 allows inputs in instantiated state too (FMI 2.0 only from
+         * initialization mode on); one rule for both keeps the two binaries alike */
+        if (inst->mode != FTC_MODE_TERMINATED && inst->mode != FTC_MODE_ERROR) return FTC_OK;
         return ftc_error(inst, "%s: cannot set input \"%s\" (vr %lu) in %s: inputs can only "
-                         "be set in initialization mode or step mode",
+                         "be set in instantiated state, initialization mode or step mode",
                          fn, var->name, vr, MODE_NAMES[inst->mode]);
     default:
         return ftc_error(inst, "%s: cannot set output \"%s\" (vr %lu): outputs are computed "

@@ -5,7 +5,8 @@
  * outputs, the debug-logging settings and the FMU-state snapshots. A front-end
  * (ftc_fmi2.c, ftc_fmi3.c) only translates FMI types and calls into these functions, so
  * both FMI versions obey the same rules and the same messages. Every function accepts a
- * NULL instance and returns FTC_ERROR for it: an importer's bug must never crash us.
+ * NULL instance and fails quietly (FTC_ERROR, NaN or nothing): an importer's bug must
+ * never crash us.
  *
  * Not part of the model API: component code includes ftc_model.h only.
  */
@@ -36,23 +37,10 @@ struct FtcHost {
     const char *instance_name; /* the instance's own copy once it exists */
 };
 
-/* Call-sequence states. The numeric values are stored in FMU-state blobs. */
-typedef enum {
-    FTC_MODE_INSTANTIATED = 0,
-    FTC_MODE_INIT = 1,        /* initialization mode */
-    FTC_MODE_STEP = 2,        /* step mode (FMI 2: slaveInitialized) */
-    FTC_MODE_TERMINATED = 3,
-    FTC_MODE_ERROR = 4        /* a call failed: only get, reset and free remain */
-} FtcMode;
-
 /* Bit of an FtcType in the `types` mask of ftc_check_access. */
 #define FTC_TYPE_BIT(t) (1u << (unsigned)(t))
 
 typedef enum { FTC_GET, FTC_SET } FtcAccess;
-
-/* Debug-logging categories of the model description. */
-#define FTC_N_CATEGORIES 5
-const char *ftc_category_name(int index);
 
 /* ---- life cycle --------------------------------------------------------------- */
 
@@ -69,14 +57,15 @@ void ftc_host_log(const FtcHost *host, FtcStatus status, const char *fmt, ...);
  * functions below and printed in messages are the front-end's. */
 typedef enum { FTC_VRS_ROWS = 0, FTC_VRS_TIME_FIRST = 1 } FtcVrLayout;
 
-/* A new instance in FTC_MODE_INSTANTIATED with start values and a reset model state;
+/* A new instance in instantiated state with start values and a reset model state;
  * NULL (after logging why through host) if the model is incomplete or memory is short.
  * logging_on enables every category. host is copied; name is copied. */
 FtcInstance *ftc_instance_new(const FtcModel *model, const char *name, int logging_on,
                               const FtcHost *host, FtcVrLayout layout);
 void ftc_instance_free(FtcInstance *inst);  /* NULL allowed */
 
-/* The model time: the end of the last successful step (NaN for NULL). */
+/* The instance's time: the start time, then the end of the last successful step (after
+ * a discarded step: that step's communication point). NaN for NULL. */
 double ftc_time(const FtcInstance *inst);
 
 /* Logs "<message>" with status Error (always delivered) and returns FTC_ERROR. */
@@ -85,9 +74,11 @@ __attribute__((format(printf, 2, 3)))
 #endif
 FtcStatus ftc_error(FtcInstance *inst, const char *fmt, ...);
 
-/* SetDebugLogging: on with n = 0 enables all categories, on with n > 0 exactly the
- * listed ones, off with n = 0 none, off with n > 0 disables the listed ones. An unknown
- * category name is an error and changes nothing. */
+/* SetDebugLogging over the model description's categories logStatusWarning,
+ * logStatusDiscard, logStatusError, logStatusFatal and logAll (which enables every
+ * message): on with n = 0 enables all categories, on with n > 0 exactly the listed ones,
+ * off with n = 0 none, off with n > 0 disables the listed ones. An unknown category name
+ * is an error and changes nothing. Error messages are delivered whatever the setting. */
 FtcStatus ftc_set_debug_logging(FtcInstance *inst, const char *fn, int on, size_t n,
                                 const char *const categories[]);
 
