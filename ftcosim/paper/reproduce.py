@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from ftcosim.fmubuild.build import COMPONENTS_DIR, build_all
+from ftcosim.fmubuild.build import COMPONENTS_DIR
+from ftcosim.fmubuild.flavours import FLAVOURS, build_flavour
 from ftcosim.master import read_csv
 from ftcosim.paper.analysis import CASES, CaseMetrics, case_metrics, table2_csv, table2_markdown
 from ftcosim.paper.feasibility import feasibility_markdown
@@ -75,13 +76,14 @@ def _signals(data: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
-              sets: Mapping[str, Any]) -> CaseRun:
+              sets: Mapping[str, Any], fmus: str = "native") -> CaseRun:
     # Runs in a worker process: import the master there.
     from ftcosim.master import SimulationError, run
 
     t0 = time.perf_counter()
     try:
-        result = run(SCENARIOS_DIR / f"{stem}.toml", out=runs_dir, stop=stop, sets=dict(sets))
+        result = run(SCENARIOS_DIR / f"{stem}.toml", out=runs_dir, stop=stop, sets=dict(sets),
+                     fmus=fmus)
         return CaseRun(mode, stem, result.status, time.perf_counter() - t0,
                        str(result.csv_path), data=_signals(result.data))
     except SimulationError as exc:
@@ -126,22 +128,27 @@ def constraints_markdown(metrics: Mapping[str, CaseMetrics], plant_model: str) -
 
 def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
               plant_model: str = "printed", build: bool = True,
-              log: Any = print) -> dict[str, CaseMetrics]:
-    """Run the five cases and write every report into ``out``; return the metrics."""
+              log: Any = print, fmus: str = "native") -> dict[str, CaseMetrics]:
+    """Run the five cases and write every report into ``out``; return the metrics.
+
+    ``fmus = "python"`` runs the pythonfmu twins (``fmus/python/``) instead of the native
+    FMUs (same equations; about 7x slower).
+    """
     if plant_model not in PLANT_MODELS:
         raise ValueError(f"plant model {plant_model!r} must be one of {', '.join(PLANT_MODELS)}")
     out = Path(out)
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     if build:
-        for path in build_all(FMU_DIR, only_stale=True):
+        flavour = next(f for f in FLAVOURS if f.kind == fmus and f.fmi == 2)
+        for path in build_flavour(flavour, FMU_DIR, only_stale=True):
             log(f"built {path}")
     sets = PLANT_MODELS[plant_model]
     t0 = time.perf_counter()
     # Spawned, not forked: the parent may hold FMU libraries and their threads.
     with ProcessPoolExecutor(max_workers=max(1, jobs),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(_run_case, stem, mode, str(runs_dir), stop, sets): stem
+        futures = {pool.submit(_run_case, stem, mode, str(runs_dir), stop, sets, fmus): stem
                    for stem, mode, _label in CASES}
         # Five runs on two processes leave one idle at the end: the report fills it.
         feasible = pool.submit(feasibility_markdown, U_M)
@@ -166,7 +173,8 @@ def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
                     (d["tau_sd1"], d["tau_sd2"]), U_M)
         horizon = f"t in [0, {stop:g}] s" if stop is not None else "t in [0, 20] s"
         header = (f"# Table 2: max |e1| during the actuator faults\n\nPlant model: "
-                  f"{plant_model}; {horizon}; co-simulation of the component FMUs, h = 1 ms.\n"
+                  f"{plant_model}; {horizon}; co-simulation of the component FMUs "
+                  f"({fmus}), h = 1 ms.\n"
                   "Run status: " + ", ".join(f"{r.stem} {r.status} ({r.wall_s:.1f} s)"
                                              for r in runs)
                   + f"; wall time of the five runs: {wall:.1f} s.\n\n")
@@ -194,6 +202,7 @@ class CasesFailed(RuntimeError):
 _EXAMPLES = """examples:
   ftcosim reproduce --out out/paper
   ftcosim reproduce --out out/corrected --plant-model corrected
+  ftcosim reproduce --out out/python --fmus python      # the pythonfmu twins
   ftcosim reproduce --out out/quick --stop 6 --jobs 2
 """
 
@@ -210,6 +219,8 @@ def register(sub: Any) -> None:
     p.add_argument("--plant-model", choices=sorted(PLANT_MODELS), default="printed",
                    help="eq. 50 as printed (the paper's, default) or the corrected model")
     p.add_argument("--no-build", action="store_true", help="do not rebuild stale FMUs")
+    p.add_argument("--fmus", choices=("native", "python"), default="native",
+                   help="native C FMUs (default) or their pythonfmu twins")
     p.set_defaults(func=cmd_reproduce)
 
 
@@ -222,7 +233,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     out = Path(args.out)
     try:
         metrics = reproduce(out, jobs=args.jobs, stop=args.stop, plant_model=args.plant_model,
-                            build=not args.no_build, log=log)
+                            build=not args.no_build, log=log, fmus=args.fmus)
         status = 0
     except CasesFailed as exc:
         metrics, status = exc.metrics, 1
