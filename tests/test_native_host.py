@@ -350,8 +350,8 @@ SCENARIOS = [
     Scenario("Plant", "eq50-substeps", {"paper_eq50": True, "h_max": 2.5e-4, "m1": 2.4,
                                         "q0[2]": 0.3, "dq0[2]": -0.5}),
     # t0 = 4.9 s: the default fault[1] window (abrupt, from 5 s) starts mid-run
-    Scenario("Actuator", "default-window", k0=4900),
-    Scenario("Actuator", "all-kinds", _ALL_FAULT_KINDS),
+    Scenario("Actuator", "default-window", k0=4900, every=10),
+    Scenario("Actuator", "all-kinds", _ALL_FAULT_KINDS, every=10),
     *(Scenario("Controller", mode, {"mode": i}) for i, mode in
       enumerate(("ffdsc", "fdsc", "uncompensated", "mb", "pd"), start=1)),
     # h = 2.5 ms: three substeps of h_max = 1 ms per step, from t0 = 0.1 s
@@ -413,7 +413,7 @@ def state_cycle_ops(target: Target, sc: Scenario, k_save: int) -> tuple[list[tup
             ("restore",), *segment,                             # restored
             ("save", 1),  # overwrites state 1 in place
             ("deserialize",), ("restore",), *segment,           # deserialized
-            ("restore", 1), *target.output_gets(),              # back to the end
+            ("restore",), ("restore", 1), *target.output_gets(),  # k_save, then the end
             ("select", 1), ("instantiate", "b"),                # a fresh instance
             ("deserialize",), ("restore",), *segment,
             ("raw", "poke 0 0 88"), ("expect", "Error"), ("deserialize",),
@@ -592,15 +592,16 @@ def test_illegal_calls_are_errors(name: str, fmi: int, hosts: dict[int, Path],
 
 # -- valgrind ---------------------------------------------------------------------------------
 def valgrind_ops(target: Target) -> list[tuple]:
-    """Everything once, short: a run with state calls, a NaN discard, a refused
-    parameter, illegal calls and a refused instantiation, in slots 0 to 3."""
-    sc = BY_NAME[target.name].shortened(n=30, every=10)
-    state, _ = state_cycle_ops(target, sc, k_save=sc.k0 + 14)
-    ops = [*state[:state.index(("select", 1))], ("freestate",), ("freestate", 1)]
+    """Everything once, short (50 steps): a run with the state cycle (instances 0, 1), a
+    NaN discard (2), a refused parameter and illegal calls (3) and a refused
+    instantiation (4)."""
+    sc = BY_NAME[target.name].shortened(n=50, every=10)
+    ops, _ = state_cycle_ops(target, sc, k_save=sc.k0 + 24)
+    ops = [("raw", "keep-loaded"), *ops]  # valgrind can name the FMU's frames at exit
     if target.inputs:
-        for part in nan_input_ops(target, BY_NAME[target.name].k0 + 20, slot=1):
+        for part in nan_input_ops(target, BY_NAME[target.name].k0 + 20, slot=2):
             ops += part
-    return [*ops, *bad_parameter_ops(target, slot=2), *illegal_call_ops(target, slot=2)]
+    return [*ops, *bad_parameter_ops(target, slot=3), *illegal_call_ops(target, slot=3)]
 
 
 @needs_valgrind

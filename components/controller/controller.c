@@ -150,13 +150,12 @@ static const struct {
 } ACTUATOR[] = {{"u_M", VR_u_M_1, POSITIVE}, {"k", VR_k_1, POSITIVE}, {"r", VR_r_1, POSITIVE},
                 {"zeta_l", VR_zeta_l_1, NONNEG}, {"zeta_r", VR_zeta_r_1, NONNEG}};
 
-static void check(const double *v, FtcProblems *pr) {
+/* ControllerParams.problems() */
+static void check_controller(const double *v, FtcProblems *pr) {
     char b1[32], b2[32], b3[32], label[40];
     int first = pr->count;
     size_t f;
     int i;
-
-    /* ControllerParams.problems() */
     double mode = v[VR_mode];
     if (!(mode == 1.0 || mode == 2.0 || mode == 3.0 || mode == 4.0 || mode == 5.0)) {
         if (mode == floor(mode) && fabs(mode) < 1e18)
@@ -210,18 +209,30 @@ static void check(const double *v, FtcProblems *pr) {
     if (v[VR_barrier_floor] >= 1.0)
         ftc_problem(pr, "parameter barrier_floor = %s must be < 1",
                     ftc_repr(b1, v[VR_barrier_floor]));
+}
 
-    /* PlantParams.check(), every rule instead of the first */
+/* PlantParams.check(): every rule it checks (Python raises on the first; first_only
+ * stops there too). */
+static void check_plant(const double *v, FtcProblems *pr, int first_only) {
+    char b1[32];
+    size_t f;
     for (f = 0; f < sizeof PLANT / sizeof PLANT[0]; f++) {
         double x = v[PLANT[f].vr];
-        if (!(isfinite(x) && x > 0.0))
+        if (!(isfinite(x) && x > 0.0)) {
             ftc_problem(pr, "parameter %s = %s must be finite and > 0", PLANT[f].name,
                         ftc_repr(b1, x));
+            if (first_only) return;
+        }
     }
     if (!isfinite(v[VR_g]))
         ftc_problem(pr, "parameter g = %s must be finite", ftc_repr(b1, v[VR_g]));
+}
 
-    /* ActuatorParams.problems() */
+/* ActuatorParams.problems() */
+static void check_actuator(const double *v, FtcProblems *pr) {
+    char b1[32];
+    size_t f;
+    int i;
     for (f = 0; f < sizeof ACTUATOR / sizeof ACTUATOR[0]; f++) {
         for (i = 0; i < 2; i++) {
             double x = v[ACTUATOR[f].vr + i];
@@ -232,11 +243,57 @@ static void check(const double *v, FtcProblems *pr) {
                             ACTUATOR[f].rule == POSITIVE ? "> 0" : ">= 0");
         }
     }
+}
 
-    /* Controller._compile */
+/* Controller._compile */
+static void check_h_max(const double *v, FtcProblems *pr) {
+    char b1[32];
     if (!(isfinite(v[VR_h_max]) && v[VR_h_max] > 0.0))
         ftc_problem(pr, "parameter h_max = %s must be finite and > 0",
                     ftc_repr(b1, v[VR_h_max]));
+}
+
+/* Every rule the parameters break, in the order of the interface table. */
+static void check(const double *v, FtcProblems *pr) {
+    check_controller(v, pr);
+    check_plant(v, pr, 0);
+    check_actuator(v, pr);
+    check_h_max(v, pr);
+}
+
+static void problems_clear(FtcProblems *pr) {
+    pr->count = 0;
+    pr->len = 0;
+    pr->text[0] = '\0';
+}
+
+/* The text of the exception Controller._compile raises for invalid parameters (it
+ * checks the plant, the actuator, h_max and then the controller constants, stopping
+ * at the first group that fails); 0 when the parameters are valid. */
+static int compile_error(const double *v, FtcProblems *pr, char *out, size_t size) {
+    problems_clear(pr);
+    check_plant(v, pr, 1);
+    if (pr->count) {
+        snprintf(out, size, "%s", pr->text);
+        return 1;
+    }
+    check_actuator(v, pr);
+    if (pr->count) {
+        snprintf(out, size, "%s: %d invalid parameter(s): %s", MODEL_IDENTIFIER_STRING,
+                 pr->count, pr->text);
+        return 1;
+    }
+    check_h_max(v, pr);
+    if (pr->count) {
+        snprintf(out, size, "%s", pr->text);
+        return 1;
+    }
+    check_controller(v, pr);
+    if (pr->count) {
+        snprintf(out, size, "%d invalid controller parameter(s): %s", pr->count, pr->text);
+        return 1;
+    }
+    return 0;
 }
 
 /* x ** 2 as Python computes it for a float (libm pow, which is not always x * x). */
@@ -683,11 +740,8 @@ static void outputs(double *v, void *state, double t, int initialized, const Ftc
         /* Initialisation mode: outputs of the initial state, NaN while invalid. */
         FtcProblems pr;
         Inputs u;
-        pr.count = 0;
-        pr.len = 0;
-        pr.text[0] = '\0';
-        check(v, &pr);
-        if (pr.count > 0) {
+        char why[sizeof pr.text + 64];
+        if (compile_error(v, &pr, why, sizeof why)) {
             for (i = 0; i < 2; i++) {
                 v[VR_v_1 + i] = NAN;
                 v[VR_e1_1 + i] = NAN;
@@ -697,8 +751,7 @@ static void outputs(double *v, void *state, double t, int initialized, const Ftc
             if (!st->warned) {
                 st->warned = 1;
                 ftc_log(log, FTC_WARNING, "%s: outputs are NaN until the parameters are valid "
-                        "(%d invalid parameter(s): %s)", MODEL_IDENTIFIER_STRING, pr.count,
-                        pr.text);
+                        "(%s)", MODEL_IDENTIFIER_STRING, why);
             }
             return;
         }
@@ -730,7 +783,7 @@ static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLo
     const Law *L = &st->law;
     Inputs u;
     char tb[32], buf[640];
-    int i;
+    int i, reached = st->reached;
 
     for (i = 0; i < N_INPUTS; i++) {
         if (!isfinite(v[i])) {
@@ -742,13 +795,15 @@ static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLo
     }
     read_inputs(v, &u);
 
-    if (!st->reached) {
+    /* The latch is committed with the step: a discarded step leaves it (and the whole
+     * state) as it was, where Python keeps it set. */
+    if (!reached) {
         double e[2], b1 = b1_of(L, t);
         e[0] = fabs(u.q[0] - u.yd[0]);
         e[1] = fabs(u.q[1] - u.yd[1]);
         if ((e[1] > e[0] ? e[1] : e[0]) >= b1) {
             char bb[32], fb[32];
-            st->reached = 1;
+            reached = 1;
             ftc_log(log, FTC_WARNING, "%s at t = %s: |e1| = %s reached the output constraint "
                     "b1 = %s: constraint_margin <= 0; the barrier term is clamped "
                     "(barrier_floor = %s) so values stay finite", MODEL_IDENTIFIER_STRING,
@@ -767,6 +822,7 @@ static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLo
         }
         st->v_hold[0] = vh[0];
         st->v_hold[1] = vh[1];
+        st->reached = reached;
         return FTC_OK;
     }
 
@@ -866,6 +922,7 @@ static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLo
         if (L->use_W) memcpy(st->x + X_W, xw + X_W, 2 * NODES * sizeof(double));
         if (L->use_Wt) memcpy(st->x + X_WT, xw + X_WT, 2 * NODES * sizeof(double));
     }
+    st->reached = reached;
     return FTC_OK;
 }
 

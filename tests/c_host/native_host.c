@@ -9,7 +9,7 @@
  * comment. VR is a value reference of the FMI version compiled in (FMI 3: time is 0).
  *
  *   instantiate [NAME [LOGGING]]   new instance in the selected slot (LOGGING 0|1)
- *   select SLOT                    later commands address instance SLOT (0 .. 3)
+ *   select SLOT                    later commands address instance SLOT (0 .. 7)
  *   token TEXT                     GUID / instantiation token of later instantiations
  *   log 0|1                        SetDebugLogging(on/off, no categories)
  *   setup T0 [TSTOP]               FMI 2 SetupExperiment; FMI 3 keeps T0 for enter-init
@@ -30,6 +30,7 @@
  *   reset | terminate | free       Reset, Terminate, FreeInstance (frees its states first)
  *   expect-status OK|Warning|Discard|Error     status the next command must end with
  *   echo TEXT                      print TEXT
+ *   keep-loaded                    no dlclose at exit (valgrind then names FMU frames)
  *
  * A command's status is the worst status of its FMI calls; it stops at the first call
  * that returns Discard or worse. Every command must end with OK unless the line before
@@ -83,7 +84,7 @@ enum { ST_OK = 0, ST_WARNING = 1, ST_DISCARD = 2, ST_ERROR = 3, ST_FATAL = 4 };
 static const char *const STATUS_NAMES[] = {"OK", "Warning", "Discard", "Error", "Fatal",
                                            "Pending"};
 
-#define MAX_INSTANCES 4
+#define MAX_INSTANCES 8
 #define MAX_STATES 8
 #define MAX_WORDS 1024
 #define MAX_LINE 65536
@@ -226,6 +227,7 @@ static const char *token;           /* GUID / instantiation token */
 static char token_buf[512];
 static char resource_uri[4200];
 static int line_no;
+static int keep_loaded;             /* skip dlclose at exit */
 
 /* The status of the command being run (worst over its calls) and the call behind it. */
 static int cmd_status;
@@ -679,6 +681,8 @@ static void run_command(int argc, char **argv) {
     } else if (strcmp(cmd, "free") == 0) {
         instance();
         free_instance(current);
+    } else if (strcmp(cmd, "keep-loaded") == 0) {
+        keep_loaded = 1;
     } else if (strcmp(cmd, "echo") == 0) {
         for (int i = 1; i < argc; i++) printf(i > 1 ? " %s" : "%s", argv[i]);
         putchar('\n');
@@ -783,7 +787,7 @@ int main(int argc, char **argv) {
         status_ok = 0;
     }
     for (int k = 0; k < MAX_STATES; k++) free(states[k].buf);
-    if (dlclose(lib) != 0) {
+    if (!keep_loaded && dlclose(lib) != 0) {
         fprintf(stderr, "native_host: dlclose failed: %s\n", dlerror());
         status_ok = 0;
     }
