@@ -421,12 +421,20 @@ def state_cycle_ops(target: Target, sc: Scenario, k_save: int) -> tuple[list[tup
     return ops, n_gets
 
 
+#: Per component: the run and the step to save at. The Actuator's only state is the
+#: latched torque of a stuck window, so it saves inside one (0.07 s to 0.11 s) and runs
+#: past its end; the Reference has no state beyond time.
+STATE_CYCLE = {name: (BY_NAME[name].shortened(n=120, every=20), 59) for name in NAMES}
+STATE_CYCLE["Actuator"] = (Scenario("Actuator", "all-kinds", _ALL_FAULT_KINDS, n=150,
+                                    every=10), 89)
+
+
 @pytest.mark.parametrize("fmi", VERSIONS, ids=lambda v: f"fmi{v}")
 @pytest.mark.parametrize("name", NAMES)
 def test_state_cycle(name: str, fmi: int, hosts: dict[int, Path], targets: Targets) -> None:
     target = targets(name, fmi)
-    sc = BY_NAME[name].shortened(n=120, every=20)
-    ops, n = state_cycle_ops(target, sc, k_save=sc.k0 + 59)
+    sc, k_save = STATE_CYCLE[name]
+    ops, n = state_cycle_ops(target, sc, k_save=sc.k0 + k_save)
     proc = run_host(hosts[fmi], target, script(target, ops))
     assert proc.returncode == 0, proc.stderr[-4000:]
     gets = parse_gets(target, ops, proc.stdout.splitlines())
