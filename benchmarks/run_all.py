@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Every benchmark in one run, written to benchmarks/RESULTS.md with the machine noted.
+"""Every benchmark in one run, written to out/benchmarks/RESULTS.md with the machine noted.
 
 1. Per-FMU step cost (``step_cost.measure``: doStep, batched getReal / setReal).
 2. Master overhead share on the paper run (``master_overhead.run_timed``).
@@ -53,14 +53,19 @@ def section_step_cost(steps: int) -> list[str]:
     names = [n for n, c in step_cost.COMPONENTS.items()
              if (step_cost.COMPONENTS_DIR / c.folder / c.script).is_file()]
     with tempfile.TemporaryDirectory() as tmp:
-        costs = [step_cost.measure(n, step_cost.build_one(n, Path(tmp)), steps, 200)
-                 for n in names]
-    total = sum(c.step_us for c in costs)
+        costs = [step_cost.measure(n, step_cost.build(n, f, Path(tmp)), steps, 200, f)
+                 for n in names for f in step_cost.FLAVOURS]
+        instructions = {n: step_cost.callgrind_instructions(
+            n, step_cost.build(n, "native", Path(tmp))) for n in names}
     lines = ["## 1. Step cost per FMU (fmpy, h = 1 ms)", "",
-             f"{steps} timed calls after 200 warm-up steps; medians.", "",
-             step_cost.table(costs), "",
-             "| FMU | share of the four doSteps |", "|---|---:|"]
-    lines += [f"| {c.name} | {c.step_us / total:.2f} |" for c in costs]
+             f"{steps} timed calls after 200 warm-up steps; medians. Native C FMUs beside "
+             "their pythonfmu twins; instructions counted by callgrind inside fmi2DoStep.", "",
+             step_cost.table(costs, instructions), ""]
+    for flavour in step_cost.FLAVOURS:
+        mine = [c for c in costs if c.flavour == flavour]
+        total = sum(c.step_us for c in mine)
+        lines += [f"| {flavour}: FMU | share of the four doSteps |", "|---|---:|"]
+        lines += [f"| {c.name} | {c.step_us / total:.2f} |" for c in mine] + [""]
     return lines
 
 
@@ -288,7 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--memory-runs", type=int, default=200)
     parser.add_argument("--memory-stop", type=float, default=0.2)
     parser.add_argument("--skip", nargs="+", choices=SECTIONS, default=[])
-    parser.add_argument("--out", type=Path, default=HERE / "RESULTS.md")
+    parser.add_argument("--out", type=Path, default=ROOT / "out" / "benchmarks" / "RESULTS.md",
+                        help="report (default: out/benchmarks/RESULTS.md; the committed "
+                             "copy is benchmarks/RESULTS.md)")
     parser.add_argument("--memory-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.memory_child:
@@ -328,6 +335,7 @@ def main(argv: list[str] | None = None) -> int:
             "Every figure below comes from this one invocation; compare ratios, not absolute "
             "times, across machines."]
     text = "\n\n".join("\n".join(p) for p in [head, *parts]) + "\n"
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text, encoding="utf-8")
     print(text)
     print(f"wrote {args.out}", file=sys.stderr)

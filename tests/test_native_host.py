@@ -163,7 +163,8 @@ def word(kind: str, x: object) -> str:
 
 def script(target: Target, ops: Iterable[tuple]) -> str:
     """The host script of an op list; ops name variables, the target gives the vrs."""
-    lines = []
+    lines: list[str] = []
+    ops = merge_steps(list(ops))
     for op in ops:
         what = op[0]
         if what == "set":
@@ -178,6 +179,8 @@ def script(target: Target, ops: Iterable[tuple]) -> str:
             lines.append(f"init {op[1]!r}")
         elif what == "step":
             lines.append(f"step {op[1]} {op[2]!r}")
+        elif what == "steps":
+            lines.append(f"steps {op[1]} {op[2]} {op[3]!r}")
         elif what == "expect":
             lines.append(f"expect-status {op[1]}")
         elif what == "raw":
@@ -185,6 +188,24 @@ def script(target: Target, ops: Iterable[tuple]) -> str:
         else:  # instantiate NAME, select SLOT, save, restore, terminate, ...
             lines.append(" ".join(str(w) for w in op))
     return "\n".join(lines) + "\n"
+
+
+def merge_steps(ops: list[tuple]) -> list[tuple]:
+    """Runs of steps k, k + 1, ... over one h as one ``steps`` command (not right after an
+    expect-status, which must address the one step it precedes)."""
+    out: list[tuple] = []
+    for op in ops:
+        prev = out[-1] if out else None
+        expected = len(out) > 1 and out[-2][0] == "expect"  # prev is that one step
+        if op[0] == "step" and prev is not None and not expected:
+            if prev[0] == "step" and prev[1] + 1 == op[1] and prev[2] == op[2]:
+                out[-1] = ("steps", prev[1], 2, op[2])
+                continue
+            if prev[0] == "steps" and prev[1] + prev[2] == op[1] and prev[3] == op[2]:
+                out[-1] = ("steps", prev[1], prev[2] + 1, op[2])
+                continue
+        out.append(op)
+    return out
 
 
 def env_i(*cmd: object) -> list[str]:
@@ -631,7 +652,7 @@ def test_valgrind_memcheck_clean(name: str, fmi: int, hosts: dict[int, Path],
 
 
 # -- two instances in one process -------------------------------------------------------------
-#: Per component, a second parameter set (and input scale) for instance b.
+#: Per component, a second parameter set for instance b.
 OTHER = {"Plant": {"m1": 2.6, "l2": 0.4, "q0[1]": 0.2},
          "Actuator": {"u_M[1]": 9.0, "zeta_l[2]": 0.5, "fault[1].start": 0.03,
                       "fault[1].stop": 0.09, "fault[1].kind": 3},
