@@ -618,7 +618,7 @@ static void net_pass_b(const double *S, const double *src, double *dst, const do
     acc[1] = a1;
 }
 
-/* 0 if every entry is finite (0 * x is NaN exactly for x = +-inf, NaN). */
+/* 1 if an entry is not finite (0 * x is NaN exactly for x = +-inf, NaN), else 0. */
 static int any_non_finite(const double *x, int n) {
     double acc = 0.0;
     int i;
@@ -896,14 +896,9 @@ static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLo
         }
         {
             int bad[6], nbad = 0, p;
-            for (p = 0; p < 6; p++) {
-                bad[p] = 0;
-                if (p < 4)
-                    bad[p] = !isfinite(xh[PARTS[p].start]) || !isfinite(xh[PARTS[p].start + 1]);
-                else if (p == 4 && L->use_W)
-                    bad[p] = any_non_finite(xw + X_W, 2 * NODES);
-                else if (p == 5 && L->use_Wt)
-                    bad[p] = any_non_finite(xw + X_WT, 2 * NODES);
+            for (p = 0; p < 6; p++) {  /* W, W_tau: only where integrated (else kept) */
+                int live = p < 4 || (p == 4 && L->use_W) || (p == 5 && L->use_Wt);
+                bad[p] = live && any_non_finite(xw + PARTS[p].start, PARTS[p].len);
                 nbad += bad[p];
             }
             if (nbad) {
