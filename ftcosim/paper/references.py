@@ -28,7 +28,9 @@ COLUMNS = ("plant.q[1]", "plant.q[2]", "plant.dq[1]", "plant.dq[2]", "controller
            "actuator.tau_sd[1]", "actuator.tau_sd[2]")
 #: Band of :func:`compare`: |y - y_ref| <= ATOL * scale + RTOL * |y_ref|, scale = max |y_ref|.
 #: Same code on the same machine gives identical numbers; the band leaves room for another
-#: libm or BLAS, not for a change of the models or the algorithm.
+#: libm or BLAS, not for a change of the models or the algorithm. The references come from
+#: the native FMUs (the default). F-DSC and MB amplify round-off (after about 4 s and 3.3 s:
+#: tests/test_native_loop.py), so their rows hold only for the same compiled models and libm.
 RTOL, ATOL = 1e-6, 1e-7
 
 
