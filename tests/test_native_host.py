@@ -651,6 +651,23 @@ def test_valgrind_memcheck_clean(name: str, fmi: int, hosts: dict[int, Path],
     assert plain.returncode == 0 and plain.stdout == proc.stdout
 
 
+@needs_valgrind
+@pytest.mark.parametrize("fmi", VERSIONS, ids=lambda v: f"fmi{v}")
+def test_free_instance_frees_the_states_it_still_holds(fmi: int, hosts: dict[int, Path],
+                                                       targets: Targets) -> None:
+    """FMI: FreeInstance frees all memory its functions allocated, FMU states included."""
+    target = targets("Controller", fmi)
+    text = "\n".join(["keep-loaded", "instantiate a 1", "init 0.0", "steps 0 5 0.001",
+                      "save 0", "save 1", "serialize 1", "deserialize 1", "steps 5 5 0.001",
+                      "free-only"]) + "\n"
+    proc = run_host(hosts[fmi], target, text, valgrind=True, timeout=300)
+    tail = proc.stderr[-6000:]
+    assert proc.returncode == 0, f"exit code {proc.returncode} (99: valgrind errors)\n{tail}"
+    assert re.search(r"ERROR SUMMARY: 0 errors from 0 contexts", proc.stderr), tail
+    assert (re.search(r"definitely lost: 0 bytes in 0 blocks", proc.stderr)
+            or "All heap blocks were freed -- no leaks are possible" in proc.stderr), tail
+
+
 # -- two instances in one process -------------------------------------------------------------
 #: Per component, a second parameter set for instance b.
 OTHER = {"Plant": {"m1": 2.6, "l2": 0.4, "q0[1]": 0.2},

@@ -54,6 +54,7 @@ struct FtcInstance {
     double *values;        /* n_vars values by interface-table row */
     unsigned char *state;  /* state_size bytes of model state */
     unsigned long first;   /* value reference of row 0: 1 if vr 0 is time, else 0 */
+    FtcSnapshot *snapshots; /* live FMU states: FreeInstance frees those left over */
 };
 
 /* ---- logging -------------------------------------------------------------------- */
@@ -231,8 +232,11 @@ FtcInstance *ftc_instance_new(const FtcModel *model, const char *name, int loggi
     return inst;
 }
 
+static void free_snapshots(FtcInstance *inst);
+
 void ftc_instance_free(FtcInstance *inst) {
     if (inst == NULL) return;
+    free_snapshots(inst);
     free(inst->values);
     free(inst->state);
     free(inst->name);
@@ -479,7 +483,10 @@ typedef struct {
 /* C99 has no static_assert: a negative array size stops the build if padding appears. */
 typedef char snap_header_has_no_padding[sizeof(SnapHeader) == 56 ? 1 : -1];
 
+/* The serialized form is h, values and the model state; the links are not part of it. */
 struct FtcSnapshot {
+    FtcSnapshot *prev, *next;  /* the owner's list of live snapshots */
+    FtcInstance *owner;
     SnapHeader h;
     double values[];
 };
@@ -498,8 +505,41 @@ static uint64_t model_hash(const FtcModel *m) {
     return fnv1a(hash, m->token, strlen(m->token));
 }
 
+static size_t payload_bytes(const FtcModel *m) {
+    return (size_t)m->n_vars * sizeof(double) + m->state_size;
+}
+
 static size_t snapshot_bytes(const FtcModel *m) {
-    return sizeof(FtcSnapshot) + (size_t)m->n_vars * sizeof(double) + m->state_size;
+    return sizeof(FtcSnapshot) + payload_bytes(m);
+}
+
+static size_t serialized_bytes(const FtcModel *m) {
+    return sizeof(SnapHeader) + payload_bytes(m);
+}
+
+static void link_snapshot(FtcInstance *inst, FtcSnapshot *s) {
+    s->owner = inst;
+    s->prev = NULL;
+    s->next = inst->snapshots;
+    if (inst->snapshots != NULL) inst->snapshots->prev = s;
+    inst->snapshots = s;
+}
+
+static void unlink_snapshot(FtcSnapshot *s) {
+    if (s->prev != NULL) s->prev->next = s->next;
+    else if (s->owner != NULL) s->owner->snapshots = s->next;
+    if (s->next != NULL) s->next->prev = s->prev;
+    s->prev = s->next = NULL;
+    s->owner = NULL;
+}
+
+static void free_snapshots(FtcInstance *inst) {
+    while (inst->snapshots != NULL) {
+        FtcSnapshot *s = inst->snapshots;
+        unlink_snapshot(s);
+        memset(s->h.magic, 0, sizeof s->h.magic);
+        free(s);
+    }
 }
 
 static unsigned char *snapshot_state(FtcSnapshot *s) {
@@ -566,10 +606,14 @@ FtcStatus ftc_state_get(FtcInstance *inst, const char *fn, FtcSnapshot **snap) {
     if (snap == NULL) return ftc_error(inst, "%s: FMU state pointer is NULL", fn);
     if (require(inst, fn, SNAPSHOT_MODES) != FTC_OK) return FTC_ERROR;
     if (*snap != NULL && header_ok(inst, fn, &(*snap)->h) != FTC_OK) return FTC_ERROR;
-    s = *snap != NULL ? *snap : calloc(1, snapshot_bytes(inst->model));
-    if (s == NULL)
-        return ftc_error(inst, "%s: out of memory for an FMU state of %zu bytes", fn,
-                         snapshot_bytes(inst->model));
+    s = *snap;
+    if (s == NULL) {
+        s = calloc(1, snapshot_bytes(inst->model));
+        if (s == NULL)
+            return ftc_error(inst, "%s: out of memory for an FMU state of %zu bytes", fn,
+                             snapshot_bytes(inst->model));
+        link_snapshot(inst, s);
+    }
     capture(inst, s);
     *snap = s;
     return FTC_OK;
@@ -589,6 +633,7 @@ FtcStatus ftc_state_free(FtcInstance *inst, const char *fn, FtcSnapshot **snap) 
     if (snap == NULL) return ftc_error(inst, "%s: FMU state pointer is NULL", fn);
     if (*snap == NULL) return FTC_OK;
     if (header_layout_ok(inst, fn, &(*snap)->h) != FTC_OK) return FTC_ERROR;
+    unlink_snapshot(*snap);
     memset((*snap)->h.magic, 0, sizeof (*snap)->h.magic);  /* a stale copy reads as foreign */
     free(*snap);
     *snap = NULL;
@@ -600,7 +645,7 @@ FtcStatus ftc_state_size(FtcInstance *inst, const char *fn, const FtcSnapshot *s
     if (inst == NULL) return FTC_ERROR;
     if (snap == NULL || size == NULL) return ftc_error(inst, "%s: NULL argument", fn);
     if (header_ok(inst, fn, &snap->h) != FTC_OK) return FTC_ERROR;
-    *size = snapshot_bytes(inst->model);
+    *size = serialized_bytes(inst->model);
     return FTC_OK;
 }
 
@@ -610,11 +655,12 @@ FtcStatus ftc_state_serialize(FtcInstance *inst, const char *fn, const FtcSnapsh
     if (inst == NULL) return FTC_ERROR;
     if (snap == NULL || buf == NULL) return ftc_error(inst, "%s: NULL argument", fn);
     if (header_ok(inst, fn, &snap->h) != FTC_OK) return FTC_ERROR;
-    need = snapshot_bytes(inst->model);
+    need = serialized_bytes(inst->model);
     if (size < need)
         return ftc_error(inst, "%s: buffer of %zu bytes, the FMU state needs %zu", fn, size,
                          need);
-    memcpy(buf, snap, need);
+    memcpy(buf, &snap->h, sizeof snap->h);
+    memcpy(buf + sizeof snap->h, snap->values, payload_bytes(inst->model));
     return FTC_OK;
 }
 
@@ -629,15 +675,18 @@ FtcStatus ftc_state_deserialize(FtcInstance *inst, const char *fn, const unsigne
         return ftc_error(inst, "%s: %zu bytes are too few for an FMU state", fn, size);
     memcpy(&h, buf, sizeof h);  /* buf may be unaligned */
     if (header_ok(inst, fn, &h) != FTC_OK) return FTC_ERROR;
-    need = snapshot_bytes(inst->model);
+    need = serialized_bytes(inst->model);
     if (size != need)
         return ftc_error(inst, "%s: serialized FMU state has %zu bytes, expected %zu", fn,
                          size, need);
     /* always a new one: unlike Get, *snap need not be initialised by the importer */
-    s = malloc(need);
+    s = calloc(1, snapshot_bytes(inst->model));
     if (s == NULL)
-        return ftc_error(inst, "%s: out of memory for an FMU state of %zu bytes", fn, need);
-    memcpy(s, buf, need);
+        return ftc_error(inst, "%s: out of memory for an FMU state of %zu bytes", fn,
+                         snapshot_bytes(inst->model));
+    memcpy(&s->h, &h, sizeof h);
+    memcpy(s->values, buf + sizeof h, payload_bytes(inst->model));
+    link_snapshot(inst, s);
     *snap = s;
     return FTC_OK;
 }

@@ -28,6 +28,8 @@
  *   deserialize [S]                byte buffer S into a new state S (replacing state S)
  *   poke S OFFSET BYTE             overwrite one byte of buffer S (corrupt blobs)
  *   reset | terminate | free       Reset, Terminate, FreeInstance (frees its states first)
+ *   free-only                      FreeInstance with its states still held: the FMU must
+ *                                  free them (FMI: FreeInstance frees all it allocated)
  *   expect-status OK|Warning|Discard|Error     status the next command must end with
  *   echo TEXT                      print TEXT
  *   keep-loaded                    no dlclose at exit (valgrind then names FMU frames)
@@ -681,6 +683,13 @@ static void run_command(int argc, char **argv) {
     } else if (strcmp(cmd, "free") == 0) {
         instance();
         free_instance(current);
+    } else if (strcmp(cmd, "free-only") == 0) {
+        instance();
+        for (int k = 0; k < MAX_STATES; k++)
+            if (states[k].s != NULL && states[k].owner == current) states[k].s = NULL;
+        api.FreeInstance(slots[current].c);
+        record(FN(FreeInstance), ST_OK);
+        slots[current].c = NULL;
     } else if (strcmp(cmd, "keep-loaded") == 0) {
         keep_loaded = 1;
     } else if (strcmp(cmd, "echo") == 0) {
