@@ -15,7 +15,13 @@ from conftest import Instance, component_params
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from ftcosim.fmubuild.build import COMPONENTS, build_one, expected_guid, load_interface
+from ftcosim.fmubuild.build import (
+    COMPONENTS,
+    build_one,
+    expected_guid,
+    interface_rows,
+    load_interface,
+)
 from ftcosim.fmubuild.cconfig import config_header
 from ftcosim.fmubuild.native import HEADERS, NATIVE_DIR, build_native, native_token, source_files
 
@@ -81,7 +87,7 @@ def drive(inst: Instance, k0: int, n: int) -> list[list[float]]:
 @pytest.mark.parametrize("name", component_params())
 def test_variables_match_interface_table(fmus, name: str) -> None:
     md = read_model_description(str(fmus.path(name)))
-    rows = list(load_interface(name).VARIABLES)
+    rows = interface_rows(load_interface(name))
     assert [v.name for v in md.modelVariables] == [r["name"] for r in rows]
     for v, row in zip(md.modelVariables, rows):
         where = f"{name}.{row['name']}"

@@ -114,8 +114,9 @@ VARIABLES = (
     *(row for n in range(1, N_WINDOWS + 1) for row in _window_rows(n)),
 )
 
-#: Declared ranges (FMI ``min``/``max``), so that an importer can refuse a value before
-#: instantiation. The model's check states the exact rule: ``min = 0`` stands for "> 0"
+#: Declared ranges (FMI ``min``/``max``, name -> (min, max), None = open), so that an
+#: importer can refuse a value before instantiation; the build writes them into the model
+#: descriptions. The model's check states the exact rule: ``min = 0`` stands for "> 0"
 #: where zero is refused too.
 RANGES = {
     **{f"{p}[{j}]": (0.0, None) for p in ACTUATOR_PARAMS for j in JOINTS},
@@ -123,22 +124,6 @@ RANGES = {
     **{f"fault[{n}].kind": (1, len(ENUMERATIONS["FaultKind"])) for n in range(1, N_WINDOWS + 1)},
     **{f"fault[{n}].ramp": (0.0, None) for n in range(1, N_WINDOWS + 1)},
 }
-
-def _with_ranges(rows: tuple, ranges: dict) -> tuple:
-    """Rows with FMI ``min``/``max`` from ``ranges`` (name -> (min, max), None = open)."""
-    out = []
-    for row in rows:
-        lo, hi = ranges.get(row["name"], (None, None))
-        row = dict(row)
-        if lo is not None:
-            row["min"] = lo
-        if hi is not None:
-            row["max"] = hi
-        out.append(row)
-    return tuple(out)
-
-
-VARIABLES = _with_ranges(VARIABLES, RANGES)
 
 
 def param_names(name: str) -> tuple[str, ...]:

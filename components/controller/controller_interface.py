@@ -197,8 +197,9 @@ _POSITIVE = ("K1", "K2", "K3", "sigma", "sigma_tau", "Gamma_d", "Kp", "Kd", "c",
 _NONNEG = ("delta_d", "gamma_chi", "Lambda_bar", "beta2", "b_a", "b_l", "sgn_width",
            "freeze_sat", "zeta_l", "zeta_r")
 _SIGNS = ("leak_sign_d", "sign_W", "sign_Wtau")
-#: Declared ranges (FMI ``min``/``max``), so that an importer can refuse a value before
-#: instantiation. The model's check states the exact rule: ``min = 0`` stands for "> 0"
+#: Declared ranges (FMI ``min``/``max``, name -> (min, max), None = open), so that an
+#: importer can refuse a value before instantiation; the build writes them into the model
+#: descriptions. The model's check states the exact rule: ``min = 0`` stands for "> 0"
 #: where zero is refused too.
 RANGES: dict = {"mode": (1, len(ENUMERATIONS["ControlMode"])), "ft_p": (1, None),
                 "ft_q": (1, None), "barrier_floor": (0.0, 1.0)}
@@ -210,18 +211,4 @@ for _field in _SIGNS:
     RANGES[_field] = (-1.0, 1.0)
 
 
-def _with_ranges(rows: tuple, ranges: dict) -> tuple:
-    """Rows with FMI ``min``/``max`` from ``ranges`` (name -> (min, max), None = open)."""
-    out = []
-    for row in rows:
-        lo, hi = ranges.get(row["name"], (None, None))
-        row = dict(row)
-        if lo is not None:
-            row["min"] = lo
-        if hi is not None:
-            row["max"] = hi
-        out.append(row)
-    return tuple(out)
-
-
-VARIABLES = _with_ranges(tuple(_inputs() + _outputs() + _parameters()), RANGES)
+VARIABLES = tuple(_inputs() + _outputs() + _parameters())

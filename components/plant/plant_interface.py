@@ -51,26 +51,12 @@ VARIABLES = (
          "instead of the correct Euler-Lagrange terms"),
 )
 
-#: Declared ranges (FMI ``min``/``max``), so that an importer can refuse a value before
-#: instantiation. The model's check states the exact rule: ``min = 0`` stands for "> 0"
+#: Declared ranges (FMI ``min``/``max``, name -> (min, max), None = open), so that an
+#: importer can refuse a value before instantiation; the build writes them into the model
+#: descriptions. The model's check states the exact rule: ``min = 0`` stands for "> 0"
 #: where zero is refused too.
 RANGES = {n: (0.0, None) for n in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "h_max")}
 
-def _with_ranges(rows: tuple, ranges: dict) -> tuple:
-    """Rows with FMI ``min``/``max`` from ``ranges`` (name -> (min, max), None = open)."""
-    out = []
-    for row in rows:
-        lo, hi = ranges.get(row["name"], (None, None))
-        row = dict(row)
-        if lo is not None:
-            row["min"] = lo
-        if hi is not None:
-            row["max"] = hi
-        out.append(row)
-    return tuple(out)
-
-
-VARIABLES = _with_ranges(VARIABLES, RANGES)
 
 INPUTS_TAU = ("tau[1]", "tau[2]")
 INPUTS_EXT = ("tau_ext[1]", "tau_ext[2]")

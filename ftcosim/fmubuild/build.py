@@ -24,7 +24,7 @@ import components
 
 __all__ = ["COMPONENTS", "BuildError", "build_all", "build_one", "expected_guid", "is_stale",
            "load_interface", "COMPONENTS_DIR",
-           "range_attributes"]
+           "interface_rows", "range_attributes"]
 
 COMPONENTS_DIR = Path(components.__file__).resolve().parent
 SUPPORT = COMPONENTS_DIR / "ftcfmu_support.py"
@@ -161,7 +161,7 @@ def complete_model_description(xml: bytes, itf: ModuleType, guid: str,
     cs.set("canGetAndSetFMUstate", state)
     cs.set("canSerializeFMUstate", state)
 
-    rows = list(itf.VARIABLES)
+    rows = interface_rows(itf)
     svs = root.find("ModelVariables").findall("ScalarVariable")
     if [sv.get("name") for sv in svs] != [r["name"] for r in rows]:
         raise BuildError(f"{itf.MODEL_NAME}: registered variables differ from the interface table")
@@ -206,6 +206,20 @@ def _insert_type_and_unit_definitions(root: ET.Element, rows: list[dict],
             for value, item in enumerate(items, start=1):
                 ET.SubElement(enum, "Item", name=item, value=str(value))
         root.insert(pos, tdefs)
+
+
+def interface_rows(itf: ModuleType) -> list[dict]:
+    """The table's rows with their declared ``min`` / ``max`` (``itf.RANGES``) merged in."""
+    ranges = getattr(itf, "RANGES", {})
+    unknown = sorted(set(ranges) - {r["name"] for r in itf.VARIABLES})
+    if unknown:
+        raise BuildError(f"{itf.MODEL_NAME}: RANGES names unknown variables {unknown}")
+    rows = []
+    for row in itf.VARIABLES:
+        lo, hi = ranges.get(row["name"], (None, None))
+        rows.append({**row, **({"min": lo} if lo is not None else {}),
+                     **({"max": hi} if hi is not None else {})})
+    return rows
 
 
 def range_attributes(row: dict) -> dict[str, str]:

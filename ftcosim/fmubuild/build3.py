@@ -31,6 +31,7 @@ from ftcosim.fmubuild.build import (
     _fmt,
     _rewrite_zip,
     insert_unit_definitions,
+    interface_rows,
     load_interface,
     pretty_xml,
     range_attributes,
@@ -95,7 +96,7 @@ def complete_model_description3(xml: bytes, itf: ModuleType, token: str) -> byte
                        ("canBeInstantiatedOnlyOncePerProcess", "false"),
                        ("canGetAndSetFMUState", state), ("canSerializeFMUState", state)):
         cs.set(key, value)
-    rows = list(itf.VARIABLES)
+    rows = interface_rows(itf)
     mv = root.find("ModelVariables")
     names = [v.get("name") for v in mv]
     if names != ["time", *(r["name"] for r in rows)]:
