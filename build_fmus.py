@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
 """Build the component FMUs (default: all 16); fails on any compiler or validator problem.
 
-Native C FMUs (what every scenario uses): FMI 2.0 in fmus/, FMI 3.0 in fmus/fmi3/.
-pythonfmu FMUs of the same components (the Python models inside): FMI 2.0 in
-fmus/python/, FMI 3.0 in fmus/python/fmi3/.
+Native C FMUs (what every scenario uses): FMI 2.0 in fmus/, FMI 3.0 in fmus/fmi3/, each
+with a linux64 binary (system C compiler) and a win64 binary (mingw-w64 cross compiler
+x86_64-w64-mingw32-gcc; without it: linux64 only and one warning, unless --platform win64
+asks for it, which is then an error). pythonfmu FMUs of the same components (the Python
+models inside): FMI 2.0 in fmus/python/, FMI 3.0 in fmus/python/fmi3/.
 """
 from __future__ import annotations
 
@@ -15,6 +17,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from ftcosim.fmubuild.build import COMPONENTS, BuildError  # noqa: E402
 from ftcosim.fmubuild.flavours import FLAVOURS, build_flavour  # noqa: E402
+from ftcosim.fmubuild.native import (  # noqa: E402
+    TARGETS,
+    build_native_all,
+    no_win64_message,
+    resolve_platforms,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -22,6 +30,7 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="examples:\n  python build_fmus.py\n"
                "  python build_fmus.py --flavour native --fmi 2 --only Plant Controller\n"
+               "  python build_fmus.py --flavour native --platform win64   # win64 required\n"
                "  python build_fmus.py --stale --dest /tmp/fmus")
     parser.add_argument("--dest", type=Path,
                         help="root folder (default: fmus/); the layout below it is the same")
@@ -31,16 +40,34 @@ def main(argv: list[str] | None = None) -> int:
                         help="FMI version (default: both)")
     parser.add_argument("--only", nargs="+", choices=sorted(COMPONENTS), metavar="NAME",
                         help=f"build only these ({', '.join(COMPONENTS)})")
+    parser.add_argument("--platform", nargs="+", choices=list(TARGETS), metavar="NAME",
+                        help="binaries of the native FMUs (linux64, win64); linux64 is "
+                             "always built, a platform named here without its compiler "
+                             "is an error (default: linux64, and win64 when "
+                             "x86_64-w64-mingw32-gcc is installed, else one warning)")
     parser.add_argument("--stale", action="store_true",
-                        help="skip FMUs already built from the current sources")
+                        help="skip FMUs already built from the current sources "
+                             "(and with every binary asked for)")
     args = parser.parse_args(argv)
     root = args.dest or Path(__file__).resolve().parent / "fmus"
     flavours = [f for f in FLAVOURS
                 if args.flavour in ("all", f.kind) and args.fmi in ("all", str(f.fmi))]
     try:
+        platforms: tuple[str, ...] = ()
+        if any(f.kind == "native" for f in flavours):
+            platforms = resolve_platforms(args.platform, warn=False)
+            if args.platform is None and "win64" not in platforms:
+                print(f"build_fmus.py: warning: {no_win64_message()}", file=sys.stderr)
         for flavour in flavours:
-            for path in build_flavour(flavour, root, args.only, only_stale=args.stale):
-                print(f"built {path} (0 validator problems)")
+            if flavour.kind == "native":
+                paths = build_native_all(flavour.dest(root), args.only, fmi=flavour.fmi,
+                                         only_stale=args.stale, platforms=platforms)
+                what = f" [{', '.join(platforms)}]"
+            else:
+                paths = build_flavour(flavour, root, args.only, only_stale=args.stale)
+                what = ""
+            for path in paths:
+                print(f"built {path}{what} (0 validator problems)")
     except BuildError as exc:
         print(f"build_fmus.py: error: {exc}", file=sys.stderr)
         return 1

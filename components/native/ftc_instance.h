@@ -45,9 +45,7 @@ typedef enum { FTC_GET, FTC_SET } FtcAccess;
 /* ---- life cycle --------------------------------------------------------------- */
 
 /* Unfiltered message to a host that has no instance yet (instantiation failures). */
-#if defined(__GNUC__)
-__attribute__((format(printf, 3, 4)))
-#endif
+FTC_PRINTF(3, 4)
 void ftc_host_log(const FtcHost *host, FtcStatus status, const char *fmt, ...);
 
 /* How a front-end numbers the variables. FTC_VRS_ROWS (FMI 2): row i of the interface
@@ -69,9 +67,7 @@ void ftc_instance_free(FtcInstance *inst);  /* NULL allowed */
 double ftc_time(const FtcInstance *inst);
 
 /* Logs "<message>" with status Error (always delivered) and returns FTC_ERROR. */
-#if defined(__GNUC__)
-__attribute__((format(printf, 2, 3)))
-#endif
+FTC_PRINTF(2, 3)
 FtcStatus ftc_error(FtcInstance *inst, const char *fmt, ...);
 
 /* SetDebugLogging over the model description's categories logStatusWarning,

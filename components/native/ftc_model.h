@@ -36,6 +36,16 @@ typedef struct {
     double start;          /* start value; 0 for outputs */
 } FtcVar;
 
+/* printf-format checking of the helpers below. mingw-w64 in C99 mode formats with its
+ * own C99 printf (%zu included), so it is checked against that dialect, not msvcrt's. */
+#if defined(__MINGW32__)
+#define FTC_PRINTF(fmt, args) __attribute__((format(gnu_printf, fmt, args)))
+#elif defined(__GNUC__)
+#define FTC_PRINTF(fmt, args) __attribute__((format(printf, fmt, args)))
+#else
+#define FTC_PRINTF(fmt, args)
+#endif
+
 /* Where log messages go; the host supplies it. */
 typedef struct {
     void (*emit)(void *env, FtcStatus level, const char *message);
@@ -43,9 +53,7 @@ typedef struct {
 } FtcLog;
 
 /* printf-style message to the host's logger (implemented by the host). */
-#if defined(__GNUC__)
-__attribute__((format(printf, 3, 4)))
-#endif
+FTC_PRINTF(3, 4)
 void ftc_log(const FtcLog *log, FtcStatus level, const char *fmt, ...);
 
 /* Parameter problems collected by a model's check: one entry per broken rule. */
@@ -55,9 +63,7 @@ typedef struct {
     char text[4096];       /* "problem; problem; ..." (truncated with "..." if full) */
 } FtcProblems;
 
-#if defined(__GNUC__)
-__attribute__((format(printf, 2, 3)))
-#endif
+FTC_PRINTF(2, 3)
 void ftc_problem(FtcProblems *p, const char *fmt, ...);
 
 /* Shortest text that reads back as the same double (like Python's repr: 0.001, 2.0,

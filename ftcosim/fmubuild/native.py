@@ -5,9 +5,10 @@ all (``components/native/``). The model description, the C header of value refer
 (:mod:`ftcosim.fmubuild.cconfig`) and the pythonfmu twin all come from the interface
 table, so they cannot drift apart. Every native FMU is also a source FMU: ``sources/``
 holds every file needed to compile it elsewhere (FMI 2: ``SourceFiles`` in the model
-description; FMI 3: ``sources/buildDescription.xml``), and the binary for this platform
-is compiled here with the system C compiler, warnings as errors, only FMI symbols
-exported.
+description; FMI 3: ``sources/buildDescription.xml``), and binaries are compiled here,
+warnings as errors, only FMI symbols exported: linux64 with the system C compiler, and
+win64 with the mingw-w64 cross compiler when it is installed (static runtime: the DLL
+needs only Windows system DLLs).
 """
 from __future__ import annotations
 
@@ -17,7 +18,9 @@ import shutil
 import subprocess
 import tempfile
 import uuid
+import warnings
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 from xml.etree import ElementTree as ET
@@ -28,27 +31,67 @@ from ftcosim.fmubuild.build import (
     BuildError,
     _rewrite_zip,
     complete_model_description,
+    interface_rows,
     load_interface,
     pretty_xml,
 )
 from ftcosim.fmubuild.build3 import _insert_definitions, _structure, _variable
 from ftcosim.fmubuild.cconfig import config_header
 
-__all__ = ["NATIVE_DIR", "CFLAGS", "PLATFORMS", "LOG_CATEGORIES", "build_native",
-           "build_native_all", "native_token", "is_stale_native", "model_source",
-           "source_files", "fmi_headers", "compile_binary"]
+__all__ = ["NATIVE_DIR", "CFLAGS", "PLATFORMS", "WIN64_CFLAGS", "WIN64_LDFLAGS", "TARGETS",
+           "Target", "LOG_CATEGORIES", "build_native", "build_native_all", "native_token",
+           "is_stale_native", "model_source", "source_files", "fmi_headers",
+           "compile_binary", "default_platforms", "resolve_platforms", "cross_compiler"]
 
 NATIVE_DIR = COMPONENTS_DIR / "native"
 #: The shared layer, in compile order; the front-end of the FMI version comes next.
 FRAMEWORK = ("ftc_util.c", "ftc_instance.c")
 HEADERS = ("ftc_model.h", "ftc_instance.h")
 FRONTENDS = {2: "ftc_fmi2.c", 3: "ftc_fmi3.c"}
-#: Binary folder of this platform per FMI version.
+#: Binary folder of this platform (linux64, always built) per FMI version.
 PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
 #: No fused multiply-add (-ffp-contract=off): the C models then round as the Python
 #: oracle does, to the last bit where the operation order is the same.
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC",
           "-fvisibility=hidden", "-ffp-contract=off")
+#: win64 (mingw-w64): the same language and warning flags. No -fPIC / -fvisibility: a PE
+#: DLL exports exactly what is declared __declspec(dllexport), which the FMI headers do
+#: for the FMI functions on _WIN32. -std=c99 makes mingw-w64 use its own C99 printf
+#: family (__USE_MINGW_ANSI_STDIO), linked statically, so "%zu" prints right; the
+#: layer's printf-like functions are checked against that dialect (FTC_PRINTF).
+WIN64_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic",
+                "-ffp-contract=off")
+#: Static runtime (no libgcc_s / libwinpthread DLL: imports are KERNEL32 and msvcrt
+#: only). Stripped, without the PE time stamp and with the default image base (ld's
+#: auto image base hashes the output path), so the same sources give the same bytes.
+WIN64_LDFLAGS = ("-static", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp",
+                 "-Wl,--disable-auto-image-base")
+#: The cross compiler's default name (Debian/Ubuntu: gcc-mingw-w64-x86-64); WIN64_CC
+#: in the environment overrides it.
+WIN64_CC = "x86_64-w64-mingw32-gcc"
+
+
+@dataclass(frozen=True)
+class Target:
+    """A platform the native build compiles for."""
+
+    name: str                    # build_fmus.py --platform NAME
+    folders: dict[int, str]      # binaries/<folder>/ per FMI version
+    suffix: str                  # of the shared library
+    cc_env: str                  # environment variable naming the compiler
+    cc_default: str
+    cflags: tuple[str, ...]
+    ldflags: tuple[str, ...]
+    hint: str                    # how to get the compiler
+
+
+TARGETS = {
+    "linux64": Target("linux64", PLATFORMS, ".so", "CC", "gcc", CFLAGS, (),
+                      "set CC or install gcc"),
+    "win64": Target("win64", {2: "win64", 3: "x86_64-windows"}, ".dll", "WIN64_CC",
+                    WIN64_CC, WIN64_CFLAGS, WIN64_LDFLAGS,
+                    "apt-get install gcc-mingw-w64-x86-64, or set WIN64_CC"),
+}
 LOG_CATEGORIES = (
     ("logStatusWarning", "Messages with Warning status"),
     ("logStatusDiscard", "Messages with Discard status"),
@@ -89,7 +132,10 @@ def fmi_headers() -> Path:
 def native_token(name: str, fmi: int) -> str:
     """GUID / instantiationToken: a hash of every input of the build."""
     itf_file = COMPONENTS_DIR / COMPONENTS[name].folder / f"{COMPONENTS[name].interface_module}.py"
-    digest = hashlib.sha256(f"native fmi{fmi} {' '.join(CFLAGS)}".encode())
+    # Every platform's flags, whichever binaries a given build carries: the token is a
+    # function of the sources alone, not of the compilers installed.
+    flags = " | ".join(f"{t.name}: {' '.join(t.cflags + t.ldflags)}" for t in TARGETS.values())
+    digest = hashlib.sha256(f"native fmi{fmi} {flags}".encode())
     for path in [itf_file, *source_files(name, fmi), *(NATIVE_DIR / h for h in HEADERS),
                  Path(__file__), Path(config_header.__code__.co_filename)]:
         digest.update(path.name.encode())
@@ -149,7 +195,7 @@ def model_description3(itf: ModuleType, token: str) -> bytes:
                   providesDirectionalDerivatives="false", providesAdjointDerivatives="false",
                   canHandleVariableCommunicationStepSize="true", maxOutputDerivativeOrder="0",
                   providesIntermediateUpdate="false", hasEventMode="false")
-    rows = list(itf.VARIABLES)
+    rows = interface_rows(itf)
     _log_categories(root)
     _default_experiment(root, itf)
     mv = ET.SubElement(root, "ModelVariables")
@@ -177,24 +223,87 @@ def build_description3(identifier: str, c_files: list[str]) -> bytes:
 
 
 # -- compiling ---------------------------------------------------------------------
-def _compiler(cc: str | None) -> str:
-    cc = cc or os.environ.get("CC", "gcc")
+def _compiler(cc: str | None, target: str = "linux64") -> str:
+    t = TARGETS[target]
+    cc = cc or os.environ.get(t.cc_env) or t.cc_default
     found = shutil.which(cc)
     if found is None:
-        raise BuildError(f"C compiler {cc!r} not found (set CC or install gcc)")
+        raise BuildError(f"{t.name} binaries need the C compiler {cc!r}, which is not "
+                         f"installed ({t.hint})")
     return found
 
 
+def cross_compiler() -> str | None:
+    """The win64 cross compiler's path, or None when it is not installed."""
+    return shutil.which(os.environ.get("WIN64_CC") or WIN64_CC)
+
+
+_warned_no_win64 = False
+
+
+def default_platforms(warn: bool = True) -> tuple[str, ...]:
+    """linux64, and win64 when its cross compiler is installed (else one warning, once)."""
+    global _warned_no_win64
+    if cross_compiler() is not None:
+        return ("linux64", "win64")
+    if warn and not _warned_no_win64:
+        _warned_no_win64 = True
+        warnings.warn(no_win64_message(), stacklevel=3)
+    return ("linux64",)
+
+
+def no_win64_message() -> str:
+    cc = os.environ.get("WIN64_CC") or WIN64_CC
+    return (f"{cc} not found: native FMUs get linux64 binaries only, no win64 "
+            f"({TARGETS['win64'].hint})")
+
+
+def resolve_platforms(platforms: tuple[str, ...] | list[str] | None,
+                      warn: bool = True) -> tuple[str, ...]:
+    """The platforms of a build in a fixed order; None is :func:`default_platforms`.
+
+    linux64 is always built (the FMUs are validated and run here); a platform asked for
+    by name whose compiler is missing is a BuildError naming the compiler.
+    """
+    if platforms is None:
+        return default_platforms(warn)
+    unknown = sorted(set(platforms) - set(TARGETS))
+    if unknown:
+        raise BuildError(f"unknown platform(s) {', '.join(unknown)} "
+                         f"(the native build makes {', '.join(TARGETS)})")
+    chosen = tuple(t for t in TARGETS if t in platforms or t == "linux64")
+    for t in chosen:
+        _compiler(None, t)  # BuildError now, before anything is built
+    return chosen
+
+
+def _compile_cmd(src: Path, c_files: list[str], out: Path, cc: str | None, target: str,
+                 extra: tuple[str, ...] = ()) -> list[str]:
+    t = TARGETS[target]
+    return [_compiler(cc, target), *t.cflags, *extra, "-shared", f"-I{src}",
+            f"-I{fmi_headers()}", *(str(src / f) for f in c_files), "-o", str(out),
+            *t.ldflags, "-lm"]
+
+
 def compile_binary(src: Path, c_files: list[str], out: Path, cc: str | None = None,
-                   extra: tuple[str, ...] = ()) -> Path:
+                   extra: tuple[str, ...] = (), target: str = "linux64") -> Path:
     """Compile ``src/<c_files>`` into the shared library ``out``; BuildError on failure."""
-    cmd = [_compiler(cc), *CFLAGS, *extra, "-shared", f"-I{src}", f"-I{fmi_headers()}",
-           *(str(src / f) for f in c_files), "-o", str(out), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise BuildError(f"{out.name}: compiling failed ({' '.join(cmd)}):\n"
-                         f"{proc.stderr.strip()}")
-    return out
+    return _compile_all(src, c_files, {target: out}, {target: cc} if cc else {}, extra)[target]
+
+
+def _compile_all(src: Path, c_files: list[str], outs: dict[str, Path],
+                 ccs: dict[str, str], extra: tuple[str, ...] = ()) -> dict[str, Path]:
+    """Compile for every target of ``outs`` at once (one process each); BuildError on the
+    first failure, in target order."""
+    cmds = {t: _compile_cmd(src, c_files, out, ccs.get(t), t, extra) for t, out in outs.items()}
+    procs = {t: subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True) for t, cmd in cmds.items()}
+    errors = {t: proc.communicate()[1] for t, proc in procs.items()}  # drains the pipes
+    for t, err in errors.items():
+        if procs[t].returncode != 0:
+            raise BuildError(f"{outs[t].name} ({t}): compiling failed "
+                             f"({' '.join(cmds[t])}):\n{err.strip()}")
+    return outs
 
 
 def _zip(fmu: Path, files: dict[str, bytes]) -> None:
@@ -207,12 +316,18 @@ def _zip(fmu: Path, files: dict[str, bytes]) -> None:
     _rewrite_zip(fmu, md)
 
 
-def build_native(name: str, dest: Path, fmi: int = 2, cc: str | None = None) -> Path:
-    """Build ``dest/<name>.fmu``: a native FMI ``fmi`` (2 or 3) source FMU with binary."""
+def build_native(name: str, dest: Path, fmi: int = 2, cc: str | None = None,
+                 platforms: tuple[str, ...] | list[str] | None = None) -> Path:
+    """Build ``dest/<name>.fmu``: a native FMI ``fmi`` (2 or 3) source FMU with binaries.
+
+    ``platforms``: see :func:`resolve_platforms` (default: linux64, and win64 when the
+    cross compiler is installed); ``cc`` is the linux64 compiler.
+    """
     from fmpy.validation import validate_fmu
 
     if fmi not in FRONTENDS:
         raise BuildError(f"FMI version {fmi!r}: the native build makes 2 and 3")
+    platforms = resolve_platforms(platforms)
     missing = [str(p) for p in source_files(name, fmi) if not p.is_file()]
     if missing:
         raise BuildError(f"{name}: native sources missing: {', '.join(missing)}")
@@ -228,10 +343,14 @@ def build_native(name: str, dest: Path, fmi: int = 2, cc: str | None = None) -> 
         src = Path(tmp)
         for fname, data in sources.items():
             (src / fname).write_bytes(data)
-        lib = compile_binary(src, c_files, src / f"{itf.MODEL_NAME}.so", cc)
+        outs = {t: src / t / f"{itf.MODEL_NAME}{TARGETS[t].suffix}" for t in platforms}
+        for out in outs.values():
+            out.parent.mkdir()
+        libs = _compile_all(src, c_files, outs, {"linux64": cc} if cc else {})
         files = {"modelDescription.xml": (model_description2(itf, token, c_files) if fmi == 2
-                                          else model_description3(itf, token)),
-                 f"binaries/{PLATFORMS[fmi]}/{itf.MODEL_NAME}.so": lib.read_bytes()}
+                                          else model_description3(itf, token))}
+        for t, lib in libs.items():
+            files[f"binaries/{TARGETS[t].folders[fmi]}/{lib.name}"] = lib.read_bytes()
     files.update({f"sources/{k}": v for k, v in sorted(sources.items())})
     if fmi == 3:
         files["sources/buildDescription.xml"] = build_description3(itf.MODEL_NAME, c_files)
@@ -248,24 +367,40 @@ def build_native(name: str, dest: Path, fmi: int = 2, cc: str | None = None) -> 
     return fmu
 
 
-def is_stale_native(name: str, fmu_dir: Path, fmi: int = 2) -> bool:
-    """True when ``fmu_dir/<name>.fmu`` is missing or not built from the current sources."""
+def is_stale_native(name: str, fmu_dir: Path, fmi: int = 2,
+                    platforms: tuple[str, ...] | list[str] | None = None) -> bool:
+    """True when ``fmu_dir/<name>.fmu`` is missing, not built from the current sources or
+    without the binary of one of ``platforms`` (default: those a build here makes)."""
     path = Path(fmu_dir) / f"{name}.fmu"
+    wanted = resolve_platforms(None, warn=False) if platforms is None else tuple(platforms)
+    unknown = sorted(set(wanted) - set(TARGETS))
+    if unknown:
+        raise BuildError(f"unknown platform(s) {', '.join(unknown)}")
     try:
         with zipfile.ZipFile(path) as zf:
             root = ET.fromstring(zf.read("modelDescription.xml"))
+            held = set(zf.namelist())
     except (OSError, zipfile.BadZipFile, KeyError, ET.ParseError):
         return True
     key = "guid" if fmi == 2 else "instantiationToken"
+    ident = name
+    cs = root.find("CoSimulation")
+    if cs is not None and cs.get("modelIdentifier"):
+        ident = cs.get("modelIdentifier")
+    for t in wanted:
+        if f"binaries/{TARGETS[t].folders[fmi]}/{ident}{TARGETS[t].suffix}" not in held:
+            return True
     return root.get(key) != native_token(name, fmi)
 
 
 def build_native_all(dest: Path, names: list[str] | None = None, fmi: int = 2,
-                     only_stale: bool = False, cc: str | None = None) -> list[Path]:
+                     only_stale: bool = False, cc: str | None = None,
+                     platforms: tuple[str, ...] | list[str] | None = None) -> list[Path]:
     """Build the named native FMUs (default: all four) into ``dest``."""
+    platforms = resolve_platforms(platforms)
     built = []
     for name in names or list(COMPONENTS):
-        if only_stale and not is_stale_native(name, dest, fmi):
+        if only_stale and not is_stale_native(name, dest, fmi, platforms):
             continue
-        built.append(build_native(name, dest, fmi, cc))
+        built.append(build_native(name, dest, fmi, cc, platforms))
     return built

@@ -3,6 +3,9 @@
  * No Python is involved; the native binaries need nothing but the C library.
  *
  * build: gcc -std=c99 -DFMI_VERSION=2 (or 3) -I<fmpy/c-code> native_host.c -o host -ldl
+ * Windows (LoadLibrary instead of dlopen, binaries/win64 or x86_64-windows, .dll):
+ *        x86_64-w64-mingw32-gcc -std=c99 -DFMI_VERSION=2 (or 3) -I<fmpy/c-code> \
+ *            native_host.c -o host.exe      (UNZIPDIR then is a Windows path, e.g. Z:\tmp\x)
  * usage: native_host UNZIPDIR MODEL_IDENTIFIER TOKEN [SCRIPT]   (no SCRIPT or "-": stdin)
  *
  * The script has one command per line; words are separated by blanks and '#' starts a
@@ -42,7 +45,14 @@
  */
 #define _POSIX_C_SOURCE 200809L
 
+#ifdef _WIN32
+#define WIN32_LEAN_AND_MEAN
+#include <fcntl.h>
+#include <io.h>
+#include <windows.h>
+#else
 #include <dlfcn.h>
+#endif
 #include <errno.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -59,7 +69,11 @@ typedef fmi2ValueReference Vr;
 typedef fmi2Integer IntValue;
 typedef fmi2Integer EnumValue;
 typedef fmi2Boolean BoolValue;
+#ifdef _WIN32
+#define PLATFORM "win64"
+#else
 #define PLATFORM "linux64"
+#endif
 #define FN(name) "fmi2" #name
 #define STATE_FN(name) "fmi2" #name "FMUstate"  /* FMI 2 spells it FMUstate */
 #define SIZE_FN "fmi2SerializedFMUstateSize"
@@ -72,13 +86,44 @@ typedef fmi3ValueReference Vr;
 typedef fmi3Int32 IntValue;
 typedef fmi3Int64 EnumValue;
 typedef fmi3Boolean BoolValue;
+#ifdef _WIN32
+#define PLATFORM "x86_64-windows"
+#else
 #define PLATFORM "x86_64-linux"
+#endif
 #define FN(name) "fmi3" #name
 #define STATE_FN(name) "fmi3" #name "FMUState"
 #define SIZE_FN "fmi3SerializedFMUStateSize"
 #define DESERIALIZE_FN "fmi3DeserializeFMUState"
 #else
 #error "FMI_VERSION must be 2 or 3"
+#endif
+
+/* Loading the binary: dlopen on POSIX, LoadLibrary on Windows (the same calls otherwise). */
+#ifdef _WIN32
+#define SUFFIX ".dll"
+typedef HMODULE Library;
+typedef FARPROC Symbol;
+#define lib_open(path) LoadLibraryA(path)
+#define lib_symbol(lib, name) GetProcAddress(lib, name)
+#define lib_close(lib) (FreeLibrary(lib) ? 0 : -1)
+#define LIB_OPEN_FN "LoadLibrary"
+#define LIB_CLOSE_FN "FreeLibrary"
+static const char *lib_error(void) {
+    static char text[64];
+    snprintf(text, sizeof text, "Windows error %lu", (unsigned long)GetLastError());
+    return text;
+}
+#else
+#define SUFFIX ".so"
+typedef void *Library;
+typedef void *Symbol;
+#define lib_open(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
+#define lib_symbol(lib, name) dlsym(lib, name)
+#define lib_close(lib) dlclose(lib)
+#define LIB_OPEN_FN "dlopen"
+#define LIB_CLOSE_FN "dlclose"
+#define lib_error() dlerror()
 #endif
 
 /* Both versions number their statuses alike: OK, Warning, Discard, Error, Fatal(, Pending). */
@@ -96,7 +141,7 @@ static const char *status_name(int st) {
                ? STATUS_NAMES[st] : "(unknown status)";
 }
 
-/* ---- the FMI functions, resolved with dlsym -------------------------------------- */
+/* ---- the FMI functions, resolved with dlsym (GetProcAddress) --------------------- */
 
 static struct {
 #if FMI_VERSION == 2
@@ -151,10 +196,12 @@ static struct {
 } api;
 
 /* POSIX way of turning dlsym's void * into a function pointer without a cast that ISO C
- * forbids: write the object pointer's bytes into the function pointer. */
+ * forbids: write the object pointer's bytes into the function pointer. (On Windows the
+ * Symbol is GetProcAddress's FARPROC, copied the same way: no cast between function
+ * types that -Wcast-function-type would flag.) */
 #define LOAD(field)                                                                  \
     do {                                                                             \
-        void *sym_ = dlsym(lib, FN(field));                                          \
+        Symbol sym_ = lib_symbol(lib, FN(field));                                    \
         if (sym_ == NULL) {                                                          \
             fprintf(stderr, "native_host: missing symbol %s\n", FN(field));          \
             return 0;                                                                \
@@ -162,7 +209,7 @@ static struct {
         memcpy(&api.field, &sym_, sizeof sym_);                                      \
     } while (0)
 
-static int load_api(void *lib) {
+static int load_api(Library lib) {
     LOAD(GetVersion);
     LOAD(FreeInstance);
     LOAD(SetDebugLogging);
@@ -229,7 +276,7 @@ static const char *token;           /* GUID / instantiation token */
 static char token_buf[512];
 static char resource_uri[4200];
 static int line_no;
-static int keep_loaded;             /* skip dlclose at exit */
+static int keep_loaded;             /* skip dlclose (FreeLibrary) at exit */
 
 /* The status of the command being run (worst over its calls) and the call behind it. */
 static int cmd_status;
@@ -751,18 +798,34 @@ static void run_script(FILE *in) {
 int main(int argc, char **argv) {
     char path[4096];
     FILE *in = stdin;
-    void *lib;
+    Library lib;
     int status_ok = 1;
     if (argc < 4 || argc > 5) {
         fprintf(stderr, "usage: %s UNZIPDIR MODEL_IDENTIFIER TOKEN [SCRIPT]\n", argv[0]);
         return 2;
     }
     token = argv[3];
-    snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s.so", argv[1], argv[2]);
+#ifdef _WIN32
+    /* '\n' stays one byte on stdout and stderr (no CR), as on POSIX */
+    _setmode(_fileno(stdout), _O_BINARY);
+    _setmode(_fileno(stderr), _O_BINARY);
+    snprintf(path, sizeof path, "%s\\binaries\\" PLATFORM "\\%s" SUFFIX, argv[1], argv[2]);
+    for (char *c = path; *c != '\0'; c++)
+        if (*c == '/') *c = '\\';  /* LoadLibrary wants backslashes */
+#if FMI_VERSION == 2
+    snprintf(resource_uri, sizeof resource_uri, "file:///%s/resources", argv[1]);
+    for (char *c = resource_uri; *c != '\0'; c++)
+        if (*c == '\\') *c = '/';  /* a URI: file:///C:/dir/resources */
+#else
+    snprintf(resource_uri, sizeof resource_uri, "%s\\resources\\", argv[1]);
+#endif
+#else
+    snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" SUFFIX, argv[1], argv[2]);
 #if FMI_VERSION == 2
     snprintf(resource_uri, sizeof resource_uri, "file://%s/resources", argv[1]);
 #else
     snprintf(resource_uri, sizeof resource_uri, "%s/resources/", argv[1]);
+#endif
 #endif
     if (argc == 5 && strcmp(argv[4], "-") != 0) {
         in = fopen(argv[4], "r");
@@ -771,9 +834,9 @@ int main(int argc, char **argv) {
             return 2;
         }
     }
-    lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    lib = lib_open(path);
     if (lib == NULL) {
-        fprintf(stderr, "native_host: dlopen failed: %s\n", dlerror());
+        fprintf(stderr, "native_host: " LIB_OPEN_FN " failed: %s\n", lib_error());
         return 3;
     }
     if (!load_api(lib)) return 3;
@@ -796,8 +859,8 @@ int main(int argc, char **argv) {
         status_ok = 0;
     }
     for (int k = 0; k < MAX_STATES; k++) free(states[k].buf);
-    if (!keep_loaded && dlclose(lib) != 0) {
-        fprintf(stderr, "native_host: dlclose failed: %s\n", dlerror());
+    if (!keep_loaded && lib_close(lib) != 0) {
+        fprintf(stderr, "native_host: " LIB_CLOSE_FN " failed: %s\n", lib_error());
         status_ok = 0;
     }
     return status_ok ? 0 : 1;
