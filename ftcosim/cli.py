@@ -11,18 +11,23 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import logging
+import os
+import re
+import shutil
 import sys
+import textwrap
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from ftcosim.master.errors import ScenarioError, SimulationError
-from ftcosim.master.scenario import FMU_FLAVOURS
+from ftcosim.master.scenario import FMU_FLAVOURS, parse_swaps
 from ftcosim.master.scenario import parse_sets as _parse_sets
 
-__all__ = ["main", "build_parser", "PLUGIN_MODULES"]
+__all__ = ["main", "build_parser", "PLUGIN_MODULES", "info_lines", "result_units", "tidy_times"]
 
 PLUGIN_MODULES = ["ftcosim.paper.reproduce", "ftcosim.campaign.cli", "ftcosim.ssp.export"]
 
@@ -32,8 +37,9 @@ _EXAMPLES = """examples:
   ftcosim check scenarios/paper.toml
   ftcosim run scenarios/paper.toml --out out/paper
   ftcosim run scenarios/paper.toml --stop 2 --algorithm jacobi --set controller.mode=fdsc
+  ftcosim run scenarios/paper.toml --out out/swap --fmu plant=out/swap/CPlant.fmu
   ftcosim info fmus/Plant.fmu
-  ftcosim plot out/paper/paper.csv plant.q[1] controller.e1[1]
+  ftcosim plot out/paper/paper.csv "plant.q[1]" "controller.e1[1]"
   ftcosim reproduce --out out/paper
   ftcosim campaign campaigns/monte_carlo.toml --workers 2
   ftcosim export-ssp scenarios/paper.toml -o out/paper.ssp && ftcosim run out/paper.ssp
@@ -69,14 +75,39 @@ class Progress:
             self.stream.flush()
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from ftcosim.master.runner import run
+def _swaps(args: argparse.Namespace) -> dict[str, Path]:
+    return parse_swaps(getattr(args, "fmu", None))
 
+
+def _previous_input(folder: Path, stem: str) -> str | None:
+    """The input file whose results ``folder/<stem>.json`` holds, if any."""
+    meta = folder / f"{stem}.json"
+    if not meta.is_file():
+        return None
+    try:
+        return str(json.loads(meta.read_text(encoding="utf-8")).get("scenario_file") or "")
+    except (OSError, ValueError):
+        return None
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ftcosim.master.runner import check_scenario, run_wiring
+
+    wiring = check_scenario(args.scenario, stop=args.stop, step=args.step,
+                            algorithm=args.algorithm, sets=_parse_sets(args.set),
+                            fmus=args.fmus, swap=_swaps(args))
+    scenario = wiring.scenario
+    folder, stem = Path(args.out), scenario.path.stem
+    before = _previous_input(folder, stem)
+    if before and before != str(scenario.path):
+        # Results are named by the input's stem: out/paper.csv of scenarios/paper.toml and
+        # of out/paper.ssp are the same file. Say so rather than replace it silently.
+        print(f"ftcosim: warning: {folder / stem}.csv held the results of {before}; "
+              f"replacing them with those of {scenario.path} (give --out to keep both)",
+              file=sys.stderr)
     progress = Progress()
     try:
-        result = run(args.scenario, out=args.out, stop=args.stop, step=args.step,
-                     algorithm=args.algorithm, sets=_parse_sets(args.set), fmus=args.fmus,
-                     progress=progress)
+        result = run_wiring(wiring, out=folder, progress=progress)
     finally:
         progress.close()
     meta = result.meta
@@ -91,7 +122,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     from ftcosim.master.system import step_order
     from ftcosim.master.validate import check
 
-    wiring = check(load_scenario(args.scenario, fmus=args.fmus))
+    wiring = check(load_scenario(args.scenario, fmus=args.fmus, swap=_swaps(args)))
     for warning in wiring.warnings:
         print(f"ftcosim: warning: {warning}", file=sys.stderr)
     n_in = sum(len(node) for node in [wiring.connections, wiring.signals])
@@ -99,40 +130,108 @@ def cmd_check(args: argparse.Namespace) -> int:
           f"{len(wiring.connections)} scalar connections, {len(wiring.signals)} signals, "
           f"{len(wiring.events)} events, {n_in} driven inputs; Gauss-Seidel order: "
           f"{' -> '.join(step_order(wiring))}")
+    for name, spec in wiring.scenario.components.items():
+        if spec.replaces is not None:
+            md = wiring.models[name]
+            print(f"  {name}: {spec.fmu} ({md.modelName}, {md.generationTool}) replaces "
+                  f"{spec.replaces}")
     return EXIT_OK
 
 
+def _wrap(text: str, width: int) -> list[str]:
+    return textwrap.wrap(text, width=max(20, width)) or [""]
+
+
+def info_lines(md: Any, name: str, width: int = 100) -> list[str]:
+    """``ftcosim info``'s text: no line longer than ``width`` (names longer than a column
+    are kept whole, descriptions wrap under their column)."""
+    from ftcosim.master.validate import feedthrough_map, unit_of
+
+    cs = md.coSimulation
+    lines = [f"{name}: {md.modelName}  FMI {md.fmiVersion} CS  model identifier "
+             f"{cs.modelIdentifier}"]
+    lines += ["  " + x for x in _wrap(f"guid {md.guid}  generated by {md.generationTool}",
+                                      width - 2)]
+    rows = [("name", "causality", "variability", "type", "unit", "start")]
+    descriptions = ["description"]
+    enums: dict[str, str] = {}
+    for v in md.modelVariables:
+        vtype = v.type
+        if v.type == "Enumeration" and v.declaredType is not None:
+            items = ", ".join(f"{it.name}={it.value}" for it in v.declaredType.items)
+            enums[v.declaredType.name] = f"Enumeration({items})"
+            vtype = v.declaredType.name
+        start = "" if v.start is None else str(v.start)
+        rows.append((v.name, v.causality or "", v.variability or "", vtype,
+                     unit_of(md, v.name) or "", start if len(start) <= 24 else start[:21] + "..."))
+        descriptions.append(v.description or "")
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    indent = 2 + sum(w + 2 for w in widths)
+    room = width - indent
+    for r, text in zip(rows, descriptions):
+        head = "  " + "  ".join(c.ljust(w) for c, w in zip(r, widths))
+        if room < 24:  # too little room beside the columns: the description goes below
+            lines.append(head.rstrip())
+            lines += [" " * 6 + x for x in _wrap(text, width - 6)] if text else []
+            continue
+        parts = _wrap(text, room)
+        lines.append((head + "  " + parts[0]).rstrip())
+        lines += [" " * indent + x for x in parts[1:]]
+    if enums:
+        lines.append("  enumeration types:")
+        for tname, items in enums.items():
+            lines += ["    " + x for x in _wrap(f"{tname} = {items}", width - 4)]
+    ft = feedthrough_map(md)
+    if ft:
+        lines.append("  direct feedthrough (output <- inputs):")
+        for out, ins in ft.items():
+            text = f"{out} <- {', '.join(sorted(ins)) if ins else '(none)'}"
+            lines += ["    " + x for x in _wrap(text, width - 4)]
+    return lines
+
+
 def cmd_info(args: argparse.Namespace) -> int:
-    from ftcosim.master.validate import feedthrough_map, read_fmu
+    from ftcosim.master.validate import read_fmu
 
     path = Path(args.fmu)
     try:
         md = read_fmu(path)
     except ValueError as exc:
         raise ScenarioError(f"{path.name}: {exc}") from None
-    cs = md.coSimulation
-    print(f"{path.name}: {md.modelName}  FMI {md.fmiVersion} CS  model identifier "
-          f"{cs.modelIdentifier}")
-    print(f"  guid {md.guid}  generated by {md.generationTool}")
-    rows = [("name", "causality", "variability", "type", "unit", "start", "description")]
-    for v in md.modelVariables:
-        unit = getattr(v, "unit", None) or (getattr(v.declaredType, "unit", None)
-                                            if v.declaredType is not None else None)
-        vtype = v.type
-        if v.type == "Enumeration" and v.declaredType is not None:
-            items = ", ".join(f"{it.name}={it.value}" for it in v.declaredType.items)
-            vtype = f"Enumeration({items})"
-        rows.append((v.name, v.causality or "", v.variability or "", vtype, unit or "",
-                     "" if v.start is None else str(v.start), v.description or ""))
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
-    for r in rows:
-        print("  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)) + "  " + r[-1])
-    ft = feedthrough_map(md)
-    if ft:
-        print("  direct feedthrough (output <- inputs):")
-        for out, ins in ft.items():
-            print(f"    {out} <- {', '.join(sorted(ins)) if ins else '(none)'}")
+    width = args.width or max(60, shutil.get_terminal_size((100, 24)).columns)
+    print("\n".join(info_lines(md, path.name, width)))
     return EXIT_OK
+
+
+def result_units(csv_path: Path, names: list[str]) -> tuple[dict[str, str], str | None]:
+    """Units of result columns from the FMUs named in the run's JSON beside the CSV.
+
+    Returns ({column: unit}, None) or ({}, the reason no unit could be read). A column whose
+    FMU declares no unit maps to "-".
+    """
+    from ftcosim.master.validate import read_fmu, unit_of
+
+    meta_path = csv_path.with_suffix(".json")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        fmus = {comp: Path(info["path"]) for comp, info in meta["fmus"].items()}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}, f"no units: {meta_path.name} (written beside the CSV by ftcosim run) " \
+                   "is missing or unreadable"
+    models: dict[str, Any] = {}
+    out: dict[str, str] = {}
+    for column in names:
+        comp, _, var = column.partition(".")
+        if comp not in fmus:
+            continue
+        if comp not in models:
+            try:
+                models[comp] = read_fmu(fmus[comp])
+            except ValueError:
+                models[comp] = None
+        if models[comp] is not None:
+            out[column] = unit_of(models[comp], var) or "-"
+    return out, None
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -158,13 +257,17 @@ def cmd_plot(args: argparse.Namespace) -> int:
         hints = [f"'{m}'" + (f" (did you mean '{c[0]}'?)" if (c := difflib.get_close_matches(
             m, header, n=1)) else "") for m in missing]
         raise ScenarioError(f"{path.name}: no column {', '.join(hints)}")
+    units, why = result_units(path, names)
+    if why:
+        print(f"ftcosim: warning: {path.name}: {why}", file=sys.stderr)
     fig, axes = plt.subplots(len(names), 1, sharex=True, squeeze=False,
                              figsize=(8, max(2.0, 1.6 * len(names))))
     for ax, name in zip(axes[:, 0], names):
         ax.plot(data[:, 0], data[:, header.index(name)], lw=1)
-        ax.set_ylabel(name, fontsize=8)
+        ax.set_ylabel(f"{name} [{units[name]}]" if name in units else name, fontsize=8)
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
+    axes[0, 0].set_title(path.name, fontsize=9)
     fig.tight_layout()
     png = Path(args.png) if args.png else path.with_suffix(".png")
     fig.savefig(png, dpi=120)
@@ -175,36 +278,92 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 _FMUS_HELP = ("native: the FMUs the scenario names (default); python: the pythonfmu twin "
               "of each, <dir>/python/<Name>.fmu ([experiment] fmus)")
+_FMU_HELP = ("use this FMU file for component COMP (path relative to the working "
+             "directory); the scenario's settings the new FMU lacks are dropped with one "
+             "warning; repeatable")
+
+_RUN_EXAMPLES = """example:
+  ftcosim run scenarios/paper.toml --out out/paper --stop 2 --set controller.mode=fdsc
+
+  ftcosim run scenarios/paper.toml --out out/swap --fmu plant=out/swap/CPlant.fmu
+      (the paper loop with another plant FMU: examples/README.md)
+
+writes OUT/<scenario>.csv and OUT/<scenario>.json; a progress bar shows on a terminal.
+"""
+_CHECK_EXAMPLES = """example:
+  ftcosim check scenarios/paper.toml --fmu plant=out/swap/CPlant.fmu
+
+prints every problem at once (exit 2), or OK with the Gauss-Seidel step order (exit 0).
+"""
+_INFO_EXAMPLES = """example:
+  ftcosim info fmus/Controller.fmu --width 120
+"""
+_PLOT_EXAMPLES = """example:
+  ftcosim plot out/paper/paper.csv "plant.q[1]" "controller.e1[1]" --png /tmp/q1.png
+
+units come from the FMUs named in the run's JSON (OUT/<scenario>.json beside the CSV).
+"""
+
+
+def _para(text: str) -> str:
+    """A description for RawDescriptionHelpFormatter (which does not wrap it)."""
+    return textwrap.fill(text, 88)
 
 
 def _add_core(sub: Any) -> None:
     fmt = argparse.RawDescriptionHelpFormatter
-    p = sub.add_parser("run", help="run a scenario", epilog=_EXAMPLES, formatter_class=fmt)
-    p.add_argument("scenario", help="scenario TOML file")
+    p = sub.add_parser("run", help="run a scenario", description=_para(
+                       "Run a scenario (TOML, or an SSP archive) and write its results."),
+                       epilog=_RUN_EXAMPLES, formatter_class=fmt)
+    p.add_argument("scenario", help="scenario TOML file (docs/scenarios.md) or .ssp archive")
     p.add_argument("--out", default="out",
                    help="folder for <scenario>.csv and <scenario>.json (default: out)")
     p.add_argument("--stop", type=float, help="override experiment stop time [s]")
     p.add_argument("--step", type=float, help="override communication step [s]")
-    p.add_argument("--algorithm", choices=["gs", "gauss-seidel", "jacobi"])
+    p.add_argument("--algorithm", choices=["gs", "gauss-seidel", "jacobi"],
+                   help="override the master algorithm")
     p.add_argument("--set", action="append", metavar="COMP.VAR=VALUE", default=[],
                    help="set a parameter (TOML value: 1e-3, true, \"fdsc\"); repeatable")
+    p.add_argument("--fmu", action="append", metavar="COMP=FMU", default=[], help=_FMU_HELP)
     p.add_argument("--fmus", choices=FMU_FLAVOURS, help=_FMUS_HELP)
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check", help="validate a scenario without running it",
-                       epilog=_EXAMPLES, formatter_class=fmt)
-    p.add_argument("scenario")
+                       description=_para("Validate a scenario against its FMUs' model "
+                                         "descriptions without instantiating anything."),
+                       epilog=_CHECK_EXAMPLES, formatter_class=fmt)
+    p.add_argument("scenario", help="scenario TOML file (docs/scenarios.md) or .ssp archive")
+    p.add_argument("--fmu", action="append", metavar="COMP=FMU", default=[], help=_FMU_HELP)
     p.add_argument("--fmus", choices=FMU_FLAVOURS, help=_FMUS_HELP)
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("info", help="list an FMU's variables and contract",
-                       epilog=_EXAMPLES, formatter_class=fmt)
-    p.add_argument("fmu")
+                       description=_para("List an FMU's variables (causality, variability, "
+                                         "type, unit, start, description), its enumeration "
+                                         "types and its direct feedthrough, from the model "
+                                         "description alone."),
+                       epilog=_INFO_EXAMPLES, formatter_class=fmt)
+    p.add_argument("fmu", help="FMI 2.0 or 3.0 Co-Simulation FMU file (.fmu)")
+    p.add_argument("--width", type=int, help="line width (default: the terminal's, else 100)")
     p.set_defaults(func=cmd_info)
-    p = sub.add_parser("plot", help="plot a result CSV into a PNG", epilog=_EXAMPLES,
-                       formatter_class=fmt)
+    p = sub.add_parser("plot", help="plot a result CSV into a PNG",
+                       description=_para("Plot columns of a result CSV of ftcosim run, one "
+                                         "panel each, with their units."),
+                       epilog=_PLOT_EXAMPLES, formatter_class=fmt)
     p.add_argument("result", help="result CSV written by ftcosim run")
     p.add_argument("variables", nargs="*", help="columns to plot (default: all)")
     p.add_argument("--png", help="output file (default: RESULT.png)")
     p.set_defaults(func=cmd_plot)
+
+
+def _add_globals(p: argparse.ArgumentParser, default: Any) -> None:
+    """``--log-level`` and ``--debug``, before the subcommand (``default`` set) or after it
+    (``default`` SUPPRESS: an option left out there keeps the value given before)."""
+    p.add_argument("--log-level", default="WARNING" if default is None else default,
+                   choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+                   help="level of ftcosim and FMU log messages (FMU loggers are "
+                        "ftcosim.fmu.<instance>)")
+    p.add_argument("--debug", action="store_true",
+                   default=False if default is None else default,
+                   help="show tracebacks")
 
 
 def build_parser(plugins: list[str] | None = None) -> argparse.ArgumentParser:
@@ -212,11 +371,7 @@ def build_parser(plugins: list[str] | None = None) -> argparse.ArgumentParser:
         prog="ftcosim", description="Co-simulation master for FMI 2.0 and 3.0 Co-Simulation FMUs.",
         epilog=_EXAMPLES + "\nexit codes: 0 done, 1 simulation failed, 2 bad input",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--log-level", default="WARNING",
-                        choices=["DEBUG", "INFO", "WARNING", "ERROR"],
-                        help="level of ftcosim and FMU log messages (FMU loggers are "
-                             "ftcosim.fmu.<instance>)")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    _add_globals(parser, None)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     _add_core(sub)
     for name in PLUGIN_MODULES if plugins is None else plugins:
@@ -229,31 +384,53 @@ def build_parser(plugins: list[str] | None = None) -> argparse.ArgumentParser:
         register: Callable[[Any], None] | None = getattr(module, "register", None)
         if register is not None:
             register(sub)
+    for p in set(sub.choices.values()):  # --debug and --log-level after any subcommand too
+        if "--debug" not in p._option_string_actions:
+            _add_globals(p, argparse.SUPPRESS)
     return parser
+
+
+#: ``t = 15.312000000000001`` in FMU log lines and errors: the time t0 + k h carries the
+#: rounding of k h; 12 significant digits show the grid time without it.
+_LONG_TIME = re.compile(r"(\bt = )(-?\d+\.\d{12,}(?:e[-+]?\d+)?)")
+
+
+def tidy_times(text: str) -> str:
+    """``text`` with every ``t = <float of 13+ digits>`` shown with 12 significant digits."""
+    return _LONG_TIME.sub(lambda m: f"{m[1]}{float(m[2]):.12g}", text)
+
+
+class _TidyFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return tidy_times(super().format(record))
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=getattr(logging, args.log_level),
-                        format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_TidyFormatter("%(levelname)s %(name)s: %(message)s"))
+    logging.basicConfig(level=getattr(logging, args.log_level), handlers=[handler])
     try:
         return int(args.func(args))
+    except BrokenPipeError:  # ftcosim info FMU | head: the reader left, nothing to report
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except ScenarioError as exc:
         if args.debug:
             raise
         for problem in exc.problems:
-            print(f"ftcosim: error: {problem}", file=sys.stderr)
+            print(f"ftcosim: error: {tidy_times(problem)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except SimulationError as exc:
         if args.debug:
             raise
-        print(f"ftcosim: error: {exc}", file=sys.stderr)
+        print(f"ftcosim: error: {tidy_times(str(exc))}", file=sys.stderr)
         if exc.result is not None and exc.result.csv_path is not None:
             print(f"ftcosim: partial results in {exc.result.csv_path}", file=sys.stderr)
         return EXIT_FAILED
     except (OSError, ValueError) as exc:
         if args.debug:
             raise
-        print(f"ftcosim: error: {exc}", file=sys.stderr)
+        print(f"ftcosim: error: {tidy_times(str(exc))}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -18,6 +18,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
+# Before any pythonfmu FMU is loaded: its embedded interpreter puts the FMU's resources on
+# sys.path, and a first ``import pythonfmu`` from there would find the FMU's bundled copy
+# (no builder binaries), breaking every later build whichever test happened to run first.
+import pythonfmu.builder  # noqa: F401
 from fixtures.mock_fmus import mock_dir
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import (
@@ -29,11 +34,28 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 from fmpy.model_description import ModelDescription
+from hypothesis import settings
 
 from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR, build_one
 from ftcosim.fmubuild.native import build_native
 
 FLAVOURS = ("native", "python")
+
+# Property tests: no example database (it would be written into the work tree), no
+# per-example deadline (a timed assertion on a shared machine), and examples derived from
+# each test's name so that every run, in any order, checks the same cases.
+settings.register_profile("ftcosim", database=None, deadline=None, derandomize=True,
+                          max_examples=60)
+settings.load_profile("ftcosim")
+
+
+@pytest.hookimpl(trylast=True)  # after the tmp_path plugin has set up its factory
+def pytest_configure(config: pytest.Config) -> None:
+    # hypothesis also caches data (constants, unicode tables) in ./.hypothesis: keep it in
+    # this run's temporary folder, never in the work tree.
+    from hypothesis.configuration import set_hypothesis_home_dir
+
+    set_hypothesis_home_dir(config._tmp_path_factory.mktemp("hypothesis", numbered=False))
 
 STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 
@@ -101,14 +123,41 @@ class FmuBuilds:
         return self._unzipped[name]
 
 
-@pytest.fixture(scope="session", params=FLAVOURS)
-def fmus(request: pytest.FixtureRequest,
-         tmp_path_factory: pytest.TempPathFactory) -> Iterator[FmuBuilds]:
-    root = tmp_path_factory.mktemp(f"fmus_{request.param}")
-    yield FmuBuilds(root, request.param)
+@pytest.fixture(scope="session")
+def _fmu_builds(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, FmuBuilds]]:
+    """One FmuBuilds per flavour for the whole session, created on first use.
+
+    Kept beside the parametrised ``fmus`` so that a flavour's builds survive when pytest
+    (random order) tears ``fmus`` down and sets it up again, and so that ``native_fmus``
+    shares the native builds.
+    """
+    builds: dict[str, FmuBuilds] = {}
+    yield builds
     # pythonfmu instances keep the unzip dirs' modules imported; removing them is safe
     # only because every instance is freed by the fixtures below.
-    shutil.rmtree(root, ignore_errors=True)
+    for b in builds.values():
+        shutil.rmtree(b.root, ignore_errors=True)
+
+
+def _builds_of(store: dict[str, FmuBuilds], factory: pytest.TempPathFactory,
+               flavour: str) -> FmuBuilds:
+    if flavour not in store:
+        store[flavour] = FmuBuilds(factory.mktemp(f"fmus_{flavour}"), flavour)
+    return store[flavour]
+
+
+@pytest.fixture(scope="session", params=FLAVOURS)
+def fmus(request: pytest.FixtureRequest, _fmu_builds: dict[str, FmuBuilds],
+         tmp_path_factory: pytest.TempPathFactory) -> FmuBuilds:
+    return _builds_of(_fmu_builds, tmp_path_factory, request.param)
+
+
+@pytest.fixture(scope="session")
+def native_fmus(_fmu_builds: dict[str, FmuBuilds],
+                tmp_path_factory: pytest.TempPathFactory) -> FmuBuilds:
+    """The native FMUs of this session, for tests that need one flavour only (the
+    reproduction, whose stored references hold for the compiled models)."""
+    return _builds_of(_fmu_builds, tmp_path_factory, "native")
 
 
 @dataclass
@@ -248,3 +297,12 @@ def instantiate(fmus: FmuBuilds) -> Iterator[Callable[..., Instance]]:
 def mocks() -> Path:
     """Folder of the small pythonfmu mock FMUs of tests/fixtures (built once per session)."""
     return mock_dir()
+
+
+def pytest_terminal_summary(terminalreporter: Any, config: pytest.Config) -> None:
+    """Name the random test order (pytest-randomly) even under -q, which hides the header."""
+    seed = getattr(config.option, "randomly_seed", None)
+    if seed is not None and config.pluginmanager.has_plugin("randomly") \
+            and getattr(config.option, "randomly_reorganize", True):
+        terminalreporter.write_line(f"test order: pytest-randomly seed {seed} "
+                                    f"(the same order again: --randomly-seed={seed})")

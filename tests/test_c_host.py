@@ -74,15 +74,16 @@ def test_c_host_runs_fmu_like_fmpy(name: str, host: Path, tmp_path: Path) -> Non
     assert version == "2.0"
     assert float(t_end) == pytest.approx(STEPS * H)
 
-    ref = run_in_fmpy(fmu, md, [v.valueReference for v in outputs])
-    for v, got, want in zip(outputs, values, ref):
+    ref = run_in_fmpy(fmu, md, [v.valueReference for v in outputs], tmp_path / "fmpy")
+    assert len(values) == len(ref) == len(outputs) > 0  # zip() would drop missing values
+    for v, got, want in zip(outputs, values, ref, strict=True):
         # Same binary, same Python model code, same call sequence: bit-identical.
         assert float(got) == want, v.name
 
 
-def run_in_fmpy(fmu: Path, md, vrs: list[int]) -> list[float]:
-    """The host's exact call sequence, through fmpy."""
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+def run_in_fmpy(fmu: Path, md, vrs: list[int], unzip: Path) -> list[float]:
+    """The host's exact call sequence, through fmpy (extracted into ``unzip``)."""
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu), str(unzip)),
                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName="fmpy")
     slave.instantiate()
     slave.setupExperiment(startTime=0.0)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import os
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -15,7 +16,9 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+from fixtures.figures import capture_figures
 
 from ftcosim.campaign.campaign import (
     RESULTS,
@@ -101,8 +104,14 @@ def test_process_pool_dask_and_in_process_give_identical_tables(loop: Path,
                                                                 reference: Path) -> None:
     distributed = pytest.importorskip("distributed")
     run_campaign(loop / "eight.toml", out=loop / "inproc", workers=0, progress=False)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
+    import dask
+
+    # The scratch space of scheduler and workers goes to this test's folder, not /tmp.
+    scratch = str(loop / "dask-scratch")
+    with dask.config.set({"temporary-directory": scratch}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                     dashboard_address=None,
+                                     local_directory=scratch) as cluster:
         summary = run_campaign(loop / "eight.toml", out=loop / "dask",
                                scheduler=cluster.scheduler_address, progress=False)
     assert summary.executor == "dask" and summary.workers == 2
@@ -117,31 +126,49 @@ def _data_rows(path: Path) -> int:
     return max(0, path.read_text().count("\n") - 1)
 
 
-def test_killed_campaign_resumes_without_duplicates_or_losses(loop: Path,
-                                                              reference: Path) -> None:
+def test_killed_campaign_resumes_without_duplicates_or_losses(loop: Path, reference: Path,
+                                                              mocks: Path) -> None:
+    # The Gate mock (no inputs, no outputs: the table is the same as without it) holds the
+    # fourth run at initialisation, so the kill lands after exactly three rows however fast
+    # or slow the machine is; the rerun finds the gate open.
+    (loop / "gated_loop.toml").write_text(
+        f'extends = "loop.toml"\n[components.gate]\nfmu = "{mocks / "Gate.fmu"}"\n'
+        "parameters = { after = 3 }\n")
+    (loop / "gated.toml").write_text(CAMPAIGN.replace('scenario = "loop.toml"',
+                                                      'scenario = "gated_loop.toml"'))
+    gate, tmp = loop / "gate", loop / "killed_tmp"
+    gate.mkdir()
+    tmp.mkdir()
     out = loop / "killed"
-    cmd = [sys.executable, "-m", "ftcosim.campaign", str(loop / "eight.toml"), "--out",
+    cmd = [sys.executable, "-m", "ftcosim.campaign", str(loop / "gated.toml"), "--out",
            str(out), "--workers", "1", "--quiet"]
-    proc = subprocess.Popen(cmd, env=_env(), start_new_session=True,
+    # TMPDIR: what the killed worker extracted stays in this test's folder, not in /tmp.
+    env = {**_env(), "FTM_GATE_DIR": str(gate), "TMPDIR": str(tmp)}
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 60
-        while _data_rows(out / RESULTS) < 3 and proc.poll() is None:
-            assert time.monotonic() < deadline, "no 3 rows within 60 s"
+        # A hang guard, not a speed requirement: the gate holds run 4 until we kill.
+        deadline = time.monotonic() + 600
+        while not (gate / "run-3").exists() and proc.poll() is None:
+            assert time.monotonic() < deadline, "run 4 never reached the gate"
             time.sleep(0.05)
+        assert proc.poll() is None, "the campaign ended before reaching the gate"
+        assert _data_rows(out / RESULTS) == 3  # rows 1-3 written before run 4 started
     finally:
         # Kill the campaign and its pool worker at once (its own process group).
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    before = _data_rows(out / RESULTS)
-    assert 3 <= before < 8, "the campaign finished before it could be killed"
-    rerun = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=120)
+    assert _data_rows(out / RESULTS) == 3
+    (gate / "open").touch()
+    rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr
-    assert f"({before} already done)" in rerun.stdout
+    assert "(3 already done)" in rerun.stdout
+    assert len(list(gate.glob("run-*"))) == 4 + 5  # the rerun ran the five missing runs
     _cols, rows = read_results(out)
     ids = [r["id"] for r in rows]
     assert len(ids) == len(set(ids)) == 8
     assert (out / RESULTS).read_bytes() == (reference / RESULTS).read_bytes()
+    shutil.rmtree(tmp)
 
 
 def test_failing_run_is_recorded_and_the_others_finish(loop: Path, capsys) -> None:
@@ -177,14 +204,23 @@ def test_failing_run_is_recorded_and_the_others_finish(loop: Path, capsys) -> No
     assert again == rows
 
 
-def test_report_files_and_worst_case_command_reproduces_the_row(loop: Path,
-                                                                 reference: Path) -> None:
+def test_report_files_and_worst_case_command_reproduces_the_row(loop: Path, reference: Path,
+                                                                 monkeypatch) -> None:
     from ftcosim.campaign.report import write_report
     from ftcosim.cli import _parse_sets, build_parser
     from ftcosim.master.runner import run
 
+    shots = capture_figures(monkeypatch)
     written = {p.name for p in write_report(reference)}
     assert written == {"distributions.png", "heatmap.png", "violations.png", "report.md"}
+    # The heat map shows the table: one panel per mode, e1_fault_max at each (D, m2) cell.
+    _cols, table = read_results(reference)
+    panels = {ax["title"]: ax["images"] for ax in shots["heatmap.png"] if ax["images"]}
+    assert set(panels) == {"ffdsc", "pd"}
+    for mode, (grid,) in panels.items():
+        want = [[float(r["e1_fault_max"]) for d in ("0.2", "0.6") for r in table
+                 if (r["mode"], r["D"], r["m2"]) == (mode, d, m2)] for m2 in ("0.85", "1.1")]
+        np.testing.assert_array_equal(grid, want)
     report = (reference / "report.md").read_text()
     assert "| ffdsc | 4 |" in report and "| pd | 4 |" in report
     first = next(line for line in report.splitlines() if line.startswith("| 1 |"))
@@ -215,8 +251,13 @@ def test_campaign_help_and_bad_file_exit_codes(tmp_path: Path, capsys) -> None:
     """))
     assert main([str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and all(line.startswith("ftcosim: error: bad.toml: ") for line in err)
-    assert "unknown key 'colour'" in err[0] or any("colour" in e for e in err)
+    assert len(err) == 3
+    assert err[0].startswith("ftcosim: error: bad.toml: unknown key 'colour' in the top "
+                             "level; allowed: ")
+    assert err[1] == ("ftcosim: error: bad.toml: scenario file not found: "
+                      f"{(tmp_path / 'nowhere.toml').resolve()}")
+    assert err[2] == ("ftcosim: error: bad.toml: [[axes]] #1: give exactly one of 'values' "
+                      "or 'range'")
 
 
 def test_rows_are_csv_readable_with_numbers_round_tripping(reference: Path) -> None:

@@ -69,6 +69,10 @@ def start(instantiate, mode: str, **params):
     return inst
 
 
+E1_LATE = {"ffdsc": (0.03, 0.22), "fdsc": (0.03, 0.22), "uncompensated": (0.02, 0.025),
+           "mb": (0.022, 0.036), "pd": (0.115, 0.075)}
+
+
 @pytest.mark.parametrize("mode", cm.MODES)
 def test_each_mode_two_seconds_closed_loop(instantiate, mode) -> None:
     loop = Loop(start(instantiate, mode))
@@ -79,7 +83,12 @@ def test_each_mode_two_seconds_closed_loop(instantiate, mode) -> None:
         # constraint_margin: inside the barrier. At h = 1 ms the sampled loop is much
         # worse than the continuous one (joint 2 torque limit-cycles), see README.
         assert rows[:, 4].min() > 0.1
-    assert np.abs(rows[-1, 2:4]).max() < 0.2  # e1 after 2 s
+    # max |e1_i| over t in [1, 2] s, per mode and joint, with about 30 % margin over what
+    # both flavours measure (ffdsc 0.022 / 0.165, fdsc 0.022 / 0.166, uncompensated
+    # 0.015 / 0.019, mb 0.017 / 0.028, pd 0.088 / 0.056): a regression of one mode or one
+    # joint shows, where one bound of 0.2 for all let joint 1 grow tenfold.
+    late = np.abs(rows[1000:, 2:4]).max(axis=0)
+    assert np.all(late < E1_LATE[mode]), (mode, late)
     assert not [m for s, m in loop.inst.messages if s in ("WARNING", "ERROR", "FATAL")]
 
 

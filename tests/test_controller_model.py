@@ -12,7 +12,12 @@ from components.controller import controller_model as cm
 from components.plant import plant_model as pm
 
 NOMINAL = cm.make_nominal(pm, am, pm.PlantParams(paper_eq50=True), am.ActuatorParams())
-RNG = np.random.default_rng(7)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A generator per test, fixed seed: its draws do not depend on which tests ran first."""
+    return np.random.default_rng(7)
 
 
 def law(mode: str = "ffdsc", **kw) -> cm.ControlLaw:
@@ -27,10 +32,10 @@ def inputs(t: float = 1.3, e1=(0.03, -0.02), de1=(0.1, -0.2), tsd=(4.0, -1.0),
                      ddyd=-yd, tau_sd=np.array(tsd), phi=np.array(phi))
 
 
-def random_state(c: cm.ControlLaw, scale: float = 0.1) -> np.ndarray:
+def random_state(c: cm.ControlLaw, rng: np.random.Generator, scale: float = 0.1) -> np.ndarray:
     x = c.initial_state(0.0, inputs())
-    x[:6] += RNG.normal(size=6)
-    x[8:] = scale * RNG.normal(size=cm.STATE_SIZE - 8)
+    x[:6] += rng.normal(size=6)
+    x[8:] = scale * rng.normal(size=cm.STATE_SIZE - 8)
     return x
 
 
@@ -50,18 +55,18 @@ def test_pd_law_table(e1, de1, expected) -> None:
 
 
 # -- mode relations ---------------------------------------------------------------------------
-def test_fdsc_is_ffdsc_with_beta2_zero() -> None:
+def test_fdsc_is_ffdsc_with_beta2_zero(rng) -> None:
     fd, ff0, ff = law("fdsc"), law("ffdsc", beta2=0.0), law("ffdsc")
     for _ in range(5):
-        x, u = random_state(ff), inputs(t=RNG.uniform(0.0, 20.0))
+        x, u = random_state(ff, rng), inputs(t=rng.uniform(0.0, 20.0))
         np.testing.assert_array_equal(fd.rhs(2.0, x, u), ff0.rhs(2.0, x, u))
         # beta2 enters through the filter only: W, W_tau, Lambda_hat laws are the same
         d = fd.rhs(2.0, x, u) - ff.rhs(2.0, x, u)
         assert np.all(d[8:] == 0.0) and np.all(d[4:6] == 0.0) and np.any(d[2:4] != 0.0)
 
 
-def test_uncompensated_keeps_w_tau_zero_and_mb_has_no_networks() -> None:
-    x, u = random_state(law(), 0.0), inputs()
+def test_uncompensated_keeps_w_tau_zero_and_mb_has_no_networks(rng) -> None:
+    x, u = random_state(law(), rng, 0.0), inputs()
     dx = law("uncompensated").rhs(1.0, x, u)
     assert np.all(dx[cm.STATE_LAYOUT["W_tau"]] == 0.0)
     assert np.any(dx[cm.STATE_LAYOUT["W"]] != 0.0)
@@ -201,7 +206,7 @@ def test_activations_are_eq3() -> None:
 
 # -- barrier reach ------------------------------------------------------------------------------
 @pytest.mark.parametrize("mode", ["ffdsc", "mb"])
-def test_barrier_reach_stays_finite_and_flags(mode) -> None:
+def test_barrier_reach_stays_finite_and_flags(mode, rng) -> None:
     c = law(mode)
     t = 3.0
     b1 = cm.barrier(t, c.p)[0]
@@ -210,7 +215,7 @@ def test_barrier_reach_stays_finite_and_flags(mode) -> None:
         s = c.stage1(t, u)
         assert s["reached"]
         assert math.isfinite(s["kb"][0]) and np.sign(s["kb"][0]) == np.sign(e)
-        assert np.all(np.isfinite(c.rhs(t, random_state(c), u)))
+        assert np.all(np.isfinite(c.rhs(t, random_state(c, rng), u)))
         assert cm.constraint_margin(t, u.q - u.yd, c.p) <= 0.0
     assert cm.constraint_margin(t, np.array([0.0, 0.0]), c.p) == 1.0
 
@@ -245,9 +250,9 @@ def test_interface_defaults_equal_model_defaults() -> None:
     assert covered == {f.name for f in cm.fields(p)}
 
 
-def test_freeze_sat_stops_adaptation_of_the_saturated_joint_only() -> None:
+def test_freeze_sat_stops_adaptation_of_the_saturated_joint_only(rng) -> None:
     u = inputs(tsd=(12.9, -1.0))  # joint 1 at 99 % of u_M1 = 13
-    x = random_state(law(), 0.0)
+    x = random_state(law(), rng, 0.0)
     dx_off = law().rhs(1.0, x, u)
     dx_on = law(freeze_sat=0.95).rhs(1.0, x, u)
     for key in ("W", "W_tau"):

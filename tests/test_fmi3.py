@@ -189,6 +189,7 @@ def test_fmi3_state_round_trip(name: str, fmus3: Callable[[str], Path],
     fmu = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(path), str(tmp_path / "u")),
                     modelIdentifier=name, instanceName=f"{name}3")
     fmu.instantiate()
+    state = None  # bound before the try: the finally must not mask an earlier failure
     try:
         vr = {v.name: v.valueReference for v in md.modelVariables}
         outs = [v.valueReference for v in md.modelVariables
@@ -210,7 +211,8 @@ def test_fmi3_state_round_trip(name: str, fmus3: Callable[[str], Path],
         assert runs[0] == runs[1]
         assert "time" in vr
     finally:
-        fmu.freeFMUState(state)
+        if state is not None:
+            fmu.freeFMUState(state)
         fmu.terminate()
         fmu.freeInstance()
 

@@ -165,8 +165,12 @@ def test_libcosim_vs_our_jacobi_differs_by_feedthrough_delay(paper_ssp: Path,
     # Same first step (consistent initialisation in both), then the one-step feedthrough
     # delay: visible, but both runs track the same reference (|e1| ~ 1e-2 rad scale).
     np.testing.assert_allclose(ours[0, :4], libcosim_rows[0, :4], rtol=0, atol=1e-12)
-    assert np.all(q > 1e-6), f"expected a feedthrough-delay difference, got {q}"
-    assert np.all(q < 0.2), f"q differs by {q} rad: more than a one-step delay explains"
+    # Measured 0.016 / 0.053 rad (both flavours): at least a third of that (the delay is
+    # there) and at most 1.5 times that per joint, where 1e-6 .. 0.2 rad would have let a
+    # vanished delay or a much larger discrepancy through.
+    assert np.all(q > np.array([0.005, 0.015])), f"expected a feedthrough-delay difference, got {q}"
+    assert np.all(q < np.array([0.025, 0.08])), \
+        f"q differs by {q} rad: more than a one-step delay explains"
 
 
 def test_integer_enums_let_libcosim_set_the_mode(paper_toml: Path, libcosim_rows: np.ndarray,

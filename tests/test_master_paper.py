@@ -12,6 +12,7 @@ import pytest
 from fixtures.cplant.build_cplant import cplant_fmu
 
 import ftcosim
+from components.actuator import actuator_model as am
 from ftcosim.cli import main
 from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR
 
@@ -61,23 +62,30 @@ def test_paper_loop_runs_and_tracks(paper, algorithm):
     assert np.all(np.abs(res["controller.e1[1]"]) < res["controller.b1[1]"])
     assert np.all(np.abs(res["controller.e1[2]"]) < res["controller.b1[2]"])
     np.testing.assert_allclose(res["reference.yd[1]"], np.sin(t), atol=1e-12)
-    # feedthrough: after the controller's new v is set, the actuator's outputs are re-read,
-    # so the recorded tau is the actuator's response to the recorded v at every point
+    # Feedthrough refresh: the actuator steps before the controller, so when the
+    # controller's new v arrives the master must set it and read the actuator again. The
+    # recorded tau_sd is then eq. 11 (the actuator model, no FMI) of the recorded v at every
+    # point; without the refresh it would be eq. 11 of the previous point's v.
+    v = np.column_stack([res["controller.v[1]"], res["controller.v[2]"]])
+    tau_sd = np.column_stack([res["actuator.tau_sd[1]"], res["actuator.tau_sd[2]"]])
+    assert np.max(np.abs(np.diff(v, axis=0))) > 1e-3  # v moves: a stale v would show
+    np.testing.assert_allclose(tau_sd, am.tau_sd(v, am.ActuatorParams()), rtol=1e-12,
+                               atol=1e-12)
     for i in (1, 2):
-        tau = res[f"actuator.tau[{i}]"]
-        assert np.all(np.isfinite(tau))
-        np.testing.assert_allclose(tau, res[f"actuator.tau_sd[{i}]"] + res[f"actuator.phi[{i}]"],
-                                   rtol=1e-12, atol=1e-12)
+        assert np.all(np.isfinite(res[f"actuator.tau[{i}]"]))
 
 
 def test_paper_jacobi_converges_to_gauss_seidel(paper):
     # Jacobi adds one step of delay in the controller -> plant loop (the controller sees
-    # q(t_k), not q(t_k+1)); at h = 1 ms this high-gain loop feels it (e1[2] grows to
-    # about 0.09 rad by t = 1 s), at h = 0.25 ms the two agree.
-    gs = ftcosim.run(paper, stop=0.5, step=2.5e-4)
-    jac = ftcosim.run(paper, stop=0.5, step=2.5e-4, algorithm="jacobi")
-    for name in ("plant.q[1]", "plant.q[2]"):
-        assert 0 < np.max(np.abs(gs[name] - jac[name])) < 1e-3
+    # q(t_k), not q(t_k+1)): a first-order difference, so halving h halves the gap.
+    gap = {}
+    for h in (5e-4, 2.5e-4):
+        gs = ftcosim.run(paper, stop=0.5, step=h)
+        jac = ftcosim.run(paper, stop=0.5, step=h, algorithm="jacobi")
+        gap[h] = max(np.max(np.abs(gs[n] - jac[n])) for n in ("plant.q[1]", "plant.q[2]"))
+    assert 0 < gap[2.5e-4] < 1e-3
+    assert 1.5 < gap[5e-4] / gap[2.5e-4] < 3.0, gap  # measured 2.25 (1 would be no
+    # convergence, 4 second order)
 
 
 def test_paper_rerun_is_bit_identical(paper, tmp_path):

@@ -4,14 +4,18 @@ from __future__ import annotations
 import json
 import logging
 import math
+import platform
 import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fixtures.figures import capture_figures, colour_pixels
+from fmpy import read_model_description
 
 import ftcosim
 from ftcosim.cli import main
+from ftcosim.master.recorder import read_csv
 
 H = 0.1
 CHAIN = """
@@ -213,10 +217,20 @@ def test_rerun_is_bit_identical_and_files(tmp_path, mocks):
     assert header == '"time","src.y","int.z[1]","int.z[2]","int.x","gain.y"'
     meta = json.loads((tmp_path / "a" / "chain.json").read_text())
     assert meta["status"] == "completed"
-    assert meta["fmus"]["gain"]["guid"].startswith("{") or meta["fmus"]["gain"]["guid"]
+    for comp, fmu in (("src", "Source"), ("int", "Integrator"), ("gain", "Gain")):
+        md = read_model_description(str(mocks / f"{fmu}.fmu"), validate=False)
+        assert meta["fmus"][comp]["guid"] == md.guid
+        assert meta["fmus"][comp]["path"] == str(mocks / f"{fmu}.fmu")
+        assert meta["fmus"][comp]["modelName"] == md.modelName
     assert meta["fmus"]["gain"]["generationTool"].startswith("PythonFMU")
     assert meta["tool"]["fmpy"] == "0.3.32"
-    assert meta["wall_time_s"] > 0
+    assert meta["tool"]["python"] == platform.python_version()
+    # A duration, whatever the machine's speed: a finite, non-negative number of seconds.
+    assert isinstance(meta["wall_time_s"], float) and 0 <= meta["wall_time_s"] < math.inf
+    assert (meta["steps"], meta["n_steps"], meta["algorithm"]) == (10, 10, "gauss-seidel")
+    assert meta["stop_time_reached"] == pytest.approx(1.0, abs=1e-12)
+    assert meta["step_order"] == ["src", "int", "gain"]
+    assert meta["scenario_file"] == str(path.resolve())
     assert meta["scenario"]["experiment"]["step"] == 0.1
 
 
@@ -275,7 +289,7 @@ def test_failure_api_raises_with_partial_result(tmp_path, mocks):
     assert ftcosim.run(path, sets={"f.fail_time": 5.0}).status == "completed"
 
 
-def test_info_and_plot(tmp_path, mocks, capsys):
+def test_info_and_plot(tmp_path, mocks, capsys, monkeypatch):
     assert main(["info", str(mocks / "Fail.fmu")]) == 0
     out = capsys.readouterr().out
     assert "Enumeration(discard=1, raise=2, nan=3)" in out
@@ -283,8 +297,18 @@ def test_info_and_plot(tmp_path, mocks, capsys):
     path = scenario(tmp_path, mocks)
     assert main(["run", str(path), "--out", str(tmp_path)]) == 0
     capsys.readouterr()
+    shots = capture_figures(monkeypatch)
     assert main(["plot", str(tmp_path / "chain.csv"), "int.x", "gain.y"]) == 0
-    assert (tmp_path / "chain.png").stat().st_size > 1000
+    assert (tmp_path / "chain.png").is_file()
+    # one axes per variable, each showing that column against time, nothing else
+    data = read_csv(tmp_path / "chain.csv")
+    axes = shots["chain.png"]
+    assert [ax["ylabel"].split(" ")[0] for ax in axes] == ["int.x", "gain.y"]
+    for ax, name in zip(axes, ["int.x", "gain.y"], strict=True):
+        (line,) = ax["lines"]
+        np.testing.assert_array_equal(line["x"], data["time"])
+        np.testing.assert_array_equal(line["y"], data[name])
+    assert colour_pixels(tmp_path / "chain.png", axes[0]["lines"][0]["color"]) > 300
     assert main(["plot", str(tmp_path / "chain.csv"), "int.xx"]) == 2
     assert "no column 'int.xx' (did you mean 'int.x'?)" in capsys.readouterr().err
 

@@ -7,6 +7,12 @@ import pytest
 from components.controller import controller_model as cm
 from ftcosim.paper import monolithic as mono
 
+#: max |e1_i| over t in [1, 2] s (RK4, h = 1 ms) with 50 % margin; measured ffdsc
+#: 0.0017 / 0.00049, fdsc 0.0018 / 0.00066, uncompensated 0.0049 / 0.0015, mb 0.018 /
+#: 0.0038, pd 0.090 / 0.056.
+E1_LATE = {"ffdsc": (0.0026, 0.00075), "fdsc": (0.0027, 0.001),
+           "uncompensated": (0.0075, 0.0022), "mb": (0.027, 0.006), "pd": (0.135, 0.085)}
+
 
 @pytest.mark.parametrize("mode", cm.MODES)
 @pytest.mark.parametrize("paper_eq50", [True, False])
@@ -16,7 +22,12 @@ def test_each_mode_two_seconds_finite_inside_barrier(mode, paper_eq50) -> None:
         assert np.all(np.isfinite(rec[key])), key
     if mode != "pd":  # the backstepping modes keep |e1| < b1 (PD knows no barrier)
         assert rec["margin"].min() > 0.5
-    assert np.all(np.abs(rec["tau_sd"]) <= np.array([13.0, 10.0]))
+    # (|tau_sd| <= u_M needs no test: tanh saturates by construction.) What the loop does:
+    # no fault before t = 5 s, and each mode's tracking over t in [1, 2] s within 1.5 times
+    # what it measures (both plant models), so a regression of one mode or joint shows.
+    assert np.all(rec["phi"] == 0.0)
+    late = np.abs(rec["e1"][rec["t"] >= 1.0]).max(axis=0)
+    assert np.all(late < E1_LATE[mode]), (mode, late)
 
 
 @pytest.mark.parametrize("mode", ["ffdsc", "pd"])

@@ -84,6 +84,7 @@ def test_state_round_trip_bit_identical(instantiate) -> None:
     inst = instantiate("Reference", OTHER)
     for k in range(100):
         inst.fmu.doStep(k * h, h)
+    at_100 = inst.get(itf.OUTPUTS)
     state = inst.fmu.getFMUstate()
 
     def run() -> list[list[float]]:
@@ -94,9 +95,32 @@ def test_state_round_trip_bit_identical(instantiate) -> None:
         return out
 
     first = run()
+    assert first[-1] != at_100
     inst.fmu.setFMUstate(state)
+    # The outputs depend on the FMU's time only, and doStep passes the time: the steps
+    # alone cannot show a restore that did nothing. Read before any step: back at t = 0.1.
+    assert inst.get(itf.OUTPUTS) == at_100
     assert run() == first
     inst.fmu.freeFMUstate(state)
+
+
+def test_state_restores_time_and_parameters_set_in_initialisation(instantiate) -> None:
+    h = 1e-2
+    a = instantiate("Reference", OTHER, instance_name="a")
+    for k in range(10):
+        a.fmu.doStep(k * h, h)
+    state = a.fmu.getFMUstate()
+    blob = a.fmu.serializeFMUstate(state)
+    a.fmu.freeFMUstate(state)
+    b = instantiate("Reference", instance_name="b")  # default parameters, at t = 0
+    copy = b.fmu.deSerializeFMUstate(blob)
+    b.fmu.setFMUstate(copy)
+    b.fmu.freeFMUstate(copy)
+    np.testing.assert_allclose(b.get(itf.OUTPUTS), expected(10 * h, params_of(OTHER)),
+                               rtol=1e-13, atol=1e-13)
+    b.fmu.doStep(10 * h, h)
+    np.testing.assert_allclose(b.get(itf.OUTPUTS), expected(11 * h, params_of(OTHER)),
+                               rtol=1e-13, atol=1e-13)
 
 
 def test_two_instances_with_different_parameters(instantiate) -> None:

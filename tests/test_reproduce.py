@@ -1,17 +1,23 @@
 """Scenario layer: the paper reproduction on a short horizon covering the first fault.
 
-One ``ftcosim reproduce --stop 6`` run (the five Table 2 cases as co-simulations of the
-FMUs in fmus/, rebuilt when stale) serves every test here.
+One ``reproduce(stop=6)`` run (the five Table 2 cases as co-simulations in two spawned
+processes) serves most tests here. It runs hermetically: on a copy of scenarios/ beside
+this session's native FMUs in a temporary folder (the stored references hold for the
+compiled models), never on the repository's fmus/, which it would rebuild when stale.
 """
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from fixtures.figures import capture_figures, plotted, saturated_pixels, shows
+from fixtures.hermetic import InlinePool, paper_tree, patched
 
 from ftcosim.cli import main
 from ftcosim.master.recorder import read_csv
 from ftcosim.paper import monolithic
+from ftcosim.paper import reproduce as reproduce_module
 from ftcosim.paper.analysis import CASES
+from ftcosim.paper.figures import paper_figures
 from ftcosim.paper.references import SCENARIOS, STOP, compare
 from ftcosim.paper.reproduce import case_data, reproduce
 
@@ -22,9 +28,20 @@ FIGURES = ("fig03_mb_q1_e11.png", "fig04_mb_q2_e12.png", "fig05_mb_tau_v1.png",
 
 
 @pytest.fixture(scope="module")
-def repro(tmp_path_factory: pytest.TempPathFactory):
+def tree(native_fmus, tmp_path_factory: pytest.TempPathFactory):
+    """A temporary scenarios/ + fmus/ tree on this session's native FMUs."""
+    return paper_tree(tmp_path_factory.mktemp("paper_tree"), native_fmus)
+
+
+@pytest.fixture(scope="module")
+def repro(tree, tmp_path_factory: pytest.TempPathFactory):
     out = tmp_path_factory.mktemp("reproduce")
-    metrics = reproduce(out, jobs=2, stop=STOP, log=lambda _msg: None)
+    built: list[str] = []
+    with patched(tree, out / "worker_tmp"):
+        metrics = reproduce(out, jobs=2, stop=STOP, log=built.append)
+    # The FMUs of the tree are up to date: nothing was rebuilt, in the tree or elsewhere.
+    assert not [m for m in built if m.startswith("built ")], built
+    assert (out / "runs" / "paper_ffdsc.csv").is_file()
     return out, metrics
 
 
@@ -34,6 +51,9 @@ def test_reproduce_writes_every_report(repro) -> None:
     for name in ("table2.md", "table2.csv", "constraints.md", "feasibility.md", *FIGURES):
         path = out / name
         assert path.is_file() and path.stat().st_size > 0, name
+    # Drawn in the workers: check each PNG shows curves (coloured ink, not only axes).
+    for name in FIGURES:
+        assert saturated_pixels(out / name) > 300, name
     table = (out / "table2.md").read_text()
     for _stem, _mode, label in CASES:
         assert f"| {label} |" in table
@@ -75,13 +95,70 @@ def test_case_matches_stored_reference(repro, stem: str) -> None:
     assert compare(stem, data) == []
 
 
-def test_fault_free_matches_stored_reference() -> None:
+def test_fault_free_matches_stored_reference(tree) -> None:
     from ftcosim.master.runner import run
-    from ftcosim.paper.reproduce import SCENARIOS_DIR
 
-    result = run(SCENARIOS_DIR / "fault_free.toml", stop=STOP)
+    result = run(tree / "fault_free.toml", stop=STOP)
+    assert result.meta["fmus"]["plant"]["path"] == str(tree.parent / "fmus" / "Plant.fmu")
     assert compare("fault_free", result.data) == []
     assert np.all(result.data["actuator.fault_active"] == 0)
+
+
+def test_figures_plot_the_case_data(tmp_path, monkeypatch) -> None:
+    """Each axes of each figure shows the signals it names (read back from the figure)."""
+    shots = capture_figures(monkeypatch)
+    t = np.linspace(0.0, 6.0, 601)
+    cases = {}
+    for n, (_stem, mode, _label) in enumerate(CASES):
+        ramp = (n + 1) * t
+        cases[mode] = {"t": t, **{k: np.sin(ramp + i) for i, k in enumerate(
+            ("q1", "q2", "yd1", "yd2", "e11", "e12", "tau_sd1", "tau_sd2", "v1", "v2",
+             "norm_W", "norm_Wtau"))}, "b11": 2.0 + 0 * t, "b12": 3.0 + 0 * t}
+    written = paper_figures(cases, tmp_path)
+    assert sorted(p.name for p in written) == sorted(FIGURES)
+
+    # Whatever the layout, every signal a figure is about is one of its lines, exactly.
+    wanted = {}
+    for prefix, mode in (("fig03", "mb"), ("fig08", "ffdsc")):
+        for j, fig in ((1, prefix), (2, f"fig0{int(prefix[-1]) + 1}")):
+            wanted[fig, mode] = [f"yd{j}", f"q{j}", f"e1{j}", f"b1{j}"]
+    for first, mode in (("fig05", "mb"), ("fig10", "ffdsc")):
+        for j in (1, 2):
+            wanted[f"fig{int(first[3:]) + j - 1:02d}", mode] = [f"v{j}", f"tau_sd{j}"]
+    wanted["fig12", "ffdsc"], wanted["fig13", "ffdsc"] = ["norm_W"], ["norm_Wtau"]
+    names = {n[:5]: n for n in FIGURES}
+    for (fig, mode), keys in wanted.items():
+        for key in keys:
+            assert shows(shots[names[fig]], t, cases[mode][key]), (fig, key)
+    assert shows(shots[names["fig03"]], t, -cases["mb"]["b11"])  # the barrier's lower edge
+    for fig, j in (("fig14", 1), ("fig15", 2)):
+        lines = {ln["label"]: ln for ln in plotted(shots[names[fig]])}
+        for _s, mode, label in CASES:
+            np.testing.assert_array_equal(lines[label]["x"], t)
+            np.testing.assert_array_equal(lines[label]["y"], cases[mode][f"e1{j}"])
+    for name in FIGURES:
+        assert saturated_pixels(tmp_path / name) > 300, name
+
+
+@pytest.mark.xfail(strict=True, reason="needs fix in ftcosim/paper/reproduce.py: U_M = "
+                   "(13, 10) is hard-coded instead of read from the scenario's actuator.u_M")
+def test_saturation_ratio_uses_the_scenarios_u_m(tree, tmp_path, monkeypatch) -> None:
+    import shutil
+
+    other = tmp_path / "tree" / "scenarios"
+    shutil.copytree(tree.parent, other.parent)
+    (other / "paper_base.toml").rename(other / "paper_base_0.toml")
+    (other / "paper_base.toml").write_text('extends = "paper_base_0.toml"\n'
+                                           "[components.actuator.parameters]\n"
+                                           "u_M = [20.0, 5.0]\n")
+    monkeypatch.setattr(reproduce_module, "ProcessPoolExecutor", InlinePool)
+    monkeypatch.setattr(reproduce_module, "paper_figures", lambda *a, **k: [])
+    with patched(other, tmp_path / "worker_tmp"):
+        metrics = reproduce(tmp_path / "out", stop=0.2, log=lambda _m: None)
+    for _stem, mode, _label in CASES:
+        data = case_data(tmp_path / "out" / "runs" / f"paper_{mode}.csv")
+        want = (np.max(np.abs(data["tau_sd1"])) / 20.0, np.max(np.abs(data["tau_sd2"])) / 5.0)
+        assert metrics[mode].saturation_ratio == pytest.approx(want, rel=1e-12), mode
 
 
 def test_reproduce_cli_rejects_unknown_plant_model(capsys) -> None:

@@ -507,37 +507,70 @@ class CampaignSummary:
 
 
 class _Progress:
-    """Progress with ETA on stderr: a bar on a terminal, else a line every 5 % (batch jobs).
+    """Progress with ETA on stderr, by count and by time.
 
-    The ETA counts only this invocation's runs (a resumed campaign starts part-done).
+    On a terminal a bar, redrawn at every finished run and every ``interval`` seconds; in a
+    log or pipe (batch jobs) a line every 5 % of the runs and, between them, one every
+    ``interval`` seconds (a timer thread: runs may take longer than that), so a campaign
+    is never silent for long. The ETA counts only this invocation's runs (a resumed
+    campaign starts part-done).
     """
 
-    def __init__(self, total: int, done: int, stream: Any = None):
+    def __init__(self, total: int, done: int, stream: Any = None, interval: float = 5.0,
+                 tty: bool | None = None):
+        import threading
+
         self.stream = stream or sys.stderr
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.tty = (hasattr(self.stream, "isatty") and self.stream.isatty()) if tty is None \
+            else tty
         self.total, self.start_done, self.t0 = total, done, time.perf_counter()
+        self.done, self.failed = done, 0
         self.every = max(1, total // 20)
-        self.update(done, 0)
+        self.interval = interval
+        self.last = -math.inf
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._show()
+        self._timer = threading.Thread(target=self._beat, name="campaign-progress",
+                                       daemon=True)
+        self._timer.start()
+
+    def _beat(self) -> None:
+        while not self._stop.wait(min(1.0, self.interval)):
+            if time.perf_counter() - self.last >= self.interval:
+                self._show()
+
+    def text(self) -> str:
+        elapsed = time.perf_counter() - self.t0
+        new = self.done - self.start_done
+        eta = elapsed / new * (self.total - self.done) if new else math.nan
+        eta_txt = "--:--" if math.isnan(eta) else f"{int(eta) // 60:02d}:{int(eta) % 60:02d}"
+        return (f"{self.done}/{self.total} runs, {self.failed} failed, "
+                f"{int(elapsed) // 60:02d}:{int(elapsed) % 60:02d} elapsed, eta {eta_txt}")
+
+    def _show(self) -> None:
+        with self._lock:
+            frac = self.done / self.total if self.total else 1.0
+            if self.tty:
+                self.stream.write(f"\r[{'#' * int(30 * frac):<30}] {self.text()} ")
+            else:
+                self.stream.write(f"ftcosim campaign: {self.text()}\n")
+            self.stream.flush()
+            self.last = time.perf_counter()
 
     def update(self, done: int, failed: int) -> None:
-        if not self.tty and (done - self.start_done) % self.every and done != self.total:
-            return
-        elapsed = time.perf_counter() - self.t0
-        new = done - self.start_done
-        eta = elapsed / new * (self.total - done) if new else math.nan
-        frac = done / self.total if self.total else 1.0
-        eta_txt = "--:--" if math.isnan(eta) else f"{int(eta) // 60:02d}:{int(eta) % 60:02d}"
-        text = f"{done}/{self.total} runs, {failed} failed, eta {eta_txt}"
-        if self.tty:
-            self.stream.write(f"\r[{'#' * int(30 * frac):<30}] {text} ")
-        else:
-            self.stream.write(f"ftcosim campaign: {text}\n")
-        self.stream.flush()
+        self.done, self.failed = done, failed
+        by_count = (done - self.start_done) % self.every == 0 or done == self.total
+        if self.tty or by_count:
+            self._show()
 
     def close(self) -> None:
+        self._stop.set()
+        self._timer.join(timeout=2.0)
         if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+            with self._lock:
+                self.stream.write("\n")
+                self.stream.flush()
 
 
 def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...], list[str]]:

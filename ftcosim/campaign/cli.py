@@ -25,12 +25,21 @@ _EXAMPLES = """examples:
   ftcosim campaign campaigns/monte_carlo.toml --workers 8
   ftcosim campaign campaigns/monte_carlo.toml --scheduler tcp://10.0.0.5:8786
   ftcosim campaign campaigns/fault_severity.toml --limit 3     # try the first 3 runs
-  ftcosim campaign-report out/fault_severity --x D --y bias --metric e1_fault_max
 
-A rerun with the same --out resumes: runs already in results.csv are skipped.
+A rerun with the same --out resumes: runs already in results.csv are skipped. Progress
+goes to stderr: a bar on a terminal, else a line every 5 % of the runs and every 5 s.
+Afterwards, plots and worst cases: ftcosim campaign-report out/fault_severity
 exit codes: 0 every run recorded and none failed (constraint violations are results, not
 failures), 1 some run failed (recorded with its error), 2 bad campaign file or folder,
 130 interrupted (finished runs are kept; rerun to resume).
+"""
+
+_REPORT_EXAMPLES = """example:
+  ftcosim campaign-report out/fault_severity --x D --y bias --metric e1_fault_max
+
+writes FOLDER/distributions.png, heatmap.png, violations.png (axes with the units the
+FMUs declare) and report.md (worst runs, each with the command that reproduces it).
+exit codes: 0 written, 2 not a campaign folder or an unknown --x/--y/--by/--metric.
 """
 
 
@@ -64,7 +73,7 @@ def add_campaign_parsers(subparsers: Any) -> None:
     fmt = argparse.RawDescriptionHelpFormatter
     p = subparsers.add_parser("campaign", help="run many co-simulations from a campaign file",
                               description="Run every run of a campaign file (grid axes x "
-                              "random draws over scenario parameters) and append one row per "
+                              "random draws over scenario\nparameters) and append one row per "
                               "finished run to OUT/results.csv.", epilog=_EXAMPLES,
                               formatter_class=fmt)
     p.add_argument("campaign", help="campaign TOML file (see docs/campaigns.md)")
@@ -80,9 +89,9 @@ def add_campaign_parsers(subparsers: Any) -> None:
     p.set_defaults(func=cmd_campaign)
     p = subparsers.add_parser("campaign-report", help="plots and worst cases of a campaign",
                               description="Summary plots (metric per mode, heat map over two "
-                              "axes, constraint-violation map) and report.md with the worst "
-                              "runs and the command that reproduces each.", epilog=_EXAMPLES,
-                              formatter_class=fmt)
+                              "axes, constraint-violation\nmap) and report.md with the worst "
+                              "runs and the command that reproduces each.",
+                              epilog=_REPORT_EXAMPLES, formatter_class=fmt)
     p.add_argument("folder", help="results folder written by ftcosim campaign")
     p.add_argument("--x", help="axis for the heat maps' x (default: first numeric axis)")
     p.add_argument("--y", help="axis for the heat maps' y (default: second numeric axis)")

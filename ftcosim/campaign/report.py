@@ -27,10 +27,74 @@ from ftcosim.campaign.campaign import (
 )
 from ftcosim.campaign.metrics import METRICS, STATUS_FAILED, STATUS_OK, STATUS_VIOLATED
 
-__all__ = ["write_report", "load_report_data"]
+__all__ = ["write_report", "load_report_data", "report_units"]
 
 #: Metrics where small is bad (ranked ascending); all others rank descending.
 _ASCENDING = {"margin_min"}
+
+#: A metric's unit from the units of the signals it reads (``{error}``, ``{torque}``).
+_METRIC_UNITS = {"e1_fault_max": "{error}", "e1_max_settled": "{error}", "e1_rms": "{error}",
+                 "margin_min": "{error}", "sat_time": "s", "energy": "({torque})^2 s"}
+
+
+def _fmu_unit(models: dict[str, Any], target: str) -> str | None:
+    """Declared unit of ``comp.var`` (or of its first element ``var[1]``); "-" for a Real
+    without one; None when unknown (no such FMU or variable, or not Real)."""
+    comp, _, var = target.partition(".")
+    md = models.get(comp)
+    if md is None:
+        return None
+    for name in (var, f"{var}[1]"):
+        for v in md.modelVariables:
+            if v.name == name:
+                if v.type not in ("Real", "Float64", "Float32"):
+                    return None
+                unit = getattr(v, "unit", None) or (getattr(v.declaredType, "unit", None)
+                                                    if v.declaredType is not None else None)
+                return unit or "-"
+    return None
+
+
+def report_units(manifest: dict[str, Any]) -> dict[str, str]:
+    """Units of a campaign's variables and metrics, read from the base scenario's FMUs.
+
+    Keys: variable names and metric names; a name whose unit is unknown is left out.
+    """
+    from fmpy import read_model_description
+
+    from ftcosim.campaign.campaign import load_campaign
+    from ftcosim.campaign.metrics import MetricSpec
+    from ftcosim.master import load_scenario
+
+    models: dict[str, Any] = {}
+    try:
+        scenario = load_scenario(manifest["scenario"])
+        for name, comp in scenario.components.items():
+            models[name] = read_model_description(str(comp.fmu), validate=False)
+    except Exception:  # noqa: BLE001 - units are a courtesy: a moved FMU must not stop the report
+        return {}
+    spec = MetricSpec()
+    try:
+        spec = load_campaign(manifest["campaign"]).metrics
+    except Exception:  # noqa: BLE001, S110 - the campaign file moved: the default signals
+        pass
+    out: dict[str, str] = {}
+    for v in manifest["variables"]:
+        unit = _fmu_unit(models, v["targets"][0]) if v["targets"] else None
+        if unit is not None:
+            out[v["name"]] = unit
+    roles = {role: _fmu_unit(models, spec.signal(role, 1)) for role in ("error", "torque")}
+    for metric, pattern in _METRIC_UNITS.items():
+        needed = [r for r in roles if "{" + r + "}" in pattern]
+        if all(roles[r] is not None for r in needed):
+            out[metric] = pattern.format(**{r: roles[r] for r in needed})
+    return out
+
+
+def _label(name: str, units: dict[str, str]) -> str:
+    """``name [unit]`` (a per-joint column ``m[1]`` takes the unit of ``m``)."""
+    unit = units.get(name) or units.get(name.split("[", 1)[0])
+    return f"{name} [{unit}]" if unit else name
 
 
 def _num(text: str) -> float:
@@ -85,7 +149,7 @@ def _groups(rows: list[dict[str, str]], by: str | None) -> dict[str, list[dict[s
 
 
 def _plot_distributions(plt: Any, groups: dict[str, list[dict[str, str]]], keep: list[str],
-                        path: Path) -> None:
+                        path: Path, units: dict[str, str], title: str) -> None:
     fig, axes = plt.subplots(len(keep), 1, figsize=(8, 2.2 * len(keep)), squeeze=False)
     names = list(groups)
     for ax, metric in zip(axes[:, 0], keep):
@@ -93,11 +157,12 @@ def _plot_distributions(plt: Any, groups: dict[str, list[dict[str, str]]], keep:
                 for g in names]
         ax.boxplot([d if d else [math.nan] for d in data], showfliers=True)
         ax.set_xticks(range(1, len(names) + 1), names)
-        ax.set_ylabel(metric, fontsize=8)
+        ax.set_ylabel(_label(metric, units), fontsize=8)
         ax.grid(True, alpha=0.3)
         if metric == "margin_min":
             ax.axhline(0.0, color="red", lw=0.8)  # below: the output constraint was violated
-    axes[0, 0].set_title("metric distributions per group (failed runs left out)")
+    axes[0, 0].set_title(f"{title}\nmetric distributions per group (failed runs left out)",
+                         fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -130,7 +195,7 @@ def _panels(plt: Any, n: int) -> tuple[Any, list[Any]]:
 def _plot_map(plt: Any, groups: dict[str, list[dict[str, str]]], x: str, y: str,
               grid_axes: bool, value: Any, label: str, title: str, path: Path,
               cmap: str = "viridis", vmin: float | None = None,
-              vmax: float | None = None) -> None:
+              vmax: float | None = None, units: dict[str, str] | None = None) -> None:
     import numpy as np
     from matplotlib.colors import LogNorm
 
@@ -159,10 +224,12 @@ def _plot_map(plt: Any, groups: dict[str, list[dict[str, str]]], x: str, y: str,
         if failed:
             ax.scatter(*_positions(failed, x, y, xs, ys), marker="x", color="red", s=30,
                        label="failed")
-            ax.legend(fontsize=7, loc="upper right")
+            # above the panel's right corner: a legend inside would hide cells
+            ax.legend(fontsize=7, loc="lower right", bbox_to_anchor=(1.0, 1.0),
+                      borderaxespad=0.2, frameon=False)
         ax.set_title(g, fontsize=9)
-        ax.set_xlabel(x, fontsize=8)
-        ax.set_ylabel(y, fontsize=8)
+        ax.set_xlabel(_label(x, units or {}), fontsize=8)
+        ax.set_ylabel(_label(y, units or {}), fontsize=8)
         fig.colorbar(im, ax=ax, label=label)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
@@ -253,10 +320,13 @@ def write_report(folder: str | Path, *, x: str | None = None, y: str | None = No
         raise CampaignError(problems)
     by = by or _default_by(manifest)
     groups = _groups(rows, by)
+    units = report_units(manifest)
+    context = (f"{Path(manifest['campaign']).name}, base scenario "
+               f"{Path(manifest['scenario']).name}")
     written = []
     if keep:
         path = folder / "distributions.png"
-        _plot_distributions(plt, groups, keep, path)
+        _plot_distributions(plt, groups, keep, path, units, context)
         written.append(path)
     numeric = _numeric_vars(manifest, rows, {by} if by else set())
     x = x or (numeric[0] if numeric else None)
@@ -267,17 +337,20 @@ def write_report(folder: str | Path, *, x: str | None = None, y: str | None = No
         path = folder / "heatmap.png"
         # One colour scale for every panel, so that the groups (modes) compare at a glance.
         finite = [v for v in (_num(r[metric]) for r in rows) if math.isfinite(v)]
-        _plot_map(plt, groups, x, y, grid_axes, lambda r: _num(r[metric]), metric,
-                  f"{metric} over {x} and {y}" + (" (mean over the other axes)"
-                                                  if grid_axes else ""), path,
-                  vmin=min(finite, default=None), vmax=max(finite, default=None))
+        _plot_map(plt, groups, x, y, grid_axes, lambda r: _num(r[metric]),
+                  _label(metric, units),
+                  f"{context}\n{metric} over {x} and {y}" + (" (mean over the other axes)"
+                                                             if grid_axes else ""), path,
+                  vmin=min(finite, default=None), vmax=max(finite, default=None),
+                  units=units)
         written.append(path)
         path = folder / "violations.png"
         _plot_map(plt, groups, x, y, grid_axes,
                   lambda r: math.nan if r["status"] == STATUS_FAILED
                   else float(r["status"] == STATUS_VIOLATED),
-                  "fraction violated", "constraint |e1| < b1 violated (1) or kept (0); "
-                  "x = failed", path, cmap="Reds", vmin=0.0, vmax=1.0)
+                  "fraction of runs violated [-]", f"{context}\nconstraint |e1| < b1 "
+                  "violated (1) or kept (0); x = failed", path, cmap="Reds", vmin=0.0,
+                  vmax=1.0, units=units)
         written.append(path)
     lines = [f"# Campaign report: {Path(manifest['campaign']).name}", "",
              manifest.get("description", ""), "",

@@ -3,23 +3,52 @@
 Time is ``t_k = t0 + k*h`` with an integer ``k``. A communication point index ``j`` says at
 which time an FMU is when a value is exchanged; events are active for ``j`` in their window.
 The exact sequence of calls per step is documented in docs/scenarios.md ("Algorithms").
+
+Two implementations of the same algorithms:
+
+* the methods of :class:`Stepper` (``set_inputs``, ``get_outputs``, ``propagate``,
+  ``step_gauss_seidel``, ``step_jacobi``): the readable reference, used for initialisation
+  and by subclasses that override a step;
+* the compiled loop (:func:`compile_loop`): for one system, the source of a Python
+  function that runs many steps with everything the methods decide per step decided once
+  (step order, who has stepped when a value arrives, which inputs a refresh depends on,
+  which calls a node needs), the FMI functions called as raw ctypes pointers on prebuilt
+  arguments (:mod:`ftcosim.master.slaves`), signals read from tables precomputed on the
+  grid (:func:`ftcosim.master.signals.on_grid`) and no list, tuple or dict built per step.
+  It makes the same FMI calls with the same values in the same order as the methods
+  (``tests/test_master_speed_semantics.py`` compares the call traces), so results are
+  bit-identical; ``Stepper(..., compiled=False)`` runs the methods instead.
 """
 from __future__ import annotations
 
+import bisect
+import ctypes
 import math
 from collections.abc import Callable
+from typing import Any
 
 from ftcosim.master.recorder import Recorder
+from ftcosim.master.signals import on_grid
 from ftcosim.master.system import Node, NonFinite, System
 
-__all__ = ["NonFinite", "Stepper"]
+__all__ = ["NonFinite", "Stepper", "compile_loop"]
+
+#: Grid points per signal table refill of the compiled loop.
+SIGNAL_BLOCK = 1024
+#: Depth up to which feedthrough refreshes are written out inline; deeper ones (and any
+#: refresh reaching a node already being refreshed) call :meth:`Stepper.propagate`.
+INLINE_DEPTH = 4
+
+_STEP_METHODS = ("step_gauss_seidel", "step_jacobi", "set_inputs", "get_outputs",
+                 "propagate", "tune")
 
 
 class Stepper:
     """Runs one system: ``initialise()`` then ``advance()`` to the stop time."""
 
     def __init__(self, system: System, recorder: Recorder,
-                 progress: Callable[[int, int], None] | None = None):
+                 progress: Callable[[int, int], None] | None = None, *,
+                 compiled: bool = True):
         self.system = system
         self.recorder = recorder
         exp = system.wiring.scenario.experiment
@@ -28,8 +57,14 @@ class Stepper:
         self.n_steps = max(1, math.floor((exp.stop - exp.start) / exp.step + 1e-9))
         self.algorithm = exp.algorithm
         self.progress = progress
+        self.compiled = compiled
         self.k = 0
         """Index of the last communication point every FMU has reached consistently."""
+        self.current: Node | None = None
+        self.clock = (ctypes.c_double(), ctypes.c_double())
+        """(t_k, h) as passed to every doStep: one pair of C doubles, updated in place."""
+        self.loop_source = ""
+        """The compiled loop's Python source (after :meth:`advance` compiled it)."""
         recorder.sync = self.sync_inputs
 
     def sync_inputs(self, node: Node, j: int) -> None:
@@ -48,35 +83,28 @@ class Stepper:
         if node.signals:
             t = self.t0 + j * self.h
             for i, source in node.signals:
-                raw[i] = source(t)
-        buf = node.slave.in_buf
-        buf[:] = raw
-        for ev in node.in_events:
-            if ev.j_start <= j < ev.j_stop:
-                x = ev.apply(buf[ev.index])
-                if x - x != 0.0:  # a scale can overflow: no Inf reaches an FMU unnoticed
-                    raise NonFinite(node, [f"{ev.variable} (input, after {ev.action} event)"])
-                buf[ev.index] = x
-        node.slave.set_inputs()
+                raw[i] = float(source(t))
+        slave = node.slave
+        if node.in_events:
+            _apply_in_events(node, j)
+        elif raw is not slave.in_mv:  # bound without System.bind: copy the values over
+            slave.in_buf[:] = raw
+        slave.set_inputs()
 
     def get_outputs(self, node: Node, j: int) -> None:
         if not node.out_names:
             return
         slave = node.slave
         slave.get_outputs()
-        buf = slave.out_buf
-        for ev in node.out_events:
-            if ev.j_start <= j < ev.j_stop:
-                buf[ev.index] = ev.apply(buf[ev.index])
-        s = sum(buf)
+        if node.out_events:
+            _apply_out_events(node, j)
+        s = sum(slave.out_mv)
         if s - s != 0.0:  # NaN or Inf somewhere (an overflowing sum is re-checked below)
-            bad = [n for n, x in zip(node.out_names, buf) if not math.isfinite(x)]
-            if bad:
-                raise NonFinite(node, bad)
+            _check_finite(node)
 
     def propagate(self, node: Node, j: int) -> None:
         """Copy ``node``'s outputs to its consumers; refresh stepped feedthrough consumers."""
-        out = node.slave.out_buf
+        out = node.slave.out_mv
         for dst, pairs in node.routes:
             raw = dst.in_raw
             changed = False
@@ -112,8 +140,10 @@ class Stepper:
             self.current = node
             node.slave.instantiate(exp.start, exp.stop)
             self._apply_settings(node)
-            node.slave.bind_io([_vr(node, n) for n in node.in_names],
-                               [_vr(node, n) for n in node.out_names])
+        self.current = None
+        self.system.bind()
+        for node in self.system.nodes:
+            node.slave.use_clock(*self.clock)
         self.recorder.bind()
         for node in self.system.nodes:
             self.current = node
@@ -190,7 +220,20 @@ class Stepper:
                 pe.node.slave.set_typed("Real", [pe.vr], [value])
                 pe.current = value
 
+    def uses_compiled_loop(self) -> bool:
+        """The compiled loop runs unless disabled or a step method is overridden."""
+        cls = type(self)
+        return self.compiled and all(getattr(cls, m) is getattr(Stepper, m)
+                                     for m in _STEP_METHODS)
+
     def advance(self) -> None:
+        if self.uses_compiled_loop():
+            loop, self.loop_source = compile_loop(self)
+            try:
+                loop(self.k, self.n_steps)
+            finally:
+                self.current = None
+            return
         step = self.step_gauss_seidel if self.algorithm == "gauss-seidel" else self.step_jacobi
         n, rec, progress = self.n_steps, self.recorder, self.progress
         tick = max(1, n // 200)
@@ -206,8 +249,282 @@ class Stepper:
         self.current = None
 
 
-def _vr(node: Node, name: str) -> int:
-    for v in node.slave.md.modelVariables:
-        if v.name == name:
-            return v.valueReference
-    raise KeyError(name)
+# ---- helpers shared by the methods and the compiled loop ----------------------------------
+def _apply_in_events(node: Node, j: int) -> None:
+    """Delivered values plus the input events active at j into the slave's input buffer."""
+    buf = node.slave.in_buf
+    buf[:] = node.in_raw
+    for ev in node.in_events:
+        if ev.j_start <= j < ev.j_stop:
+            x = ev.apply(buf[ev.index])
+            if x - x != 0.0:  # a scale can overflow: no Inf reaches an FMU unnoticed
+                raise NonFinite(node, [f"{ev.variable} (input, after {ev.action} event)"])
+            buf[ev.index] = x
+
+
+def _apply_out_events(node: Node, j: int) -> None:
+    buf = node.slave.out_buf
+    for ev in node.out_events:
+        if ev.j_start <= j < ev.j_stop:
+            buf[ev.index] = ev.apply(buf[ev.index])
+
+
+def _check_finite(node: Node) -> None:
+    bad = [n for n, x in zip(node.out_names, node.slave.out_mv) if not math.isfinite(x)]
+    if bad:
+        raise NonFinite(node, bad)
+
+
+# ---- the compiled loop -----------------------------------------------------------------------
+class _Source:
+    """The lines of the compiled loop, and the objects its names stand for."""
+
+    def __init__(self, stepper: Stepper):
+        self.stepper = stepper
+        self.system = stepper.system
+        self.index = {id(n): i for i, n in enumerate(self.system.nodes)}
+        self.ns: dict[str, Any] = {}
+        self.lines: list[str] = []
+        self.depth = 0
+        self.n_vars = 0
+        self.tables: list[tuple[list[float], Any]] = []
+        self.table_of: dict[tuple[int, int], int] = {}
+        self.needs_stepped = False
+        self.keep_stepped = False
+        self.used: set[str] = set()
+
+    def emit(self, line: str) -> None:
+        self.lines.append("    " * self.depth + line)
+
+    def name(self, key: str, obj: Any) -> str:
+        self.ns[key] = obj
+        self.used.add(key)
+        return key
+
+    def bind_node(self, node: Node) -> int:
+        i = self.index[id(node)]
+        if f"N{i}" in self.ns:
+            return i
+        s = node.slave
+        self.name(f"N{i}", node)
+        self.name(f"S{i}", s)
+        self.name(f"RAW{i}", node.in_raw)
+        if s.set_call is not None:
+            self.name(f"SF{i}", s.set_call[0])
+            self.name(f"SA{i}", s.set_call[1])
+            self.name(f"SN{i}", s.set_call[2])
+        self.name(f"GF{i}", s.get_call[0])
+        self.name(f"GA{i}", s.get_call[1])
+        self.name(f"GN{i}", s.get_call[2])
+        self.name(f"DF{i}", s.step_call[0])
+        self.name(f"DA{i}", s.step_call[1])
+        self.name(f"DN{i}", s.step_call[2])
+        self.name(f"OM{i}", s.out_mv)
+        if s.step_flags is not None:
+            self.name(f"FT{i}", s.step_flags[0])
+            self.name(f"FE{i}", s.step_flags[1])
+        for pos, source in node.signals:
+            tid = len(self.tables)
+            table: list[float] = []
+            self.tables.append((table, source))
+            self.table_of[(i, pos)] = tid
+            self.name(f"SIG{tid}", table)
+        return i
+
+    def fresh(self) -> str:
+        self.n_vars += 1
+        return f"ch{self.n_vars}"
+
+    # ---- blocks ------------------------------------------------------------------------
+    def set_block(self, node: Node, at: str, table_at: str, guarded: bool) -> None:
+        """``Stepper.set_inputs(node, at)``; ``guarded``: test the dirty flag first."""
+        if not node.in_names:
+            return
+        i = self.bind_node(node)
+        if guarded and not node.always_set:
+            self.emit(f"if N{i}.in_dirty:")
+            self.depth += 1
+        self.emit(f"N{i}.in_dirty = False")
+        for pos, _source in node.signals:
+            self.emit(f"RAW{i}[{pos}] = SIG{self.table_of[(i, pos)]}[{table_at}]")
+        if node.in_events:
+            self.emit(f"INEV(N{i}, {at})")
+        self.emit(f"st = SF{i}(*SA{i})")
+        self.emit(f"if st > 1: raise S{i}.failure(SN{i}, st)")
+        if guarded and not node.always_set:
+            self.depth -= 1
+
+    def step_block(self, node: Node) -> None:
+        i = self.bind_node(node)
+        self.emit(f"st = DF{i}(*DA{i})")
+        self.emit(f"if st > 1: raise S{i}.failure(DN{i}, st)")
+        if node.slave.step_flags is not None:
+            self.emit(f"if FT{i}.value or FE{i}.value: S{i}.check_step_flags()")
+
+    def get_block(self, node: Node, at: str) -> None:
+        if not node.out_names:
+            return
+        i = self.bind_node(node)
+        self.emit(f"st = GF{i}(*GA{i})")
+        self.emit(f"if st > 1: raise S{i}.failure(GN{i}, st)")
+        if node.out_events:
+            self.emit(f"OUTEV(N{i}, {at})")
+        self.emit(f"s = sum(OM{i})")
+        self.emit(f"if s - s != 0.0: FINITE(N{i})")
+
+    def stepped(self, node: Node, value: bool) -> None:
+        if self.keep_stepped:
+            self.emit(f"N{self.bind_node(node)}.stepped = {value}")
+
+    def propagate(self, node: Node, at: str, table_at: str, stepped: set[int],
+                  path: list[int]) -> None:
+        """``Stepper.propagate(node, at)`` with the nodes that have stepped known."""
+        i = self.bind_node(node)
+        for dst, pairs in node.routes:
+            d = self.bind_node(dst)
+            ft = dst.ft_inputs
+            refresh = id(dst) in stepped and any(di in ft for _, di in pairs)
+            flag = self.fresh() if refresh else ""
+            if refresh:
+                self.emit(f"{flag} = False")
+            for si, di in pairs:
+                self.emit(f"v = OM{i}[{si}]")
+                self.emit(f"if RAW{d}[{di}] != v:")
+                self.emit(f"    RAW{d}[{di}] = v")
+                self.emit(f"    N{d}.in_dirty = True")
+                if refresh and di in ft:
+                    self.emit(f"    {flag} = True")
+            if not refresh:
+                continue
+            # dst is already at this time and its outputs depend on what just changed
+            self.emit(f"if {flag}:")
+            self.depth += 1
+            self.set_block(dst, at, table_at, guarded=False)
+            self.get_block(dst, at)
+            if d in path or len(path) > INLINE_DEPTH:
+                self.needs_stepped = True
+                self.emit(f"PROP(N{d}, {at})")
+            else:
+                self.propagate(dst, at, table_at, stepped, [*path, d])
+            self.depth -= 1
+
+    # ---- one step ----------------------------------------------------------------------------
+    def gauss_seidel(self) -> None:
+        order = self.system.order
+        for node in order:
+            self.stepped(node, False)
+        stepped: set[int] = set()
+        for node in order:
+            self.set_block(node, "k", "kb", guarded=True)
+            self.step_block(node)
+            if node.ft_signals:  # so that its outputs at t_k+1 see the signals at t_k+1
+                self.set_block(node, "j", "kb + 1", guarded=True)
+            self.get_block(node, "j")
+            stepped.add(id(node))
+            self.stepped(node, True)
+            if node.out_names and node.routes:
+                self.propagate(node, "j", "kb + 1", stepped, [self.index[id(node)]])
+
+    def jacobi(self) -> None:
+        order = self.system.order
+        for node in order:
+            self.set_block(node, "k", "kb", guarded=True)
+        for node in order:
+            self.step_block(node)
+        for node in order:
+            self.stepped(node, False)
+        for node in order:
+            if node.ft_signals:
+                self.set_block(node, "j", "kb + 1", guarded=True)
+            self.get_block(node, "j")
+        for node in order:
+            self.stepped(node, True)
+        every = {id(n) for n in order}
+        for node in order:
+            if node.out_names and node.routes:
+                self.propagate(node, "j", "kb + 1", every, [self.index[id(node)]])
+
+
+def compile_loop(stepper: Stepper) -> tuple[Callable[[int, int], None], str]:
+    """The compiled loop of ``stepper``'s system: ``loop(k0, k1)`` runs steps k0 .. k1-1.
+
+    Per step it does what :meth:`Stepper.advance` does per step (tune at parameter-event
+    boundaries, one step of the scenario's algorithm, ``stepper.k``, the recorder's sample,
+    progress), with the same FMI calls in the same order; ``stepper.k`` is right when a
+    call fails. Returns the function and its source.
+    """
+    body = None
+    for keep in (False, True):
+        src = _Source(stepper)
+        src.keep_stepped = keep
+        src.depth = 3
+        if stepper.algorithm == "gauss-seidel":
+            src.gauss_seidel()
+        else:
+            src.jacobi()
+        if not src.needs_stepped or keep:
+            body = src
+            break
+    assert body is not None
+    src = body
+    system, rec = stepper.system, stepper.recorder
+    h, t0, n = stepper.h, stepper.t0, stepper.n_steps
+    tables = src.tables
+    width = SIGNAL_BLOCK
+
+    def refill(k: int) -> int:
+        for table, source in tables:
+            table[:] = on_grid(source, t0, h, k, width + 1)
+        return k
+
+    bounds = sorted(set().union(*(pe.boundaries() for pe in system.param_events)) | {0}) \
+        if system.param_events else []
+
+    def next_bound(k: int) -> int:
+        i = bisect.bisect_right(bounds, k)
+        return bounds[i] if i < len(bounds) else -1
+
+    ns = src.ns
+    ns.update(SELF=stepper, TK=stepper.clock[0], HK=stepper.clock[1], T0=t0, H=h, NST=n,
+              SAMPLE=rec.sample, FINITE=_check_finite, INEV=_apply_in_events,
+              OUTEV=_apply_out_events, PROP=stepper.propagate, TUNE=stepper.tune,
+              REFILL=refill, NEXTB=next_bound, PROGRESS=stepper.progress,
+              TICK=max(1, n // 200), W=width)
+    src.used.update({"SELF", "TK", "HK", "T0", "H", "NST", "SAMPLE"})
+    lines = ["def loop(k0, k1):"]
+    names = sorted(src.used | {"FINITE", "INEV", "OUTEV", "PROP", "TUNE", "REFILL", "NEXTB",
+                               "PROGRESS", "TICK", "W"})
+    lines += [f"    {name} = _G_{name}" for name in names]
+    lines += ["    HK.value = H",
+              "    done = k0",
+              "    base = 0",
+              "    send = -1",
+              "    kb = 0"]
+    if bounds:
+        lines.append("    nb = NEXTB(k0 - 1)")
+    lines += ["    try:",
+              "        for k in range(k0, k1):"]
+    step = []
+    if bounds:
+        step += ["if k == nb:", "    TUNE(k)", "    nb = NEXTB(k)"]
+    if tables:
+        step += ["if k >= send:", "    base = REFILL(k)", "    send = base + W",
+                 "kb = k - base"]
+    step += ["TK.value = T0 + k * H", "j = k + 1"]
+    lines += ["            " + line for line in step]
+    lines += src.lines
+    tail = ["done = j", "SAMPLE(j, T0 + j * H, j == NST)"]
+    if stepper.progress is not None:
+        tail += ["if k % TICK == 0:", "    PROGRESS(j, NST)"]
+    lines += ["            " + line for line in tail]
+    lines += ["    finally:",
+              "        SELF.k = done"]
+    for node in system.nodes:
+        i = src.index[id(node)]
+        if f"N{i}" in ns:
+            lines.append(f"        N{i}.stepped = True")
+    text = "\n".join(lines) + "\n"
+    glob = {f"_G_{k}": v for k, v in ns.items()}
+    glob.update({k: v for k, v in ns.items()})
+    exec(compile(text, f"<ftcosim loop {system.wiring.scenario.path.name}>", "exec"), glob)
+    return glob["loop"], text

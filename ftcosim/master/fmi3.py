@@ -10,14 +10,23 @@ scalars.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 from pathlib import Path
 from typing import Any
 
-from fmpy.fmi1 import FMICallException
 from fmpy.model_description import ModelDescription
 
-from ftcosim.master.slaves import Slave
+from ftcosim.master.slaves import (
+    RawCall,
+    Reader,
+    Slave,
+    _size,
+    array_arg,
+    double_view,
+    pointer_arg,
+    raw_function,
+)
 
 __all__ = ["Fmi3Slave", "normalise_types", "is_fmi3", "FMI3_TO_FMI2"]
 
@@ -47,20 +56,24 @@ def normalise_types(md: ModelDescription) -> list[str]:
 class Fmi3Slave(Slave):
     """FMI 3.0 Co-Simulation through fmpy's ``FMU3Slave`` (no event mode, no early return).
 
-    Enumerations are Int64 in FMI 3.0: an "Integer" write (as the master does for
-    Enumeration settings) goes through ``fmi3SetInt64`` for those value references.
+    Enumerations are Int64 in FMI 3.0: an "Integer" write or read (as the master does for
+    Enumeration settings and recorded Enumerations) goes through ``fmi3SetInt64`` /
+    ``fmi3GetInt64`` for those value references and through the Int32 functions for the
+    others, also when one batch holds both.
     """
+
+    SET_NAME, GET_NAME, STEP_NAME = "fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep"
 
     def __init__(self, name: str, path: Path, md: ModelDescription):
         super().__init__(name, path, md)
-        self._dir: str | None = None
-        self._fmu: Any = None
         self._instantiated = False
         self._start = 0.0
         self._stop: float | None = None
         self._n_in = self._n_out = 0
         self._enum_vrs = {v.valueReference for v in md.modelVariables
                           if v.type == "Enumeration"}
+        self._raw: dict[str, Any] = {}
+        self._c: Any = None
 
     def _log(self, env: Any, status: int, category: bytes, message: bytes) -> None:
         self.record_log(status, (category or b"").decode("utf-8", "replace"),
@@ -77,9 +90,17 @@ class Fmi3Slave(Slave):
         except Exception:  # fmpy raises a bare Exception when the instance is NULL
             raise self.failure("fmi3InstantiateCoSimulation", "failed") from None
         self._instantiated = True
+        self._c = pointer_arg(self._fmu.component)
         # FMI 3.0 has no fmi3SetupExperiment: the times go to fmi3EnterInitializationMode.
         self._start = start
         self._stop = stop if math.isfinite(stop) else None
+
+    def _fn(self, name: str) -> Any:
+        fn = self._raw.get(name)
+        if fn is None:
+            fn = self._raw[name] = raw_function(getattr(self._fmu.dll, name),
+                                                hold_gil="DoStep" not in name)
+        return fn
 
     def set_typed(self, kind: str, vrs: list[int], values: list[Any]) -> None:
         if not vrs:
@@ -94,13 +115,29 @@ class Fmi3Slave(Slave):
         self._call({"Real": "setFloat64", "Boolean": "setBoolean",
                     "String": "setString"}[kind], vrs, values)
 
-    def get_typed(self, kind: str, vrs: list[int]) -> list[Any]:
-        if not vrs:
-            return []
-        if kind == "Integer" and all(r in self._enum_vrs for r in vrs):
-            return self._call("getInt64", vrs)
-        return self._call({"Real": "getFloat64", "Integer": "getInt32",
-                           "Boolean": "getBoolean", "String": "getString"}[kind], vrs)
+    def typed_readers(self, kind: str, vrs: list[int]) -> list[Reader]:
+        from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3Int32, fmi3Int64, fmi3ValueReference
+
+        if kind == "Integer":
+            # One batch may mix Int32 variables and Enumerations (Int64 in FMI 3.0): each
+            # value reference goes to the getter of its own type.
+            enum = [p for p, r in enumerate(vrs) if r in self._enum_vrs]
+            ints = [p for p, r in enumerate(vrs) if r not in self._enum_vrs]
+            groups = [("fmi3GetInt64", fmi3Int64, enum), ("fmi3GetInt32", fmi3Int32, ints)]
+        else:
+            name, ctype = {"Real": ("fmi3GetFloat64", fmi3Float64),
+                           "Boolean": ("fmi3GetBoolean", fmi3Boolean)}[kind]
+            groups = [(name, ctype, list(range(len(vrs))))]
+        readers: list[Reader] = []
+        for name, ctype, positions in groups:
+            if not positions:
+                continue
+            n = len(positions)
+            buf = (ctype * n)()
+            refs = (fmi3ValueReference * n)(*(vrs[p] for p in positions))
+            args = (self._c, array_arg(refs), _size(n), array_arg(buf), _size(n))
+            readers.append((self._fn(name), args, name, buf, positions))
+        return readers
 
     def enter_initialization(self) -> None:
         self._call("enterInitializationMode", None, self._start, self._stop)
@@ -109,42 +146,34 @@ class Fmi3Slave(Slave):
         # A Co-Simulation FMU instantiated with eventModeUsed=False is in Step Mode now.
         self._call("exitInitializationMode")
 
-    def bind_io(self, in_vrs: list[int], out_vrs: list[int]) -> None:
+    def bind_io(self, in_vrs: list[int], out_vrs: list[int], out_buf: Any = None) -> None:
         from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3ValueReference
 
         self._n_in, self._n_out = len(in_vrs), len(out_vrs)
         self._in_vr = (fmi3ValueReference * len(in_vrs))(*in_vrs)
         self._out_vr = (fmi3ValueReference * len(out_vrs))(*out_vrs)
         self.in_buf = (fmi3Float64 * len(in_vrs))()
-        self.out_buf = (fmi3Float64 * len(out_vrs))()
-        self._set = self._fmu.fmi3SetFloat64
-        self._get = self._fmu.fmi3GetFloat64
-        self._step = self._fmu.fmi3DoStep
-        self._c = self._fmu.component
+        self.out_buf = (fmi3Float64 * len(out_vrs))() if out_buf is None else out_buf
+        self.in_mv, self.out_mv = double_view(self.in_buf), double_view(self.out_buf)
+        n_in, n_out = _size(self._n_in), _size(self._n_out)
+        # Raw C calls, status checked by the caller (> fmi3Warning fails, as fmpy checks).
+        self.set_call = (self._fn("fmi3SetFloat64"),
+                         (self._c, array_arg(self._in_vr), n_in, array_arg(self.in_buf), n_in),
+                         self.SET_NAME)
+        self.get_call = (self._fn("fmi3GetFloat64"),
+                         (self._c, array_arg(self._out_vr), n_out, array_arg(self.out_buf),
+                          n_out), self.GET_NAME)
         self._flags = (fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64())
-        from ctypes import byref
+        self._true = fmi3Boolean(True)
+        self.step_flags = (self._flags[1], self._flags[2])
+        self.step_call = self._step_call()
 
-        self._flag_refs = tuple(byref(f) for f in self._flags)
+    def _step_call(self) -> RawCall:
+        refs = tuple(ctypes.byref(f) for f in self._flags)
+        return (self._fn("fmi3DoStep"), (self._c, self.t_arg, self.h_arg, self._true, *refs),
+                self.STEP_NAME)
 
-    # Hot path: fmpy's typed fmi3* methods on preallocated arrays (fmpy checks the status).
-    def set_inputs(self, values: Any = None) -> None:
-        try:
-            self._set(self._c, self._in_vr, self._n_in,
-                      self.in_buf if values is None else values, self._n_in)
-        except FMICallException as exc:
-            raise self.failure(exc.function, exc.status) from None
-
-    def get_outputs(self) -> None:
-        try:
-            self._get(self._c, self._out_vr, self._n_out, self.out_buf, self._n_out)
-        except FMICallException as exc:
-            raise self.failure(exc.function, exc.status) from None
-
-    def do_step(self, t: float, h: float) -> None:
-        try:
-            self._step(self._c, t, h, True, *self._flag_refs)
-        except FMICallException as exc:
-            raise self.failure(exc.function, exc.status) from None
+    def check_step_flags(self) -> None:
         if self._flags[1].value:  # terminateSimulation: the FMU cannot go on
             raise self.failure("fmi3DoStep", "terminateSimulation")
         if self._flags[2].value:  # earlyReturn was not allowed, so this is a broken FMU
@@ -154,13 +183,16 @@ class Fmi3Slave(Slave):
         self._call("terminate")
 
     def free(self) -> None:
+        freed = False
         try:
             # Not after Fatal: pythonfmu3 0.3.4, like pythonfmu 0.7.0, then frees the Python
             # slave twice (measured: segfault within 30 fatal/free cycles). Not fmpy's
             # freeInstance() either: it also unloads the library.
             if self._fmu is not None and self._instantiated and not self.fatal:
                 self._fmu.fmi3FreeInstance(self._fmu.component)
+                freed = True
         finally:
-            self._fmu = None
+            self._release(freed)
             self._instantiated = False
             self._dir = None
+            self._c = None

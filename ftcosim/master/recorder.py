@@ -1,16 +1,39 @@
-"""Recording: chosen variables every n-th communication point, into a preallocated array.
+"""Recording: chosen variables every n-th communication point, streamed to disk in chunks.
 
-Real outputs are copied from the buffers the algorithm has just read (no extra FMI call);
-other variables (inputs, locals, Integer/Boolean outputs) cost one extra get per component
-and type per recorded point.
-Files: a CSV with a quoted header and time first (FMI cross-check rules) and a JSON with
-the resolved scenario, versions, wall time and final status.
+Real outputs are copied from the block the algorithm has just read them into
+(:attr:`System.stage`, one row copy per point, no extra FMI call); other variables
+(inputs, locals, Integer/Boolean outputs) cost one extra get per component and type per
+point, through the slaves' raw readers into preallocated buffers.
+
+Rows go into a preallocated chunk (``chunk_rows`` rows); a full chunk is assembled into
+one float64 block and handed to the sinks, so memory does not grow with the stop time
+(unless the caller keeps the data: ``keep=True``, the default of the Python API). The
+point just completed is always held, recorded or not, so that a failed run's results end
+on its last good step whatever ``record.every`` is (:meth:`Recorder.commit_pending`).
+
+Files (``<stem>`` = the scenario's file name without suffix):
+
+* ``csv`` (default): a quoted header, time first (FMI cross-check rules), ``%.17g`` (every
+  double round-trips); each chunk is formatted in one batch and written at once, so a
+  kill loses at most the last chunk; a failed write is cut back to the last complete row.
+* ``npy``: one structured array (the dtype of :attr:`Result.data`), its header rewritten
+  after every chunk, so the file loads with ``numpy.load`` at any time during the run.
+* ``npz``: streamed as ``npy``, packed at the end into one array per column
+  (``numpy.load(path)["plant.q[1]"]``); ``<stem>.npy`` is removed once packed.
+* JSON: the resolved scenario, versions, wall time and status, written when the run starts
+  (status ``running``, room reserved) and rewritten in place when it ends.
+
+Every write error (disk full, file size limit) is a :class:`ResultWriteError` naming the
+file.
 """
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+import os
+import queue
+import threading
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,18 +41,60 @@ import numpy as np
 
 from ftcosim.master.system import NonFinite, System
 
-__all__ = ["Recorder", "Result", "read_csv", "write_csv", "write_json"]
+__all__ = ["CsvSink", "NpySink", "NpzSink", "RESULT_FORMATS", "Recorder", "Result",
+           "ResultWriteError", "StatusFile", "ThreadedSink", "open_sinks", "read_csv",
+           "read_result", "write_csv", "write_json"]
+
+RESULT_FORMATS = ("csv", "npy", "npz")
+#: Bytes of float64 per chunk (rows = this / 8 / columns, at least 64 rows).
+CHUNK_BYTES = 1 << 20
+#: Spaces reserved after the JSON written at start, so the final JSON fits in place.
+JSON_RESERVE = 8192
 
 
-@dataclass
+class ResultWriteError(OSError):
+    """A result file could not be written; the message names the file."""
+
+
+def _write_error(path: Path, exc: OSError) -> ResultWriteError:
+    text = exc.strerror or str(exc)
+    err = ResultWriteError(exc.errno, f"{path}: {text}")
+    err.filename = str(path)
+    return err
+
+
 class Result:
-    """Results of a run. ``data`` is a structured array with ``time`` first."""
+    """Results of a run. ``data`` is a structured array with ``time`` first.
 
-    data: np.ndarray
-    status: str
-    meta: dict[str, Any] = field(default_factory=dict)
-    csv_path: Path | None = None
-    json_path: Path | None = None
+    When the run was not kept in memory (``run(..., keep_data=False)``), ``data`` is read
+    back from the result file on first use.
+    """
+
+    def __init__(self, data: np.ndarray | None, status: str,
+                 meta: dict[str, Any] | None = None, csv_path: Path | None = None,
+                 json_path: Path | None = None, *,
+                 loader: Callable[[], np.ndarray] | None = None,
+                 paths: dict[str, Path] | None = None):
+        self._data = data
+        self._loader = loader
+        self.status = status
+        self.meta: dict[str, Any] = {} if meta is None else meta
+        self.csv_path = csv_path
+        self.json_path = json_path
+        self.paths: dict[str, Path] = dict(paths or {})
+        """Result files by format (``csv``, ``npy``, ``npz``)."""
+
+    @property
+    def data(self) -> np.ndarray:
+        if self._data is None:
+            if self._loader is None:
+                raise ValueError("this result holds no data")
+            self._data = self._loader()
+        return self._data
+
+    @data.setter
+    def data(self, value: np.ndarray) -> None:
+        self._data = value
 
     @property
     def names(self) -> list[str]:
@@ -38,76 +103,505 @@ class Result:
     def __getitem__(self, name: str) -> np.ndarray:
         return self.data[name]
 
+    def __repr__(self) -> str:
+        rows = "?" if self._data is None else len(self._data)
+        return f"Result(status={self.status!r}, rows={rows}, csv_path={self.csv_path!r})"
 
+
+# ---- sinks ------------------------------------------------------------------------------
+class _RawFile:
+    """An unbuffered file whose complete writes are known: a failed write is cut back."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        try:
+            self.fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        except OSError as exc:
+            raise _write_error(path, exc) from None
+        self.good = 0
+        """Bytes written completely (a record boundary)."""
+
+    def append(self, data: bytes | memoryview, record: int | bytes = 0) -> None:
+        """Write ``data``; on failure keep its complete records (``record``: their size in
+        bytes, or the separator ending each) and cut the rest off."""
+        assert self.fd is not None
+        view = memoryview(data).cast("B")
+        done = 0
+        try:
+            while done < len(view):
+                done += os.write(self.fd, view[done:])
+        except OSError as exc:
+            if isinstance(record, bytes) and record:
+                kept = bytes(view[:done]).rfind(record) + 1
+            elif isinstance(record, int) and record > 0:
+                kept = done - done % record
+            else:
+                kept = 0
+            self.good += kept
+            self.cut()
+            raise _write_error(self.path, exc) from None
+        self.good += done
+
+    def write_at(self, offset: int, data: bytes) -> None:
+        assert self.fd is not None
+        try:
+            os.pwrite(self.fd, data, offset)
+        except OSError as exc:
+            raise _write_error(self.path, exc) from None
+
+    def cut(self) -> None:
+        """Back to the last complete record (truncating needs no free space)."""
+        if self.fd is not None:
+            try:
+                os.ftruncate(self.fd, self.good)
+            except OSError:
+                pass
+
+    def close(self) -> None:
+        if self.fd is not None:
+            fd, self.fd = self.fd, None
+            try:
+                os.close(fd)
+            except OSError as exc:
+                raise _write_error(self.path, exc) from None
+
+
+class CsvSink:
+    """The result CSV: a quoted header line, then rows of ``%.17g`` values, ``,``-separated.
+
+    Byte for byte what ``numpy.savetxt(path, data, fmt="%.17g", delimiter=",",
+    header=header, comments="")`` writes (names are encoded as UTF-8), chunk by chunk: the
+    chunk's rows are formatted by one ``%`` operation.
+    """
+
+    format = "csv"
+
+    def __init__(self, path: Path, names: Sequence[str]):
+        self.path = Path(path)
+        self._file = _RawFile(self.path)
+        self._row = ",".join(["%.17g"] * len(names)) + "\n"
+        header = ",".join('"' + n.replace('"', '""') + '"' for n in names) + "\n"
+        self._file.append(header.encode("utf-8"))
+
+    def write(self, block: np.ndarray) -> None:
+        if len(block):
+            text = (self._row * len(block)) % tuple(block.ravel().tolist())
+            self._file.append(text.encode("ascii"), b"\n")
+
+    def close(self) -> None:
+        self._file.close()
+
+    def abort(self) -> None:
+        self._file.cut()
+        try:
+            self._file.close()
+        except OSError:
+            pass
+
+
+def _npy_header(dtype: np.dtype, rows: int, size: int | None = None) -> bytes:
+    """A ``.npy`` header for ``rows`` records of ``dtype``, padded to ``size`` bytes."""
+    descr = np.lib.format.dtype_to_descr(dtype)
+    text = "{'descr': %r, 'fortran_order': False, 'shape': (%d,), }" % (descr, rows)
+    try:
+        raw = text.encode("latin1")
+        versions = ((1, 0, 2), (2, 0, 4))
+    except UnicodeEncodeError:
+        raw = text.encode("utf-8")
+        versions = ((3, 0, 4),)
+    # Room for any row count: pad as if the shape had 20 digits, to a multiple of 64.
+    room = len(raw) + 24
+    for major, minor, width in versions:
+        if size is None:
+            total = 6 + 2 + width + room + 1
+            total += -total % 64
+        else:
+            total = size
+        body = total - (6 + 2 + width)
+        if width == 2 and body >= 1 << 16:
+            continue
+        pad = body - len(raw) - 1
+        if pad < 0:
+            raise ValueError("npy header does not fit")
+        length = body.to_bytes(width, "little")
+        return b"\x93NUMPY" + bytes([major, minor]) + length + raw + b" " * pad + b"\n"
+    raise ValueError("npy header too long")
+
+
+class NpySink:
+    """A structured ``.npy`` file, valid after every chunk (its header counts the rows)."""
+
+    format = "npy"
+
+    def __init__(self, path: Path, names: Sequence[str]):
+        self.path = Path(path)
+        self.dtype = np.dtype([(n, "<f8") for n in names])
+        self.rows = 0
+        self._file = _RawFile(self.path)
+        self._header = _npy_header(self.dtype, 0)
+        self._file.append(self._header)
+
+    def write(self, block: np.ndarray) -> None:
+        if not len(block):
+            return
+        data = np.ascontiguousarray(block, dtype="<f8")
+        try:
+            self._file.append(memoryview(data), self.dtype.itemsize)
+        finally:
+            self.rows = (self._file.good - len(self._header)) // self.dtype.itemsize
+        self._file.write_at(0, _npy_header(self.dtype, self.rows, len(self._header)))
+
+    def close(self) -> None:
+        self._file.close()
+
+    def abort(self) -> None:
+        good = max(0, self._file.good - len(self._header)) // self.dtype.itemsize
+        self._file.good = len(self._header) + good * self.dtype.itemsize
+        self._file.cut()
+        try:
+            self._file.write_at(0, _npy_header(self.dtype, good, len(self._header)))
+        except OSError:
+            pass
+        try:
+            self._file.close()
+        except OSError:
+            pass
+
+
+class NpzSink(NpySink):
+    """Streams ``<stem>.npy``, then packs it into ``<stem>.npz`` (one array per column)."""
+
+    format = "npz"
+
+    def __init__(self, path: Path, names: Sequence[str]):
+        self.npz_path = Path(path)
+        super().__init__(self.npz_path.with_suffix(".npy"), names)
+
+    def close(self) -> None:
+        super().close()
+        data = np.load(self.path, mmap_mode="r") if self.rows else \
+            np.empty(0, dtype=self.dtype)
+        part = self.npz_path.with_name(self.npz_path.name + ".part")
+        try:
+            with open(part, "wb") as fh:
+                np.savez(fh, **{name: data[name] for name in self.dtype.names or ()})
+            os.replace(part, self.npz_path)
+        except OSError as exc:
+            part.unlink(missing_ok=True)
+            raise _write_error(self.npz_path, exc) from None
+        finally:
+            del data
+        self.path.unlink(missing_ok=True)
+
+
+_SINKS: dict[str, type] = {"csv": CsvSink, "npy": NpySink, "npz": NpzSink}
+
+
+class ThreadedSink:
+    """Runs another sink's formatting and writing in a background thread.
+
+    Blocks are handed over through a short queue (the main thread waits when the writer
+    falls 4 chunks behind). Formatting text holds the GIL, so this pays off only where the
+    writing itself is slow (a network file system); an error of the writer is raised in
+    the main thread at the next block or at :meth:`close`.
+    """
+
+    def __init__(self, sink: Any, depth: int = 4):
+        self.sink = sink
+        self.path = sink.path
+        self.format = sink.format
+        self._queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=depth)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name=f"ftcosim-writer-{sink.path.name}",
+                                        daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        while True:
+            block = self._queue.get()
+            if block is None:
+                return
+            if self._error is None:
+                try:
+                    self.sink.write(block)
+                except BaseException as exc:  # noqa: BLE001 - handed to the main thread
+                    self._error = exc
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+
+    def write(self, block: np.ndarray) -> None:
+        self._raise()
+        self._queue.put(block)
+
+    def _stop(self) -> None:
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+
+    def close(self) -> None:
+        self._stop()
+        self._raise()
+        self.sink.close()
+
+    def abort(self) -> None:
+        self._stop()
+        self._error = None
+        self.sink.abort()
+
+
+def open_sinks(folder: Path, stem: str, names: Sequence[str], formats: Iterable[str],
+               threaded: bool = False) -> list[Any]:
+    """Create the result files of ``formats`` in ``folder`` (headers written)."""
+    sinks: list[Any] = []
+    try:
+        for fmt in formats:
+            sink = _SINKS[fmt](folder / f"{stem}.{fmt}", names)
+            sinks.append(ThreadedSink(sink) if threaded else sink)
+    except BaseException:
+        for sink in sinks:
+            sink.abort()
+        raise
+    return sinks
+
+
+def normalise_formats(result_format: str | Sequence[str] | None) -> tuple[str, ...]:
+    """``"csv"``, ``"npz"``, ``"csv,npz"`` or a sequence of names -> a tuple of formats."""
+    if result_format is None:
+        return ("csv",)
+    items = result_format.split(",") if isinstance(result_format, str) else list(result_format)
+    out: list[str] = []
+    for item in items:
+        name = str(item).strip().lower().lstrip(".")
+        if name not in RESULT_FORMATS:
+            raise ValueError(f"result format {item!r} unknown; allowed: "
+                             f"{', '.join(RESULT_FORMATS)}")
+        if name not in out:
+            out.append(name)
+    if not out:
+        raise ValueError("no result format given")
+    return tuple(out)
+
+
+# ---- the recorder -----------------------------------------------------------------------
 class Recorder:
-    def __init__(self, system: System, n_steps: int, every: int):
+    """Records ``system.wiring.record`` every ``every``-th point into chunks.
+
+    ``sinks`` receive every full chunk (see :func:`open_sinks`); ``keep`` also keeps the
+    chunks for :meth:`array`. ``n_steps`` only sizes a small run's chunk.
+    """
+
+    def __init__(self, system: System, n_steps: int, every: int, *,
+                 sinks: Sequence[Any] = (), keep: bool = True, chunk_rows: int | None = None):
+        self.system = system
         self.every = every
         self.names = ["time"] + [p.name for p in system.wiring.record]
-        rows = n_steps // every + 2
-        self.buf = np.empty((rows, len(self.names)), dtype=float)
-        self.n = 0
-        self._plan: list[tuple[Any, np.ndarray, np.ndarray]] = []
-        self._extra: list[tuple[Any, str, list[int], list[str], np.ndarray]] = []
+        self.sinks = list(sinks)
+        self.keep = keep
         self.sync: Any = None
         """``sync(node, j)`` sets a node's changed inputs before its values are read."""
+        width = len(self.names)
+        cap = chunk_rows or max(64, CHUNK_BYTES // (8 * width))
+        self.cap = max(1, min(cap, max(0, n_steps) // max(1, every) + 3))
+        self.n = 0
+        """Rows recorded (committed) so far."""
+        self.pending = -1
+        """Point index of the uncommitted row held in the chunk (-1: none)."""
+        self._i = 0
+        self._last_t = math.nan
+        self._kept: list[np.ndarray] = []
+        self._closed = False
         nodes = {n.name: n for n in system.nodes}
-        by_node: dict[str, tuple[list[int], list[int]]] = {}
-        extra: dict[tuple[str, str], tuple[list[int], list[int]]] = {}
-        names: dict[tuple[str, str], list[str]] = {}
+        self._outs: list[tuple[str, int, int]] = []   # (component, output index, column)
+        extra: dict[tuple[str, str], list[tuple[int, str, int]]] = {}
         for col, port in enumerate(system.wiring.record, start=1):
             node = nodes[port.component]
             if port.var.name in node.out_names:
-                idx, cols = by_node.setdefault(port.component, ([], []))
-                idx.append(node.out_names.index(port.var.name))
+                self._outs.append((port.component, node.out_names.index(port.var.name), col))
             else:
                 kind = "Integer" if port.var.type == "Enumeration" else port.var.type
-                idx, cols = extra.setdefault((port.component, kind), ([], []))
-                idx.append(port.var.valueReference)
-                names.setdefault((port.component, kind), []).append(port.var.name)
-            cols.append(col)
-        self._views: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        for comp, (idx, cols) in by_node.items():
-            node = nodes[comp]
-            self._plan.append((node, np.array(idx), np.array(cols)))
-        for (comp, kind), (vrs, cols) in extra.items():
-            self._extra.append((nodes[comp], kind, vrs, names[(comp, kind)], np.array(cols)))
+                extra.setdefault((port.component, kind), []).append(
+                    (port.var.valueReference, port.var.name, col))
+        self._extra_spec = [(nodes[comp], kind, items) for (comp, kind), items in extra.items()]
+        self._extras: list[tuple[Any, str, list[Any], list[str], Any]] = []
+        self._groups: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._t = np.empty(self.cap)
+        self._f = np.empty((self.cap, 0))
+        self._stage = np.empty(0)
+        self._out_idx = np.empty(0, dtype=np.intp)
+        self._out_cols = np.empty(0, dtype=np.intp)
 
+    # ---- setup ---------------------------------------------------------------------------
     def bind(self) -> None:
-        """Take numpy views of the output buffers (they exist once the slaves are bound)."""
-        self._views = [(np.ctypeslib.as_array(node.slave.out_buf), idx, cols)
-                       for node, idx, cols in self._plan]
+        """Views of the output block and readers of the other variables (slaves bound)."""
+        system = self.system
+        if system.stage is None:
+            raise RuntimeError("Recorder.bind: the system's slaves are not bound")
+        nodes = {n.name: n for n in system.nodes}
+        self._stage = np.ctypeslib.as_array(system.stage)
+        self._f = np.empty((self.cap, len(self._stage)))
+        self._out_idx = np.array([nodes[c].out_offset + i for c, i, _ in self._outs],
+                                 dtype=np.intp)
+        self._out_cols = np.array([col for _, _, col in self._outs], dtype=np.intp)
+        self._extras, self._groups = [], []
+        for node, kind, items in self._extra_spec:
+            vrs = [vr for vr, _, _ in items]
+            readers = node.slave.typed_readers(kind, vrs)
+            names = [name for _, name, _ in items]
+            real_view = None
+            if kind == "Real":
+                from ftcosim.master.slaves import double_view
+
+                real_view = [double_view(r[3]) for r in readers]
+            self._extras.append((node, kind, readers, names, real_view))
+            for _fn, _args, _name, buf, positions in readers:
+                view = np.ctypeslib.as_array(buf)
+                chunk = np.empty((self.cap, len(positions)), dtype=view.dtype)
+                cols = np.array([items[p][2] for p in positions], dtype=np.intp)
+                self._groups.append((view, chunk, cols))
+
+    # ---- per point -----------------------------------------------------------------------
+    def read_extras(self, j: int) -> None:
+        """Read the variables that are not exchanged outputs (sync first) at point j."""
+        sync = self.sync
+        for node, kind, readers, names, real_view in self._extras:
+            if sync is not None:
+                sync(node, j)
+            slave = node.slave
+            for fn, args, name, _buf, _pos in readers:
+                status = fn(*args)
+                if status > 1:
+                    raise slave.failure(name, status)
+            if real_view is not None:
+                for mv in real_view:
+                    s = sum(mv)
+                    if s - s != 0.0:  # NaN or Inf (or an overflowing sum: checked below)
+                        bad = [n for n, v in zip(names, _merge(readers, len(names)))
+                               if not math.isfinite(v)]
+                        if bad:
+                            raise NonFinite(node, bad)
+                        break
 
     def sample(self, k: int, t: float, final: bool = False) -> None:
-        if k % self.every and not final:
-            return
-        if self.n and self.buf[self.n - 1, 0] == t:
-            return
-        row = self.buf[self.n]
-        row[0] = t
-        for view, idx, cols in self._views:
-            row[cols] = view[idx]
-        for node, kind, vrs, var_names, cols in self._extra:
-            if self.sync is not None:
-                self.sync(node, k)
-            values = node.slave.get_typed(kind, vrs)
-            if kind == "Real" and not all(math.isfinite(v) for v in values):
-                raise NonFinite(node, [n for n, v in zip(var_names, values)
-                                       if not math.isfinite(v)])
-            row[cols] = values
+        """Point k (time t) is complete: record it if due, else hold it as pending."""
+        if self._extras:
+            self.read_extras(k)
+        i = self._i
+        if final or k % self.every == 0:
+            if self.n and t == self._last_t:
+                return
+            self._t[i] = t
+            self._f[i] = self._stage
+            for view, chunk, _cols in self._groups:
+                chunk[i] = view
+            self._last_t = t
+            self.pending = -1
+            self.n += 1
+            self._i = i + 1
+            if self._i == self.cap:
+                self.flush()
+        else:
+            self._t[i] = t
+            self._f[i] = self._stage
+            for view, chunk, _cols in self._groups:
+                chunk[i] = view
+            self.pending = k
+
+    def commit_pending(self) -> bool:
+        """Record the held point (a failed run's last good step) if it is not recorded."""
+        if self.pending < 0 or self._closed:
+            return False
+        i = self._i
+        t = float(self._t[i])
+        self.pending = -1
+        if self.n and t == self._last_t:
+            return False
+        self._last_t = t
         self.n += 1
+        self._i = i + 1
+        if self._i == self.cap:
+            self.flush()
+        return True
+
+    # ---- chunks --------------------------------------------------------------------------
+    def _block(self, rows: int) -> np.ndarray:
+        block = np.empty((rows, len(self.names)))
+        block[:, 0] = self._t[:rows]
+        if len(self._out_cols):
+            block[:, self._out_cols] = self._f[:rows, self._out_idx]
+        for _view, chunk, cols in self._groups:
+            block[:, cols] = chunk[:rows]
+        return block
+
+    def flush(self) -> None:
+        """Hand the recorded rows of the chunk to the sinks (and keep them if asked)."""
+        rows = self._i
+        if not rows:
+            return
+        block = self._block(rows)
+        self._i = 0
+        if self.keep:
+            self._kept.append(block)
+        for sink in self.sinks:
+            sink.write(block)
+
+    def close(self) -> None:
+        """Flush the last rows and close the files."""
+        if self._closed:
+            return
+        self.flush()
+        self._closed = True
+        errors: list[BaseException] = []
+        for sink in self.sinks:
+            try:
+                sink.close()
+            except BaseException as exc:  # noqa: BLE001 - close every file, then raise
+                errors.append(exc)
+        if errors:
+            raise errors[0]
+
+    def abort(self) -> None:
+        """Close the files after a write error: each ends on its last complete row."""
+        self._closed = True
+        for sink in self.sinks:
+            try:
+                sink.abort()
+            except Exception:  # noqa: BLE001 - best effort after a failure
+                pass
 
     def array(self) -> np.ndarray:
+        """Every recorded row as a structured array (the rows kept, plus the open chunk)."""
+        blocks = list(self._kept)
+        if self._i and not self._closed:
+            blocks.append(self._block(self._i))
+        plain = np.concatenate(blocks) if blocks else np.empty((0, len(self.names)))
         dtype = np.dtype([(n, "f8") for n in self.names])
-        return np.ascontiguousarray(self.buf[: self.n]).view(dtype).reshape(-1)
+        return np.ascontiguousarray(plain).view(dtype).reshape(-1)
 
 
+def _merge(readers: list[Any], n: int) -> list[Any]:
+    out: list[Any] = [None] * n
+    for _fn, _args, _name, buf, positions in readers:
+        for p, v in zip(positions, buf):
+            out[p] = v
+    return out
+
+
+# ---- files --------------------------------------------------------------------------------
 def write_csv(path: Path, data: np.ndarray) -> None:
+    """Write a structured array as a result CSV (the format :class:`CsvSink` streams)."""
     names = data.dtype.names or ()
-    header = ",".join('"' + n.replace('"', '""') + '"' for n in names)
     plain = data.view("f8").reshape(len(data), len(names)) if len(data) else \
         np.empty((0, len(names)))
-    # %.17g round-trips every double, so reruns are bit-identical and readers lose nothing.
-    np.savetxt(path, plain, fmt="%.17g", delimiter=",", header=header, comments="")
+    sink = CsvSink(Path(path), names)
+    try:
+        sink.write(np.ascontiguousarray(plain))
+    except BaseException:
+        sink.abort()
+        raise
+    sink.close()
 
 
 def read_csv(path: str | Path) -> np.ndarray:
@@ -116,8 +610,28 @@ def read_csv(path: str | Path) -> np.ndarray:
 
     with open(path, newline="", encoding="utf-8") as fh:
         names = next(csv.reader(fh))
-    plain = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    plain = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
+    if plain.size == 0:
+        plain = np.empty((0, len(names)))
     return np.ascontiguousarray(plain).view(np.dtype([(n, "f8") for n in names])).reshape(-1)
+
+
+def read_result(path: str | Path) -> np.ndarray:
+    """A result file (``.csv``, ``.npy`` or ``.npz``) as a structured array, time first."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".npy":
+        return np.load(path)
+    if suffix == ".npz":
+        with np.load(path) as npz:
+            names = list(npz.files)
+            columns = [npz[n] for n in names]
+        out = np.empty(len(columns[0]) if columns else 0,
+                       dtype=np.dtype([(n, "f8") for n in names]))
+        for name, col in zip(names, columns):
+            out[name] = col
+        return out
+    return read_csv(path)
 
 
 def _jsonable(obj: Any) -> Any:
@@ -134,3 +648,38 @@ def _jsonable(obj: Any) -> Any:
 
 def write_json(path: Path, meta: dict[str, Any]) -> None:
     path.write_text(json.dumps(_jsonable(meta), indent=2) + "\n", encoding="utf-8")
+
+
+class StatusFile:
+    """The run's JSON: written at start with room reserved, rewritten in place at the end.
+
+    The final text overwrites the blocks the first one reserved (trailing spaces are valid
+    JSON), so finalising a run on a full disk still succeeds unless the final text outgrows
+    the reserve.
+    """
+
+    def __init__(self, path: Path, meta: dict[str, Any]):
+        self.path = Path(path)
+        text = json.dumps(_jsonable(meta), indent=2) + "\n"
+        data = text.encode("utf-8") + b" " * JSON_RESERVE + b"\n"
+        f = _RawFile(self.path)
+        try:
+            f.append(data)
+        finally:
+            f.close()
+
+    def finalise(self, meta: dict[str, Any]) -> None:
+        data = (json.dumps(_jsonable(meta), indent=2) + "\n").encode("utf-8")
+        try:
+            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o666)
+        except OSError as exc:
+            raise _write_error(self.path, exc) from None
+        try:
+            done = 0
+            while done < len(data):
+                done += os.pwrite(fd, data[done:], done)
+            os.ftruncate(fd, len(data))
+        except OSError as exc:
+            raise _write_error(self.path, exc) from None
+        finally:
+            os.close(fd)

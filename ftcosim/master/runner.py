@@ -4,14 +4,22 @@ from __future__ import annotations
 import logging
 import platform
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from ftcosim.master.algorithms import Stepper
 from ftcosim.master.errors import SimulationError
-from ftcosim.master.recorder import Recorder, Result, write_csv, write_json
+from ftcosim.master.recorder import (
+    Recorder,
+    Result,
+    ResultWriteError,
+    StatusFile,
+    normalise_formats,
+    open_sinks,
+    read_result,
+)
 from ftcosim.master.scenario import Scenario, load_scenario
 from ftcosim.master.slaves import FmiCallFailed
 from ftcosim.master.system import NonFinite, build_system
@@ -64,18 +72,67 @@ def _meta(scenario: Scenario, wiring: Wiring, stepper: Stepper | None) -> dict[s
     }
 
 
+def _prepare_folder(folder: Path) -> None:
+    """Create the output folder; fail naming it before any FMU is loaded."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        err = ResultWriteError(exc.errno, f"{folder}: cannot create the output folder: "
+                                          f"{exc.strerror or exc}")
+        err.filename = str(folder)
+        raise err from None
+    if not folder.is_dir():
+        raise ResultWriteError(20, f"{folder}: the output folder is not a folder")
+
+
 def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
-               progress: Callable[[int, int], None] | None = None) -> Result:
-    """Run a validated scenario. On failure raises SimulationError with ``.result`` set."""
+               progress: Callable[[int, int], None] | None = None,
+               result_format: str | Sequence[str] | None = None, keep_data: bool = True,
+               background_writer: bool = False, compiled: bool = True,
+               chunk_rows: int | None = None) -> Result:
+    """Run a validated scenario. On failure raises SimulationError with ``.result`` set.
+
+    With ``out``, the result files (``result_format``: ``csv`` by default, ``npy``,
+    ``npz``, or several, e.g. ``"csv,npz"``; else the scenario's ``record.format`` if it
+    has one) and ``<stem>.json`` are created before any FMU is loaded, filled chunk by
+    chunk during the run (``chunk_rows`` rows at a time; ``background_writer`` formats
+    and writes them in a thread) and finalised at the end, also when the run fails or is
+    interrupted. ``keep_data = False`` keeps no rows in memory: ``Result.data`` is then
+    read back from the files when first used. ``compiled = False`` runs the reference
+    implementation of the algorithms instead of the compiled loop (same results).
+    """
     scenario = wiring.scenario
+    if result_format is None:
+        result_format = getattr(scenario.record, "format", None)
+    formats = normalise_formats(result_format)
     system = build_system(wiring)
     exp = scenario.experiment
-    stepper = Stepper(system, Recorder(system, 0, 1), progress)
-    stepper.recorder = Recorder(system, stepper.n_steps, scenario.record.every)
-    stepper.recorder.sync = stepper.sync_inputs
+    stepper = Stepper(system, Recorder(system, 0, 1), progress, compiled=compiled)
     meta = _meta(scenario, wiring, stepper)
+    names = ["time"] + [p.name for p in wiring.record]
+    sinks: list[Any] = []
+    status_file: StatusFile | None = None
+    paths: dict[str, Path] = {}
+    json_path: Path | None = None
+    if out is not None:
+        folder = Path(out)
+        stem = scenario.path.stem
+        _prepare_folder(folder)
+        json_path = folder / f"{stem}.json"
+        status_file = StatusFile(json_path, {**meta, "status": "running", "steps": 0,
+                                             "n_steps": stepper.n_steps,
+                                             "result_files": {f: f"{stem}.{f}" for f in
+                                                              formats}})
+        sinks = open_sinks(folder, stem, names, formats, threaded=background_writer)
+        paths = {s.format: Path(getattr(s, "npz_path", s.path)) for s in sinks}
+    keep = keep_data or out is None
+    recorder = Recorder(system, stepper.n_steps, scenario.record.every, sinks=sinks,
+                        keep=keep, chunk_rows=chunk_rows)
+    stepper.recorder = recorder
+    recorder.sync = stepper.sync_inputs
     wall = time.perf_counter()
     error: SimulationError | None = None
+    write_error: ResultWriteError | None = None
     try:
         stepper.initialise()
         stepper.advance()
@@ -84,26 +141,75 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
             node.slave.terminate()
     except (FmiCallFailed, NonFinite) as exc:
         error = _simulation_error(exc, stepper)
+    except ResultWriteError as exc:
+        write_error = exc
+    except BaseException:
+        # Interrupted (KeyboardInterrupt, SystemExit): free the FMUs, keep the results up to
+        # the last completed step, mark the JSON, and let the interruption go on.
+        system.free()
+        _finish(stepper, recorder, status_file, meta, wall, "interrupted", None)
+        raise
     finally:
         system.free()
-    wall = time.perf_counter() - wall
-    status = "completed" if error is None else "failed"
-    meta.update(wall_time_s=wall, status=status, steps=stepper.k, n_steps=stepper.n_steps,
-                stop_time_reached=stepper.time(stepper.k) if stepper.recorder.n else exp.start)
-    if error is not None:
+    status = "completed" if error is None and write_error is None else "failed"
+    write_error = _finish(stepper, recorder, status_file, meta, wall, status,
+                          error, write_error)
+    if write_error is not None and error is None:
+        t = stepper.time(stepper.k)
+        error = SimulationError(f"writing results failed at t = {t:.9g} s: {write_error}",
+                                time=t, status="write failed")
+        meta["status"] = "failed"
         meta["error"] = str(error)
-    result = Result(stepper.recorder.array(), status, meta)
-    if out is not None:
-        folder = Path(out)
-        folder.mkdir(parents=True, exist_ok=True)
-        result.csv_path = folder / f"{scenario.path.stem}.csv"
-        result.json_path = folder / f"{scenario.path.stem}.json"
-        write_csv(result.csv_path, result.data)
-        write_json(result.json_path, meta)
+        if status_file is not None:
+            try:
+                status_file.finalise(meta)
+            except OSError:
+                pass
+    status = meta["status"]
+    if keep:
+        result = Result(recorder.array(), status, meta)
+    else:
+        source = paths.get("npy") or paths.get("npz") or paths.get("csv")
+        result = Result(None, status, meta, loader=lambda: read_result(source))
+    result.paths = paths
+    result.csv_path = paths.get("csv")
+    result.json_path = json_path
     if error is not None:
         error.result = result
         raise error
     return result
+
+
+def _finish(stepper: Stepper, recorder: Recorder, status_file: StatusFile | None,
+            meta: dict[str, Any], wall: float, status: str, error: Exception | None,
+            write_error: ResultWriteError | None = None) -> ResultWriteError | None:
+    """Last rows (a failed run's last good step) to the files, then the final JSON."""
+    if status != "completed" and write_error is None:
+        recorder.commit_pending()
+    if write_error is None:
+        try:
+            recorder.close()
+        except ResultWriteError as exc:
+            write_error = exc
+    if write_error is not None:
+        recorder.abort()
+        status = "failed"
+    exp = stepper.system.wiring.scenario.experiment
+    meta.update(wall_time_s=time.perf_counter() - wall, status=status, steps=stepper.k,
+                n_steps=stepper.n_steps,
+                stop_time_reached=stepper.time(stepper.k) if recorder.n else exp.start)
+    if error is not None:
+        meta["error"] = str(error)
+    elif write_error is not None:
+        meta["error"] = f"writing results failed: {write_error}"
+    if status == "interrupted":
+        meta["error"] = f"interrupted at t = {stepper.time(stepper.k):.9g} s"
+    if status_file is not None:
+        try:
+            status_file.finalise(meta)
+        except ResultWriteError as exc:
+            write_error = write_error or exc
+    return write_error
 
 
 def _one_line(lines: list[str]) -> str:
@@ -131,15 +237,23 @@ def _simulation_error(exc: Exception, stepper: Stepper) -> SimulationError:
 def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | None = None,
         step: float | None = None, algorithm: str | None = None,
         sets: dict[str, Any] | None = None, fmus: str | None = None,
-        progress: Callable[[int, int], None] | None = None) -> Result:
+        progress: Callable[[int, int], None] | None = None,
+        result_format: str | Sequence[str] | None = None, keep_data: bool = True,
+        background_writer: bool = False) -> Result:
     """Run ``scenario`` (a TOML path) and return its :class:`Result`.
 
     ``stop``, ``step``, ``algorithm`` override the experiment; ``sets`` maps
     ``"comp.var"`` to a parameter value; ``fmus = "python"`` runs the pythonfmu twin of
-    every FMU instead of the native FMU the scenario names. With ``out``, writes ``<stem>.csv`` and
-    ``<stem>.json`` there (also when the run fails). Raises ScenarioError on bad input and
-    SimulationError (with ``.result``, the results up to the last good step) on failure.
+    every FMU instead of the native FMU the scenario names. With ``out``, writes
+    ``<stem>.csv`` (or the ``result_format``: ``npy``, ``npz``, ``"csv,npz"``) and
+    ``<stem>.json`` there, streamed during the run and finalised also when it fails;
+    ``keep_data = False`` keeps no rows in memory (``Result.data`` is read back from the
+    file on first use). Raises ScenarioError on bad input and SimulationError (with
+    ``.result``, the results up to the last good step) on failure; an output folder that
+    cannot be written raises :class:`ResultWriteError` (an OSError) before any FMU is
+    loaded.
     """
     wiring = check_scenario(scenario, stop=stop, step=step, algorithm=algorithm, sets=sets,
                             fmus=fmus)
-    return run_wiring(wiring, out=out, progress=progress)
+    return run_wiring(wiring, out=out, progress=progress, result_format=result_format,
+                      keep_data=keep_data, background_writer=background_writer)

@@ -33,6 +33,7 @@ __all__ = [
     "flavour_path",
     "load_scenario",
     "parse_sets",
+    "parse_swaps",
     "parse_value",
     "register_loader",
 ]
@@ -46,6 +47,11 @@ _EXPERIMENT_KEYS = {"start", "stop", "step", "algorithm", "order", "fmus"}
 #: twin of each, found one folder down: ``<dir>/python/<Name>.fmu``.
 FMU_FLAVOURS = ("native", "python")
 _COMPONENT_KEYS = {"fmu", "parameters", "start", "description"}
+#: ``drop = [...]`` in a component table of a scenario that ``extends`` another: inherited
+#: parameters and start values removed before the merge (popped, never in the document).
+_DROP_KEY = "drop"
+#: A component's settings as ``(table, name)``: table is "parameters" or "start".
+Setting = tuple[str, str]
 _RECORD_KEYS = {"variables", "every"}
 _EVENT_KEYS = {"target", "action", "value", "start", "stop"}
 _EVENT_ACTIONS = {"override", "bias", "scale"}
@@ -68,6 +74,12 @@ class ComponentSpec:
     fmu: Path
     parameters: dict[str, Any] = field(default_factory=dict)
     start: dict[str, Any] = field(default_factory=dict)
+    droppable: frozenset[Setting] = frozenset()
+    """Settings made for the FMU this component's FMU replaced (inherited through
+    ``extends`` across a change of ``fmu``, or from before ``--fmu``): the wiring check
+    drops those the new FMU lacks, with one warning, instead of refusing them."""
+    replaces: str | None = None
+    """File name of the FMU that ``droppable`` was written for (for the warning)."""
 
 
 @dataclass(frozen=True)
@@ -186,7 +198,111 @@ def _absolutise(doc: dict[str, Any], folder: Path) -> None:
                 spec["file"] = str((folder / spec["file"]).resolve())
 
 
+@dataclass
+class _Document:
+    """A scenario document after ``extends``, with what the wiring check may drop."""
+
+    doc: dict[str, Any]
+    droppable: dict[str, set[Setting]] = field(default_factory=dict)
+    replaces: dict[str, str] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+
+
+def _settings(spec: Any) -> set[Setting]:
+    """Every ``(table, name)`` a component table sets."""
+    out: set[Setting] = set()
+    if isinstance(spec, dict):
+        for table in ("parameters", "start"):
+            values = spec.get(table)
+            if isinstance(values, dict):
+                out |= {(table, name) for name in values}
+    return out
+
+
+_INDEX_SUFFIX = re.compile(r"\[\d+\]")
+
+
+def _names_element(key: str, name: str) -> bool:
+    """``key`` is ``name`` or one of its elements ``name[i]``."""
+    return key == name or (key.startswith(name + "[") and _INDEX_SUFFIX.fullmatch(
+        key[len(name):]) is not None)
+
+
+def _pop_drops(doc: dict[str, Any], where: str, problems: list[str]) -> dict[str, list[str]]:
+    """Remove every component's ``drop`` key from ``doc``; {component: names}."""
+    out: dict[str, list[str]] = {}
+    comps = doc.get("components")
+    if not isinstance(comps, dict):
+        return out
+    for name, spec in comps.items():
+        if not isinstance(spec, dict) or _DROP_KEY not in spec:
+            continue
+        names = spec.pop(_DROP_KEY)
+        if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+            problems.append(f"{where}: [components.{name}] drop must be a list of parameter "
+                            "or start-value names")
+            continue
+        out[name] = names
+    return out
+
+
+def _apply_drops(base: _Document, drops: dict[str, list[str]], where: str) -> None:
+    """Remove the named inherited settings from ``base`` (before the child is merged)."""
+    comps = base.doc.get("components", {})
+    for comp, names in drops.items():
+        spec = comps.get(comp) if isinstance(comps, dict) else None
+        if not isinstance(spec, dict):
+            base.problems.append(f"{where}: [components.{comp}] drop: no component '{comp}' "
+                                 "is inherited")
+            continue
+        for name in names:
+            hit = False
+            for table in ("parameters", "start"):
+                values = spec.get(table)
+                if not isinstance(values, dict):
+                    continue
+                for key in [k for k in values if _names_element(k, name)]:
+                    del values[key]
+                    base.droppable.get(comp, set()).discard((table, key))
+                    hit = True
+            if not hit:
+                inherited = sorted(k for _t, k in _settings(spec))
+                base.problems.append(
+                    f"{where}: [components.{comp}] drop '{name}': no inherited parameter or "
+                    f"start value of that name (inherited: {', '.join(inherited) or 'none'})")
+
+
+def _inherit(base: _Document, child: dict[str, Any]) -> None:
+    """Update ``base.droppable`` for ``child`` merged on top of ``base.doc``.
+
+    A child that changes a component's ``fmu`` makes every setting it inherits for that
+    component droppable; whatever the child sets itself is never droppable.
+    """
+    base_comps = base.doc.get("components", {})
+    child_comps = child.get("components", {})
+    if not isinstance(base_comps, dict) or not isinstance(child_comps, dict):
+        return
+    for comp, spec in child_comps.items():
+        old = base_comps.get(comp)
+        if not isinstance(spec, dict) or not isinstance(old, dict):
+            continue
+        new_fmu, old_fmu = spec.get("fmu"), old.get("fmu")
+        if isinstance(new_fmu, str) and isinstance(old_fmu, str) and new_fmu != old_fmu:
+            base.droppable[comp] = _settings(old)
+            base.replaces[comp] = Path(old_fmu).name
+        if comp in base.droppable:
+            base.droppable[comp] -= _settings(spec)
+
+
 def _load_document(path: Path, label: str, chain: list[Path]) -> dict[str, Any]:
+    """The merged document of ``path`` (``extends`` resolved); ScenarioError otherwise."""
+    loaded = _load_tracked(path, label, chain)
+    if loaded.problems:
+        raise ScenarioError(loaded.problems)
+    return loaded.doc
+
+
+def _load_tracked(path: Path, label: str, chain: list[Path]) -> _Document:
     path = path.resolve()
     if path in chain:
         names = " -> ".join(p.name for p in [*chain, path])
@@ -199,13 +315,22 @@ def _load_document(path: Path, label: str, chain: list[Path]) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path.name}: invalid TOML: {exc}") from None
     _absolutise(doc, path.parent)
+    problems: list[str] = []
+    drops = _pop_drops(doc, path.name, problems)
     parent = doc.pop("extends", None)
     if parent is None:
-        return doc
+        for comp in drops:
+            problems.append(f"{path.name}: [components.{comp}] drop removes inherited "
+                            "settings, but this file extends no other scenario")
+        return _Document(doc, problems=problems)
     if not isinstance(parent, str):
         raise ScenarioError(f"{path.name}: extends must be a file name (string)")
-    base = _load_document(path.parent / parent, label, [*chain, path])
-    return _deep_merge(base, doc)
+    base = _load_tracked(path.parent / parent, label, [*chain, path])
+    base.problems.extend(problems)
+    _apply_drops(base, drops, path.name)
+    _inherit(base, doc)
+    base.doc = _deep_merge(base.doc, doc)
+    return base
 
 
 def _is_number(value: Any) -> bool:
@@ -270,8 +395,11 @@ def flavour_path(fmu: Path, flavour: str) -> Path:
 
 
 def _apply_flavour(c: SchemaChecker, components: dict[str, ComponentSpec],
-                   flavour: str) -> None:
+                   flavour: str, keep: Any = ()) -> None:
+    """Point every component not in ``keep`` at its ``flavour`` twin."""
     for name, spec in components.items():
+        if name in keep:
+            continue
         twin = flavour_path(spec.fmu, flavour)
         if twin != spec.fmu and not twin.is_file():
             c.add(f"[components.{name}]: fmus = {flavour!r}: no {flavour} twin of "
@@ -442,14 +570,57 @@ def _apply_overrides(doc: dict[str, Any], label: str, stop: float | None, step: 
     return problems
 
 
+def parse_swaps(items: list[str] | None) -> dict[str, Path]:
+    """``["comp=path.fmu", ...]`` (the ``--fmu`` options) as ``{"comp": Path}``."""
+    out: dict[str, Path] = {}
+    for item in items or []:
+        comp, eq, fmu = item.partition("=")
+        comp, fmu = comp.strip(), fmu.strip()
+        if not eq or not comp or not fmu or "." in comp:
+            raise ScenarioError(f"--fmu {item}: expected component=path/to/Other.fmu")
+        if comp in out:
+            raise ScenarioError(f"--fmu {item}: component '{comp}' is swapped twice")
+        out[comp] = Path(fmu)
+    return out
+
+
+def _apply_swaps(c: SchemaChecker, scenario: Scenario, swap: dict[str, str | Path] | None,
+                 sets: dict[str, Any] | None) -> None:
+    """Replace components' FMUs (``--fmu comp=path``); their settings become droppable.
+
+    The path is taken as given (relative to the working directory), not redirected by
+    ``fmus = "python"``. Settings given with ``--set`` stay binding.
+    """
+    comps = scenario.resolved.get("components")
+    for comp, fmu in (swap or {}).items():
+        spec = scenario.components.get(comp)
+        if spec is None:
+            c.add(f"--fmu {comp}={fmu}: unknown component '{comp}' (components: "
+                  f"{', '.join(scenario.components)})")
+            continue
+        path = Path(fmu).resolve()
+        own = {("parameters", k.partition(".")[2]) for k in sets or {}
+               if k.partition(".")[0] == comp}
+        settings = {("parameters", k) for k in spec.parameters} | {("start", k)
+                                                                  for k in spec.start}
+        scenario.components[comp] = replace(spec, fmu=path, droppable=frozenset(settings - own),
+                                            replaces=spec.fmu.name)
+        if isinstance(comps, dict) and isinstance(comps.get(comp), dict):
+            comps[comp]["fmu"] = str(path)
+
+
 def load_scenario(path: str | Path, *, stop: float | None = None, step: float | None = None,
                   algorithm: str | None = None, sets: dict[str, Any] | None = None,
-                  fmus: str | None = None) -> Scenario:
+                  fmus: str | None = None, swap: dict[str, str | Path] | None = None
+                  ) -> Scenario:
     """Load ``path``, resolve ``extends`` and overrides, check the schema.
 
     ``sets`` maps ``"comp.var"`` to a parameter value, or ``"events[i].value"`` (also
     ``.start``, ``.stop``; i 1-based) to a field of event i (as ``--set`` does).
     ``fmus = "python"`` runs the pythonfmu twin of every FMU (``[experiment] fmus``).
+    ``swap`` maps a component name to another FMU file for it (``--fmu comp=path``); the
+    scenario's settings of that component which the new FMU lacks are dropped with one
+    warning by the wiring check (:func:`ftcosim.master.validate.check`).
     Raises :class:`ScenarioError` with every schema problem found.
     """
     path = Path(path)
@@ -458,12 +629,18 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
         if fmus not in (None, "native"):
             raise ScenarioError(f"{path.name}: fmus = {fmus!r} applies to TOML scenarios "
                                 "only (an archive carries its own FMUs)")
-        return loader(path, stop=stop, step=step, algorithm=algorithm, sets=sets)
+        scenario = loader(path, stop=stop, step=step, algorithm=algorithm, sets=sets)
+        c = SchemaChecker(path.name)
+        _apply_swaps(c, scenario, swap, sets)
+        if c.problems:
+            raise ScenarioError(c.problems)
+        return scenario
     label = path.name
-    doc = _load_document(path, label, [])
+    loaded = _load_tracked(path, label, [])
+    doc = loaded.doc
     problems = _apply_overrides(doc, label, stop, step, algorithm, sets, fmus)
     c = SchemaChecker(label)
-    c.problems.extend(problems)
+    c.problems.extend(loaded.problems + problems)
     c.keys(doc, _TOP_KEYS - {"extends"}, "the top level")
     scenario = Scenario(
         path=path.resolve(),
@@ -475,7 +652,15 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
         record=_record(c, doc),
         resolved=doc,
     )
-    _apply_flavour(c, scenario.components, scenario.experiment.fmus)
+    set_by_hand = {(k.partition(".")[0], ("parameters", k.partition(".")[2]))
+                   for k in sets or {}}
+    for name, spec in scenario.components.items():
+        drop = {s for s in loaded.droppable.get(name, set()) if (name, s) not in set_by_hand}
+        if drop:
+            scenario.components[name] = replace(spec, droppable=frozenset(drop),
+                                                replaces=loaded.replaces.get(name))
+    _apply_flavour(c, scenario.components, scenario.experiment.fmus, keep=swap or ())
+    _apply_swaps(c, scenario, swap, sets)
     if c.problems:
         raise ScenarioError(c.problems)
     return scenario

@@ -1,7 +1,10 @@
 """Signal sources for unconnected inputs: constant, sine, step, ramp, table (CSV, linear).
 
 Each source is a small callable ``f(t) -> float``. The master samples it at the start of
-every communication step (inputs are held constant over a step).
+every communication step (inputs are held constant over a step). :func:`on_grid` gives a
+source's values on a stretch of the time grid ``t_j = t0 + j*h`` at once, bit-identical to
+calling it point by point: the stepper fills its signal tables with it a block of steps at
+a time instead of calling every source at every step.
 """
 from __future__ import annotations
 
@@ -13,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Constant", "Sine", "Step", "Ramp", "Table", "make_sources", "read_table"]
+__all__ = ["Constant", "Sine", "Step", "Ramp", "Table", "make_sources", "on_grid",
+           "read_table"]
 
 
 @dataclass(frozen=True)
@@ -125,3 +129,29 @@ def make_sources(kind: str, params: dict[str, Any], n: int) -> list[Any]:
         return [Table(data[:, 0], data[:, c]) for c in cols]
     cls = {"constant": Constant, "sine": Sine, "step": Step, "ramp": Ramp}[kind]
     return [cls(**{k: float(_pick(v, i, n)) for k, v in params.items()}) for i in range(n)]
+
+
+def on_grid(source: Any, t0: float, h: float, j0: int, n: int) -> list[float]:
+    """``[source(t0 + j*h) for j in range(j0, j0 + n)]``, the same doubles, computed faster.
+
+    The known sources evaluate their formula, written exactly as in ``__call__`` (same
+    operations in the same order), over the points; a table interpolates all points in one
+    ``np.interp`` call (the same arithmetic per point as a scalar call); anything else is
+    called point by point.
+    """
+    ts = [t0 + j * h for j in range(j0, j0 + n)]
+    kind = type(source)
+    if kind is Sine:
+        sin, a, w, p, o = math.sin, source.amplitude, source.omega, source.phase, source.offset
+        return [o + a * sin(w * t + p) for t in ts]
+    if kind is Constant:
+        return [source.value] * n
+    if kind is Step:
+        at, after, before = source.time, source.after, source.before
+        return [after if t >= at else before for t in ts]
+    if kind is Ramp:
+        slope, start, offset, stop = source.slope, source.start, source.offset, source.stop
+        return [offset + slope * (min(max(t, start), stop) - start) for t in ts]
+    if kind is Table:
+        return np.interp(np.array(ts), source.times, source.values).tolist()
+    return [float(source(t)) for t in ts]

@@ -1,11 +1,22 @@
 """The slave layer: one FMU instance behind a small interface the algorithms use.
 
 fmpy does the FMI work (``extract``, ``FMU2Slave``, status checks raising
-``FMICallException``); this layer adds what a master needs on top: batched Real I/O through
-preallocated ctypes arrays (fmpy's ctypes call overhead dominates a Python master), FMU log
-messages routed to :mod:`logging` with the last lines kept for error reports, and one
-exception type for every failed call. The FMI 2 and FMI 3 slaves (``fmi2.py``,
-``fmi3.py``) subclass :class:`Slave`; ``system.open_slave`` picks one.
+``FMICallException``); this layer adds what a master needs on top:
+
+* the hot path (set Real inputs, doStep, get Real outputs, and the recorder's reads) calls
+  the FMU's C functions through ctypes function pointers without ``argtypes``, on
+  arguments built once (instance pointer, value-reference arrays, sizes, buffers and the
+  time as a ``c_double`` updated in place): each call is ``fn(*args)`` with a prebuilt
+  tuple and costs about a third of fmpy's typed call, and nothing is allocated per call
+  but the status integer;
+* FMU log messages routed to :mod:`logging` with the last lines kept for error reports;
+* one exception type for every failed call;
+* per process, one extraction per FMU file and one loaded fmpy object (shared library and
+  resolved functions) per FMU file and instance, handed to the next run once the previous
+  instance is freed (campaign workers run hundreds of runs per process).
+
+The FMI 2 and FMI 3 slaves (``fmi2.py``, ``fmi3.py``) subclass :class:`Slave`;
+``system.open_slave`` picks one.
 """
 from __future__ import annotations
 
@@ -23,12 +34,20 @@ from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.model_description import ModelDescription
 
-__all__ = ["FmiCallFailed", "Slave", "STATUS_NAMES"]
+__all__ = ["FmiCallFailed", "RawCall", "Reader", "Slave", "STATUS_NAMES", "array_arg",
+           "double_view", "pointer_arg", "raw_function"]
 
 STATUS_NAMES = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 _LOG_LEVELS = [logging.INFO, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL,
                logging.INFO]
 LOG_TAIL = 20
+
+RawCall = tuple[Any, tuple[Any, ...], str]
+"""``(function, arguments, FMI function name)``: ``status = function(*arguments)``."""
+
+Reader = tuple[Any, tuple[Any, ...], str, Any, list[int]]
+"""``(function, arguments, name, buffer, positions)``: one typed get into ``buffer``; its
+values belong at ``positions`` of the value references the reader was made for."""
 
 
 class FmiCallFailed(Exception):
@@ -43,12 +62,56 @@ class FmiCallFailed(Exception):
         super().__init__(f"{component}: {function} returned {self.status}")
 
 
+_RELEASING = ctypes.CFUNCTYPE(ctypes.c_int)
+_HOLDING = ctypes.PYFUNCTYPE(ctypes.c_int)
+
+
+def raw_function(typed: Any, hold_gil: bool = False) -> Any:
+    """The C function behind a ctypes function object, callable without ``argtypes``.
+
+    Arguments must then be ctypes objects of the exact C types (``c_size_t``,
+    ``c_double``, :func:`pointer_arg`, :func:`array_arg`): no conversion is looked up per
+    call. The status is a C int. ``hold_gil``: call without releasing the GIL (about 300
+    instructions saved per call): for the get and set functions, which compute little;
+    doStep, where an FMU may run threads of its own that log, releases it.
+    """
+    fn = (_HOLDING if hold_gil else _RELEASING)(ctypes.cast(typed, ctypes.c_void_p).value)
+    fn.argtypes = None
+    fn.restype = ctypes.c_int
+    return fn
+
+
+def pointer_arg(addr: int) -> Any:
+    """A prebuilt argument passing the pointer value ``addr`` (e.g. an FMU instance).
+
+    ``byref`` of a zero-size view placed at ``addr`` is ctypes' ready-made argument object
+    holding exactly that address: unlike a ``c_void_p``, it is not converted per call.
+    """
+    return ctypes.byref(ctypes.c_char.from_address(addr))
+
+
+def array_arg(array: Any) -> Any:
+    """A prebuilt argument passing a ctypes array's address (no conversion per call)."""
+    return ctypes.byref(array)
+
+
+def double_view(buf: Any) -> memoryview:
+    """A memoryview of doubles over a ctypes double array (``sum`` over it is fast)."""
+    return memoryview(buf).cast("B").cast("d")
+
+
 class Slave(ABC):
     """One instance of an FMU, as the algorithms see it.
 
     Real inputs and outputs are exchanged through buffers fixed once by :meth:`bind_io`,
-    so a communication step costs one set call and one get call per slave.
+    so a communication step costs one set call and one get call per slave. The raw calls
+    (``set_call``, ``get_call``, ``step_call``: see :data:`RawCall`) are what the stepper's
+    compiled loop calls directly; :meth:`set_inputs`, :meth:`get_outputs` and
+    :meth:`do_step` are the same calls with the status checked.
     """
+
+    #: FMI function names of the hot path (for error messages).
+    SET_NAME = GET_NAME = STEP_NAME = ""
 
     def __init__(self, name: str, path: Path, md: ModelDescription):
         self.name = name
@@ -58,8 +121,20 @@ class Slave(ABC):
         self.logger = logging.getLogger(f"ftcosim.fmu.{name}")
         self.in_buf: Any = None
         self.out_buf: Any = None
+        self.in_mv: memoryview | None = None
+        self.out_mv: memoryview | None = None
+        self.set_call: RawCall | None = None
+        self.get_call: RawCall | None = None
+        self.step_call: RawCall | None = None
+        self.step_flags: tuple[Any, Any] | None = None
+        """FMI 3: (terminateSimulation, earlyReturn) as doStep left them; FMI 2: None."""
+        self.t_arg = ctypes.c_double()
+        self.h_arg = ctypes.c_double()
         self.fatal = False
         """After fmi2Fatal no FMI function may be called, fmi2FreeInstance included."""
+        self._fmu: Any = None
+        self._dir: str | None = None
+        self._pool_key: tuple[Any, ...] | None = None
 
     def record_log(self, status: int, category: str, message: str) -> None:
         label = STATUS_NAMES[status] if 0 <= status < 6 else str(status)
@@ -80,23 +155,110 @@ class Slave(ABC):
             raise self.failure(exc.function, exc.status) from None
 
     def _load(self, fmu_class: type) -> None:
-        """Extract once per process and load the shared library into ``self._fmu``."""
-        self._dir = _unzipped(self.path)
-        try:
-            self._fmu = fmu_class(guid=self.md.guid, unzipDirectory=self._dir,
-                                  modelIdentifier=self.md.coSimulation.modelIdentifier,
-                                  instanceName=self.name)
-        except Exception as exc:  # fmpy raises bare Exceptions when loading fails
-            raise self.failure(f"loading the shared library ({exc})", "failed") from None
+        """Extract once per process; reuse an idle loaded fmpy object of this FMU or load one.
 
+        A loaded object (``cdll.LoadLibrary`` plus fmpy's function table) is returned to the
+        pool by :meth:`free` once its instance is freed; the next run instantiates on it.
+        The library itself is loaded once per process either way (same file, same handle,
+        never unloaded), so a reused object runs exactly as a freshly loaded one.
+        """
+        try:
+            self._dir = _unzipped(self.path)
+        except Exception as exc:  # noqa: BLE001 - a bad zip, a full disk: the run fails
+            raise self.failure(f"extracting {self.path.name} ({exc})", "failed") from None
+        key = (self._dir, self.md.coSimulation.modelIdentifier, self.md.guid, fmu_class)
+        idle = _POOL.get(key)
+        if idle:
+            fmu = idle.pop()
+            fmu.instanceName = self.name
+            fmu.component = None
+        else:
+            try:
+                fmu = fmu_class(guid=self.md.guid, unzipDirectory=self._dir,
+                                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                instanceName=self.name)
+            except Exception as exc:  # fmpy raises bare Exceptions when loading fails
+                raise self.failure(f"loading the shared library ({exc})", "failed") from None
+        self._fmu = fmu
+        self._pool_key = key
+
+    def _release(self, reusable: bool) -> None:
+        """Forget the fmpy object; back to the pool if its instance was freed cleanly."""
+        fmu, key = self._fmu, self._pool_key
+        self._fmu = None
+        self._pool_key = None
+        if reusable and fmu is not None and key is not None:
+            fmu.component = None
+            _POOL.setdefault(key, []).append(fmu)
+
+    def use_clock(self, t_arg: Any, h_arg: Any) -> None:
+        """Pass these ``c_double`` objects as time and step to doStep (shared by a run)."""
+        self.t_arg, self.h_arg = t_arg, h_arg
+        if self.step_call is not None:
+            self.step_call = self._step_call()
+
+    @abstractmethod
+    def _step_call(self) -> RawCall: ...
+
+    # ---- the hot path, status checked --------------------------------------------------
+    def set_inputs(self, values: Any = None) -> None:
+        fn, args, name = self.set_call
+        if values is not None:
+            args = (*args[:3], values, *args[4:])
+        status = fn(*args)
+        if status > 1:
+            raise self.failure(name, status)
+
+    def get_outputs(self) -> None:
+        fn, args, name = self.get_call
+        status = fn(*args)
+        if status > 1:
+            raise self.failure(name, status)
+
+    def do_step(self, t: float, h: float) -> None:
+        self.t_arg.value = t
+        self.h_arg.value = h
+        fn, args, name = self.step_call
+        status = fn(*args)
+        if status > 1:
+            raise self.failure(name, status)
+        if self.step_flags is not None:
+            self.check_step_flags()
+
+    def check_step_flags(self) -> None:
+        """FMI 3 doStep flags (terminateSimulation, earlyReturn); nothing for FMI 2."""
+
+    def read(self, readers: list[Reader]) -> None:
+        """Run typed readers (:meth:`typed_readers`) into their buffers."""
+        for fn, args, name, _buf, _pos in readers:
+            status = fn(*args)
+            if status > 1:
+                raise self.failure(name, status)
+
+    @abstractmethod
+    def typed_readers(self, kind: str, vrs: list[int]) -> list[Reader]:
+        """Readers of ``vrs`` of master type ``kind`` (Real, Integer, Boolean) into buffers."""
+
+    # ---- the rest ----------------------------------------------------------------------
     @abstractmethod
     def instantiate(self, start: float, stop: float) -> None: ...
 
     @abstractmethod
     def set_typed(self, kind: str, vrs: list[int], values: list[Any]) -> None: ...
 
-    @abstractmethod
-    def get_typed(self, kind: str, vrs: list[int]) -> list[Any]: ...
+    def get_typed(self, kind: str, vrs: list[int]) -> list[Any]:
+        """Values of ``vrs`` (master type ``kind``) as a list, in the order of ``vrs``."""
+        if not vrs:
+            return []
+        if kind == "String":
+            return self._call("getString", vrs)
+        out: list[Any] = [None] * len(vrs)
+        readers = self.typed_readers(kind, vrs)
+        self.read(readers)
+        for _fn, _args, _name, buf, positions in readers:
+            for p, value in zip(positions, buf):
+                out[p] = value
+        return out
 
     @abstractmethod
     def enter_initialization(self) -> None: ...
@@ -105,16 +267,9 @@ class Slave(ABC):
     def exit_initialization(self) -> None: ...
 
     @abstractmethod
-    def bind_io(self, in_vrs: list[int], out_vrs: list[int]) -> None: ...
-
-    @abstractmethod
-    def set_inputs(self, values: Any = None) -> None: ...
-
-    @abstractmethod
-    def get_outputs(self) -> None: ...
-
-    @abstractmethod
-    def do_step(self, t: float, h: float) -> None: ...
+    def bind_io(self, in_vrs: list[int], out_vrs: list[int], out_buf: Any = None) -> None:
+        """Fix the Real inputs and outputs of the hot path; ``out_buf`` (a ctypes double
+        array of ``len(out_vrs)``) lets the caller place the outputs (e.g. in one block)."""
 
     @abstractmethod
     def terminate(self) -> None: ...
@@ -123,7 +278,13 @@ class Slave(ABC):
     def free(self) -> None: ...
 
 
+def _size(n: int) -> ctypes.c_size_t:
+    return ctypes.c_size_t(n)
+
+
 _UNZIPPED: dict[tuple[str, int, int], str] = {}
+_POOL: dict[tuple[Any, ...], list[Any]] = {}
+"""Idle loaded fmpy objects (library loaded, functions resolved) per FMU and class."""
 
 
 def _cleanup_unzipped() -> None:
@@ -145,7 +306,11 @@ def _unzipped(path: Path) -> str:
         if not _UNZIPPED:
             atexit.register(_cleanup_unzipped)
         folder = tempfile.mkdtemp(prefix=f"ftcosim-{path.stem}-")
-        extract(str(path), unzipdir=folder)
+        try:
+            extract(str(path), unzipdir=folder)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
         _UNZIPPED[key] = folder
     return folder
 

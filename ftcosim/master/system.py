@@ -54,11 +54,13 @@ class Node:
     """Indices (in ``in_names``) of inputs that an exchanged output depends on directly."""
     stepped: bool = False
     ft_signals: bool = False
+    """A signal drives an input that some output depends on directly."""
     always_set: bool = False
     """Signals or events drive some input: set the inputs at every exchange."""
     in_dirty: bool = True
     """An input value changed since the last set call."""
-    """A signal drives an input that some output depends on directly."""
+    out_offset: int = 0
+    """Where this node's outputs start in :attr:`System.stage`."""
 
     @property
     def has_io(self) -> bool:
@@ -95,6 +97,32 @@ class System:
     init: list[Node]
     """Initialisation order: every node after the nodes its feedthrough outputs depend on."""
     param_events: list[ParamEvents] = field(default_factory=list)
+
+    stage: Any = None
+    """One ctypes double array holding every node's ``out_buf`` side by side (set when the
+    slaves are bound): the recorder copies a step's outputs with one row copy."""
+
+    def bind(self) -> None:
+        """Bind every slave's hot-path I/O, the outputs of all nodes in :attr:`stage`."""
+        import ctypes
+
+        total = sum(len(node.out_names) for node in self.nodes)
+        self.stage = (ctypes.c_double * max(1, total))()
+        offset = 0
+        for node in self.nodes:
+            n = len(node.out_names)
+            node.out_offset = offset
+            out_buf = (ctypes.c_double * n).from_buffer(self.stage, 8 * offset) if n else None
+            vrs = {v.name: v.valueReference for v in node.slave.md.modelVariables}
+            node.slave.bind_io([vrs[n_] for n_ in node.in_names],
+                               [vrs[n_] for n_ in node.out_names], out_buf)
+            offset += n
+            if not node.in_events and node.in_names:
+                # No event sits between the delivered values and the FMU: the slave's input
+                # buffer is the delivered values themselves (no copy per set call), seen
+                # through a memoryview (cheaper to index than the ctypes array).
+                node.slave.in_buf[:] = node.in_raw
+                node.in_raw = node.slave.in_mv
 
     def free(self) -> None:
         """Free every instance; keeps going if one fails so that none is leaked."""
@@ -189,12 +217,12 @@ def _io_lists(wiring: Wiring) -> tuple[dict[str, list[str]], dict[str, list[str]
     for port, ev in wiring.events:
         if not ev.is_parameter:
             need(driven if ev.is_input else needed, port.component, port.var.name)
-    if wiring.scenario.record.every == 1:
-        # recorded at every point anyway: one get call for exchange and record. Otherwise
-        # record-only outputs are read on record points only (pythonfmu getters are costly).
-        for port in wiring.record:
-            if port.var.causality == "output" and port.var.type == "Real":
-                need(needed, port.component, port.var.name)
+    # Recorded Real outputs are read with the exchanged ones, one get call per component
+    # and step, whatever record.every is: the recorder keeps the last completed point at
+    # hand, so that a failed run's results always end on its last good step.
+    for port in wiring.record:
+        if port.var.causality == "output" and port.var.type == "Real":
+            need(needed, port.component, port.var.name)
     return driven, needed
 
 

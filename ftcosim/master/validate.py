@@ -24,7 +24,8 @@ from ftcosim.master.events import Event, to_index
 from ftcosim.master.scenario import Scenario
 from ftcosim.master.signals import make_sources
 
-__all__ = ["Port", "Wiring", "check", "resolve_names", "read_fmu", "feedthrough_map"]
+__all__ = ["Port", "Wiring", "check", "resolve_names", "read_fmu", "feedthrough_map",
+           "unit_of"]
 
 _RECORDABLE = ("Real", "Integer", "Boolean", "Enumeration")
 _INDEXED = re.compile(r"^(.*)\[(\d+)\]$")
@@ -52,6 +53,8 @@ class Wiring:
     feedthrough: dict[str, dict[str, set[str]]] = field(default_factory=dict)
     """component -> output name -> names of the inputs it depends on directly."""
     warnings: list[str] = field(default_factory=list)
+    dropped: dict[str, list[str]] = field(default_factory=dict)
+    """component -> settings of a replaced FMU that its new FMU lacks (left out, warned)."""
 
 
 def read_fmu(path: Path) -> ModelDescription:
@@ -104,6 +107,14 @@ def _unit(v: ScalarVariable) -> str | None:
     if unit is None and v.declaredType is not None:
         unit = getattr(v.declaredType, "unit", None)
     return unit
+
+
+def unit_of(md: ModelDescription, name: str) -> str | None:
+    """The declared unit of variable ``name`` of ``md`` (own or of its type), else None."""
+    for v in md.modelVariables:
+        if v.name == name:
+            return _unit(v)
+    return None
 
 
 def feedthrough_map(md: ModelDescription) -> dict[str, set[str]]:
@@ -196,10 +207,14 @@ def _check_settings(c: _Ctx, wiring: Wiring) -> None:
         if md is None:
             continue
         out: list[tuple[ScalarVariable, Any]] = []
+        dropped: list[tuple[str, str]] = []
         for table, values in (("parameters", spec.parameters), ("start", spec.start)):
             for var_name, value in values.items():
                 where = f"component '{name}': {table} '{var_name}'"
                 found = resolve_names(md, var_name)
+                if not found and (table, var_name) in spec.droppable:
+                    dropped.append((table, var_name))
+                    continue
                 if not found:
                     what = "parameter" if table == "parameters" else "variable"
                     c.add(f"component '{name}': {what} '{var_name}' not found in "
@@ -224,6 +239,19 @@ def _check_settings(c: _Ctx, wiring: Wiring) -> None:
                     except ValueError as exc:
                         c.add(f"component '{name}': {table} '{var.name}' = {val!r}: {exc}")
         wiring.settings[name] = out
+        if dropped:
+            _warn_dropped(c, wiring, name, dropped)
+
+
+def _warn_dropped(c: _Ctx, wiring: Wiring, name: str, dropped: list[tuple[str, str]]) -> None:
+    """One warning per swapped component naming every setting its new FMU lacks."""
+    spec = c.s.components[name]
+    names = [f"'{var}'" + (" (start value)" if table == "start" else "")
+             for table, var in dropped]
+    made = f" (replacing {spec.replaces})" if spec.replaces else ""
+    wiring.dropped[name] = [var for _t, var in dropped]
+    wiring.warnings.append(f"{c.label}: component '{name}': {spec.fmu.name}{made} has no "
+                           f"{', '.join(names)}: left out of the run")
 
 
 def _check_connections(c: _Ctx, wiring: Wiring, drivers: dict[str, str]) -> None:

@@ -21,7 +21,7 @@ from components.actuator import actuator_model as am
 from components.plant import plant_model as pm
 
 __all__ = ["required_torque", "FeasibilityWindow", "feasibility", "feasibility_markdown",
-           "paper_reference", "paper_disturbance"]
+           "paper_reference", "paper_disturbance", "PLANTS"]
 
 
 def paper_reference(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -98,8 +98,14 @@ def feasibility(plant: pm.PlantParams, u_m: Sequence[float] = (13.0, 10.0),
     return out
 
 
-def feasibility_markdown(u_m: Sequence[float] = (13.0, 10.0), t_end: float = 20.0) -> str:
-    """The report for both plant variants (eq. 50 corrected and as printed)."""
+#: The two plant variants: (``reproduce --plant-model`` name, heading, ``paper_eq50``).
+PLANTS = (("printed", "eq. 50 as printed (paper_eq50 = true)", True),
+          ("corrected", "corrected Euler-Lagrange model (paper_eq50 = false)", False))
+
+
+def feasibility_markdown(u_m: Sequence[float] = (13.0, 10.0), t_end: float = 20.0,
+                         plant_model: str = "printed") -> str:
+    """The report for both plant variants, the one of the run (``plant_model``) first."""
     lines = [
         "# Feasibility: the torque perfect tracking needs, against u_M",
         "",
@@ -110,10 +116,11 @@ def feasibility_markdown(u_m: Sequence[float] = (13.0, 10.0), t_end: float = 20.
         "wherever the ratio below reaches 1 every controller must lose tracking.",
         "",
     ]
-    for label, eq50 in (("corrected Euler-Lagrange model", False),
-                        ("eq. 50 as printed (paper_eq50 = true)", True)):
+    plants = sorted(PLANTS, key=lambda p: p[0] != plant_model)
+    for name, label, eq50 in plants:
         rows = feasibility(pm.PlantParams(paper_eq50=eq50), u_m, t_end=t_end)
-        lines += [f"## Plant: {label}", "",
+        this = " (the plant of this run)" if name == plant_model else " (for comparison)"
+        lines += [f"## Plant: {label}{this}", "",
                   "| span [s] | state | joint | peak tau_sd* [N.m] | at t [s] | peak / u_M "
                   "| time with tau_sd* >= u_M [s] |",
                   "|---|---|---|---|---|---|---|"]

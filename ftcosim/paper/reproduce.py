@@ -7,10 +7,15 @@ feasibility reports into one folder.
 from __future__ import annotations
 
 import argparse
+import logging
+import math
 import multiprocessing
+import queue as queue_module
+import re
+import sys
 import time
 from collections.abc import Mapping
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,12 +25,21 @@ import numpy as np
 from ftcosim.fmubuild.build import COMPONENTS_DIR
 from ftcosim.fmubuild.flavours import FLAVOURS, build_flavour
 from ftcosim.master import read_csv
-from ftcosim.paper.analysis import CASES, CaseMetrics, case_metrics, table2_csv, table2_markdown
+from ftcosim.paper.analysis import (
+    CASES,
+    FAULT_WINDOWS,
+    RECOVERY_BAND,
+    CaseMetrics,
+    case_metrics,
+    table2_csv,
+    table2_markdown,
+    table2_rows,
+)
 from ftcosim.paper.feasibility import feasibility_markdown
 from ftcosim.paper.figures import GROUPS, paper_figures, thin
 
 __all__ = ["SCENARIOS_DIR", "FMU_DIR", "PLANT_MODELS", "reproduce", "case_data",
-           "constraints_markdown"]
+           "constraints_markdown", "horizon_warning", "table2_report", "CaseProgress"]
 
 ROOT = COMPONENTS_DIR.parent
 SCENARIOS_DIR = ROOT / "scenarios"
@@ -75,15 +89,65 @@ def _signals(data: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
+#: Set in each worker process by the pool's initializer: where step progress goes.
+_PROGRESS_QUEUE: Any = None
+
+
+#: ``t = 15.312000000000001`` (t0 + k h as an FMU prints it) shown as ``t = 15.312``.
+_LONG_TIME = re.compile(r"(\bt = )(-?\d+\.\d{12,}(?:e[-+]?\d+)?)")
+
+
+class _WorkerLogFormat(logging.Formatter):
+    """FMU log lines of a worker as ``ftcosim`` prints them, times with 12 digits."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        return _LONG_TIME.sub(lambda m: f"{m[1]}{float(m[2]):.12g}", text)
+
+
+def _init_worker(progress_queue: Any) -> None:
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = progress_queue
+    # A spawned worker has no logging set-up: its FMU warnings would reach stderr bare,
+    # through logging's last resort. Name their source, as the command line does.
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_WorkerLogFormat("%(levelname)s %(name)s: %(message)s"))
+    log = logging.getLogger("ftcosim")
+    if not log.handlers:
+        log.addHandler(handler)
+
+
+class _Reporter:
+    """The master's progress callback in a worker: (stem, k, n) at most every 0.2 s."""
+
+    def __init__(self, stem: str, q: Any, every: float = 0.2):
+        self.stem, self.q, self.every, self.last = stem, q, every, -math.inf
+
+    def __call__(self, k: int, n: int) -> None:
+        now = time.perf_counter()
+        if now - self.last >= self.every or k >= n:
+            self.last = now
+            try:
+                self.q.put_nowait((self.stem, k, n))
+            except (OSError, ValueError, queue_module.Full):  # parent gone: run on, silent
+                pass
+
+
 def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
               sets: Mapping[str, Any], fmus: str = "native") -> CaseRun:
     # Runs in a worker process: import the master there.
     from ftcosim.master import SimulationError, run
 
+    progress = _Reporter(stem, _PROGRESS_QUEUE) if _PROGRESS_QUEUE is not None else None
+    if progress is not None:
+        progress(0, 1)  # started
     t0 = time.perf_counter()
     try:
         result = run(SCENARIOS_DIR / f"{stem}.toml", out=runs_dir, stop=stop, sets=dict(sets),
-                     fmus=fmus)
+                     fmus=fmus, progress=progress)
+        if progress is not None:  # the master reports every 0.5 %, not always the last step
+            n = int(result.meta.get("n_steps", 1))
+            progress(n, n)
         return CaseRun(mode, stem, result.status, time.perf_counter() - t0,
                        str(result.csv_path), data=_signals(result.data))
     except SimulationError as exc:
@@ -92,6 +156,92 @@ def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
         data = _signals(partial.data) if partial is not None and len(partial.data) else None
         return CaseRun(mode, stem, "failed", time.perf_counter() - t0, str(csv or ""),
                        str(exc), data)
+
+
+class CaseProgress:
+    """Progress of the five runs from the first second on.
+
+    On a terminal: one tqdm bar per case when tqdm is installed, else one line redrawn in
+    place; otherwise (a log, a pipe) one line every ``interval`` seconds and one per finished
+    case, so that a batch job is never silent for long.
+    """
+
+    def __init__(self, stems: list[str], stream: Any = None, interval: float = 5.0,
+                 tty: bool | None = None):
+        self.stream = stream or sys.stderr
+        self.tty = (hasattr(self.stream, "isatty") and self.stream.isatty()) if tty is None \
+            else tty
+        self.stems, self.interval = stems, interval
+        self.state: dict[str, tuple[int, int] | str] = {s: "queued" for s in stems}
+        self.t0 = time.perf_counter()
+        self.last_line = -math.inf
+        self.bars: dict[str, Any] = {}
+        if self.tty:
+            try:
+                from tqdm import tqdm
+            except ImportError:
+                tqdm = None
+            if tqdm is not None:
+                width = max(len(s) for s in stems)
+                self.bars = {s: tqdm(total=1, desc=s.ljust(width), position=i, leave=True,
+                                     file=self.stream, unit="step", unit_scale=True,
+                                     bar_format="{desc} {percentage:3.0f}%|{bar}| "
+                                     "{elapsed}<{remaining} {postfix}")
+                             for i, s in enumerate(stems)}
+        self.tick(force=True)
+
+    def _short(self, stem: str) -> str:
+        return stem.removeprefix("paper_")
+
+    def _describe(self, stem: str) -> str:
+        st = self.state[stem]
+        if isinstance(st, tuple):
+            k, n = st
+            return f"{self._short(stem)} {100 * k / max(n, 1):.0f}%"
+        return f"{self._short(stem)} {st}"
+
+    def update(self, stem: str, k: int, n: int) -> None:
+        if isinstance(self.state.get(stem), str) and self.state[stem] not in ("queued",):
+            return  # finished already
+        self.state[stem] = (k, n)
+        bar = self.bars.get(stem)
+        if bar is not None:
+            bar.total = n
+            bar.n = k
+            bar.refresh()
+
+    def finish(self, stem: str, status: str, wall_s: float) -> None:
+        self.state[stem] = f"{status} in {wall_s:.1f} s"
+        bar = self.bars.get(stem)
+        if bar is not None:
+            bar.n = bar.total or 1
+            bar.set_postfix_str(status)
+            bar.refresh()
+        elif not self.tty:
+            self._line(f"{stem}: {status} in {wall_s:.1f} s")
+
+    def _line(self, text: str) -> None:
+        self.stream.write(f"ftcosim reproduce {time.perf_counter() - self.t0:5.1f} s: {text}\n")
+        self.stream.flush()
+        self.last_line = time.perf_counter()
+
+    def tick(self, force: bool = False) -> None:
+        """Redraw (terminal) or print a status line when ``interval`` has passed."""
+        if self.bars:
+            return
+        text = ", ".join(self._describe(s) for s in self.stems)
+        if self.tty:
+            self.stream.write(f"\r{text} ({time.perf_counter() - self.t0:.0f} s)\x1b[K")
+            self.stream.flush()
+        elif force or time.perf_counter() - self.last_line >= self.interval:
+            self._line(text)
+
+    def close(self) -> None:
+        for bar in self.bars.values():
+            bar.close()
+        if self.tty and not self.bars:
+            self.stream.write("\n")
+            self.stream.flush()
 
 
 def case_data(csv_path: str | Path) -> dict[str, np.ndarray]:
@@ -126,64 +276,191 @@ def constraints_markdown(metrics: Mapping[str, CaseMetrics], plant_model: str) -
     return "\n".join(lines) + "\n"
 
 
+def horizon_warning(stop: float | None) -> str | None:
+    """What a shorter horizon leaves out of Table 2, or None for a run to t >= 18 s."""
+    if stop is None or stop >= FAULT_WINDOWS[-1][1]:
+        return None
+    missed = []
+    for a, b in FAULT_WINDOWS:
+        if stop <= a:
+            missed.append(f"[{a:g}, {b:g}) is never reached")
+        elif stop < b:
+            missed.append(f"[{a:g}, {b:g}) is cut at {stop:g} s")
+    return (f"--stop {stop:g}: the fault window {' and '.join(missed)}, so Table 2's entries "
+            f"cover t in [0, {stop:g}] s only; they are not compared with the paper's values "
+            "(which cover both windows): no ratio is given")
+
+
+_WINDOWS_TEXT = ", ".join(f"[{a:g}, {b:g}]" for a, b in FAULT_WINDOWS)
+_TABLE2_NOTES = f"""Columns. "e1i max, faults": Table 2's quantity, max |e1_i| over the samples
+inside the fault windows of eq. 52 ({_WINDOWS_TEXT} s, both ends included); "paper": the
+paper's Table 2; "ratio": ours / the paper's. "window": the same maximum per fault window.
+"recovery [s]": seconds from the window's onset until |e1_i| is back inside the band
+|e1_i| < {RECOVERY_BAND:g} rad for good (it stays inside until the window closes); 0.000:
+|e1_i| never left the band in that window; "-": still outside the band when the window
+closes, or no sample in the window (likewise "-" for a maximum). "t > 1 s": max |e1_i|
+after the initial transient; RMS: over the whole run.
+"""
+
+
+def _main_table(metrics: Mapping[str, CaseMetrics], ratios: bool) -> str:
+    """The first table of :func:`table2_markdown`, its ratios replaced by "-" if not
+    ``ratios``."""
+    lines = [
+        "| case | e11 max, faults [rad] | paper | ratio | e12 max, faults [rad] | paper | ratio |",
+        "|---|---|---|---|---|---|---|",
+    ]
+
+    def fmt(x: float) -> str:
+        return "-" if math.isnan(x) else f"{x:.4f}"
+
+    for r in table2_rows(metrics):
+        r1 = f"{r['e11_ratio']:.2f}" if ratios else "-"
+        r2 = f"{r['e12_ratio']:.2f}" if ratios else "-"
+        lines.append(f"| {r['case']} | {fmt(r['e11_max_fault'])} | {r['e11_paper']:.4f} | {r1} "
+                     f"| {fmt(r['e12_max_fault'])} | {r['e12_paper']:.4f} | {r2} |")
+    return "\n".join(lines) + "\n"
+
+
+def table2_report(metrics: Mapping[str, CaseMetrics], stop: float | None = None) -> str:
+    """Table 2 as Markdown, with the column notes; no ratio for a short horizon."""
+    full = table2_markdown(metrics)
+    if horizon_warning(stop) is not None:
+        rest = full.split("\n\n", 1)[1] if "\n\n" in full else ""
+        full = _main_table(metrics, ratios=False) + "\n" + rest
+        full += f"\nNo ratio: {horizon_warning(stop)}.\n"
+    return full + "\n" + _TABLE2_NOTES
+
+
+def _violations(metrics: Mapping[str, CaseMetrics], runs: list[CaseRun]) -> list[str]:
+    """One line per case whose output constraint |e1| < b1 broke."""
+    out = []
+    for r in runs:
+        m = metrics.get(r.mode)
+        if m is None or max(m.barrier_ratio) < 1.0 or r.data is None:
+            continue
+        worst = max(float(np.max(np.abs(r.data[k]))) for k in ("e11", "e12"))
+        why = ("PD has no barrier term" if r.mode == "pd"
+               else "see constraints.md and feasibility.md")
+        out.append(f"{r.stem}: the output constraint |e1| < b1 broke (max |e1|/b1 = "
+                   f"{max(m.barrier_ratio):.3g}, max |e1| = {worst:.3g} rad; {why})")
+    return out
+
+
+def _run_all(pool: ProcessPoolExecutor, futures: dict[Any, str], bar: CaseProgress | None,
+             q: Any, log: Any) -> dict[str, CaseRun]:
+    """Wait for the five runs, feeding their progress to ``bar`` as it arrives."""
+    done: dict[str, CaseRun] = {}
+    pending = set(futures)
+    while pending:
+        finished, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+        while q is not None:
+            try:
+                stem, k, n = q.get_nowait()
+            except (queue_module.Empty, OSError, ValueError):
+                break
+            if bar is not None:
+                bar.update(stem, k, n)
+        for f in finished:
+            r = done[futures[f]] = f.result()
+            if bar is not None:
+                bar.finish(r.stem, r.status, r.wall_s)
+            else:
+                log(f"{r.stem}: {r.status} in {r.wall_s:.1f} s")
+        if bar is not None:
+            bar.tick()
+    return done
+
+
 def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
               plant_model: str = "printed", build: bool = True,
-              log: Any = print, fmus: str = "native") -> dict[str, CaseMetrics]:
+              log: Any = print, fmus: str = "native",
+              progress: bool | CaseProgress = False) -> dict[str, CaseMetrics]:
     """Run the five cases and write every report into ``out``; return the metrics.
 
     ``fmus = "python"`` runs the pythonfmu twins (``fmus/python/``) instead of the native
-    FMUs (same equations; about 7x slower).
+    FMUs (same equations; about 7x slower). ``progress``: True shows per-case progress on
+    stderr (:class:`CaseProgress`), or pass one.
     """
     if plant_model not in PLANT_MODELS:
         raise ValueError(f"plant model {plant_model!r} must be one of {', '.join(PLANT_MODELS)}")
     out = Path(out)
+    horizon = f"t in [0, {stop:g}] s" if stop is not None else "t in [0, 20] s"
+    log(f"reproduce: the {len(CASES)} cases of Table 2, {plant_model} plant, {fmus} FMUs, "
+        f"{horizon}, on {max(1, jobs)} processes, into {out}")
+    short = horizon_warning(stop)
+    if short:
+        log(f"warning: {short}")
+    if plant_model == "corrected":
+        log("warning: with the corrected plant the paper's scenario is not feasible: near "
+            "t = 5 pi joint 1 needs more torque than u_M1 allows, and modes that wind up "
+            "lose the arm (|e1| of radians to tens of radians); see docs/paper-notes.md")
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     if build:
+        log(f"checking the {fmus} FMUs in {FMU_DIR} (stale ones are rebuilt)")
         flavour = next(f for f in FLAVOURS if f.kind == fmus and f.fmi == 2)
         for path in build_flavour(flavour, FMU_DIR, only_stale=True):
             log(f"built {path}")
     sets = PLANT_MODELS[plant_model]
+    stems = [stem for stem, _m, _l in CASES]
+    bar = progress if isinstance(progress, CaseProgress) else (
+        CaseProgress(stems) if progress else None)
+    ctx = multiprocessing.get_context("spawn")
+    q = ctx.Queue() if bar is not None else None
     t0 = time.perf_counter()
     # Spawned, not forked: the parent may hold FMU libraries and their threads.
-    with ProcessPoolExecutor(max_workers=max(1, jobs),
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(_run_case, stem, mode, str(runs_dir), stop, sets, fmus): stem
-                   for stem, mode, _label in CASES}
-        # Five runs on two processes leave one idle at the end: the report fills it.
-        feasible = pool.submit(feasibility_markdown, U_M)
-        done = {}
-        for f in as_completed(futures):
-            r = done[futures[f]] = f.result()
-            log(f"{r.stem}: {r.status} in {r.wall_s:.1f} s")
-        runs = [done[stem] for stem, _m, _l in CASES]
-        wall = time.perf_counter() - t0
-        cases = {r.mode: r.data for r in runs if r.data is not None}
-        # Drawing dominates what is left: the three figure groups go to the pool too.
-        shown = {mode: thin(data) for mode, data in cases.items()}
-        figures = [pool.submit(paper_figures, shown, out, (group,)) for group in GROUPS]
-        metrics = {}
-        for r in runs:
-            if r.error:
-                log(f"{r.stem}: FAILED: {r.error}")
-            if r.data is not None:
-                d = r.data
-                metrics[r.mode] = case_metrics(
-                    r.mode, d["t"], (d["e11"], d["e12"]), (d["b11"], d["b12"]),
-                    (d["tau_sd1"], d["tau_sd2"]), U_M)
-        horizon = f"t in [0, {stop:g}] s" if stop is not None else "t in [0, 20] s"
-        header = (f"# Table 2: max |e1| during the actuator faults\n\nPlant model: "
-                  f"{plant_model}; {horizon}; co-simulation of the component FMUs "
-                  f"({fmus}), h = 1 ms.\n"
-                  "Run status: " + ", ".join(f"{r.stem} {r.status} ({r.wall_s:.1f} s)"
-                                             for r in runs)
-                  + f"; wall time of the five runs: {wall:.1f} s.\n\n")
-        (out / "table2.md").write_text(header + table2_markdown(metrics))
-        (out / "table2.csv").write_text(table2_csv(metrics))
-        (out / "constraints.md").write_text(constraints_markdown(metrics, plant_model))
-        (out / "feasibility.md").write_text(feasible.result())
-        for f in figures:
-            f.result()
+    try:
+        with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
+                                 initializer=_init_worker, initargs=(q,)) as pool:
+            futures = {pool.submit(_run_case, stem, mode, str(runs_dir), stop, sets, fmus): stem
+                       for stem, mode, _label in CASES}
+            # Five runs on two processes leave one idle at the end: the report fills it.
+            feasible = pool.submit(feasibility_markdown, U_M, 20.0, plant_model)
+            done = _run_all(pool, futures, bar, q, log)
+            if bar is not None:
+                bar.close()
+                bar = None
+            runs = [done[stem] for stem in stems]
+            wall = time.perf_counter() - t0
+            log(f"the {len(runs)} runs took {wall:.1f} s; drawing the figures and writing the "
+                "reports")
+            cases = {r.mode: r.data for r in runs if r.data is not None}
+            # Drawing dominates what is left: the three figure groups go to the pool too.
+            shown = {mode: thin(data) for mode, data in cases.items()}
+            figures = [pool.submit(paper_figures, shown, out, (group,),
+                                   plant_model=plant_model, fmus=fmus,
+                                   horizon=horizon if stop is not None else "")
+                       for group in GROUPS]
+            metrics = {}
+            for r in runs:
+                if r.error:
+                    log(f"{r.stem}: FAILED: {r.error}")
+                if r.data is not None:
+                    d = r.data
+                    metrics[r.mode] = case_metrics(
+                        r.mode, d["t"], (d["e11"], d["e12"]), (d["b11"], d["b12"]),
+                        (d["tau_sd1"], d["tau_sd2"]), U_M)
+            for line in _violations(metrics, runs):
+                log(f"warning: {line}")
+            header = (f"# Table 2: max |e1| during the actuator faults\n\nPlant model: "
+                      f"{plant_model}; {horizon}; co-simulation of the component FMUs "
+                      f"({fmus}), h = 1 ms.\n"
+                      "Run status: " + ", ".join(f"{r.stem} {r.status} ({r.wall_s:.1f} s)"
+                                                 for r in runs)
+                      + f"; wall time of the five runs: {wall:.1f} s.\n\n")
+            (out / "table2.md").write_text(header + table2_report(metrics, stop))
+            (out / "table2.csv").write_text(table2_csv(metrics))
+            (out / "constraints.md").write_text(constraints_markdown(metrics, plant_model))
+            (out / "feasibility.md").write_text(feasible.result())
+            for f in figures:
+                f.result()
+    finally:
+        if bar is not None:
+            bar.close()
+        if q is not None:
+            q.close()
+            q.join_thread()
     failed = [r for r in runs if r.status != "completed"]
     if failed:
         raise CasesFailed([f"{r.stem}: {r.error}" for r in failed], metrics)
@@ -201,44 +478,52 @@ class CasesFailed(RuntimeError):
 
 _EXAMPLES = """examples:
   ftcosim reproduce --out out/paper
-  ftcosim reproduce --out out/corrected --plant-model corrected
+  ftcosim reproduce --out out/corrected --plant-model corrected   # loses the arm: see README
   ftcosim reproduce --out out/python --fmus python      # the pythonfmu twins
-  ftcosim reproduce --out out/quick --stop 6 --jobs 2
+  ftcosim reproduce --out out/quick --stop 6 --jobs 2   # first fault window only, no ratios
+
+writes OUT/table2.md, table2.csv, constraints.md, feasibility.md, the figures
+(fig03..fig15 PNG) and OUT/runs/<case>.csv|json; progress goes to stderr.
 """
 
 
 def register(sub: Any) -> None:
     """Add ``reproduce`` to the ``ftcosim`` subcommands (found via cli.PLUGIN_MODULES)."""
     p = sub.add_parser("reproduce", help="run the five Table 2 cases, write table, figures, "
-                       "constraint and feasibility reports", epilog=_EXAMPLES,
+                       "constraint and feasibility reports",
+                       description="Run the five cases of the paper's Table 2 as "
+                       "co-simulations of the component FMUs\n(rebuilt when stale) and write "
+                       "Table 2, the paper's figures and the constraint and\nfeasibility "
+                       "reports.", epilog=_EXAMPLES,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="out/paper", help="output folder (default: out/paper)")
     p.add_argument("--jobs", type=int, default=2, help="parallel processes (default: 2)")
     p.add_argument("--stop", type=float, default=None,
-                   help="shorter horizon [s] (default: the scenarios' 20 s)")
+                   help="shorter horizon [s] (default: the scenarios' 20 s); below 18 s a "
+                        "fault window is cut and no ratio to the paper is given")
     p.add_argument("--plant-model", choices=sorted(PLANT_MODELS), default="printed",
                    help="eq. 50 as printed (the paper's, default) or the corrected model")
     p.add_argument("--no-build", action="store_true", help="do not rebuild stale FMUs")
     p.add_argument("--fmus", choices=("native", "python"), default="native",
                    help="native C FMUs (default) or their pythonfmu twins")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=cmd_reproduce)
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    import sys
-
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
     out = Path(args.out)
     try:
         metrics = reproduce(out, jobs=args.jobs, stop=args.stop, plant_model=args.plant_model,
-                            build=not args.no_build, log=log, fmus=args.fmus)
+                            build=not args.no_build, log=log, fmus=args.fmus,
+                            progress=not args.quiet)
         status = 0
     except CasesFailed as exc:
         metrics, status = exc.metrics, 1
         for problem in exc.problems:
             print(f"ftcosim: error: {problem}", file=sys.stderr)
-    print(table2_markdown(metrics))
+    print(table2_report(metrics, args.stop))
     print(f"results in {out.resolve()}")
     return status

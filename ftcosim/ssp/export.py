@@ -28,7 +28,7 @@ from typing import Any
 from xml.dom import minidom
 from xml.etree import ElementTree as ET
 
-from ftcosim.master.scenario import Scenario, load_scenario, parse_sets
+from ftcosim.master.scenario import Scenario, load_scenario, parse_sets, parse_swaps
 from ftcosim.ssp.archive import ANNOTATION_TYPE, FMU_TYPE, NS, validate_archive
 
 __all__ = ["ExportReport", "export_ssp", "integer_enum_copy", "register", "add_ssp_parsers",
@@ -162,21 +162,26 @@ def _enum_notes(report: ExportReport, name: str, settings: list[tuple[Any, Any]]
 
 
 def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | None = None,
-               integer_enums: bool = False) -> ExportReport:
+               integer_enums: bool = False,
+               swap: dict[str, str | Path] | None = None) -> ExportReport:
     """Write ``scenario`` (TOML) as the SSP 1.0 archive ``out``; return what was done.
 
     With ``integer_enums`` the archive's copies of FMI 2.0 FMUs declare their Enumeration
     variables as Integer (:func:`integer_enum_copy`), so that libcosim can set them.
+    ``swap`` replaces components' FMUs (``--fmu comp=path``, as for ``ftcosim run``); the
+    settings a new FMU lacks are left out and named in ``notes``.
     Raises ScenarioError if the scenario is invalid.
     """
     from ftcosim.fmubuild.sourcefmu import SignalOutput, build_signals_fmu, source_spec
     from ftcosim.master.validate import check
 
-    sc = load_scenario(scenario, sets=sets)
+    sc = load_scenario(scenario, sets=sets, swap=swap)
     wiring = check(sc)
     exp = sc.experiment
     out = Path(out)
     report = ExportReport(out, list(sc.components), len(wiring.connections), None)
+    report.notes += [w for w in wiring.warnings
+                     if any(f"component '{n}':" in w for n in wiring.dropped)]
     resources = _resource_names({n: s.fmu for n, s in sc.components.items()})
 
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0",
@@ -318,8 +323,8 @@ def _annotation(root: ET.Element, sc: Scenario, report: ExportReport,
 # -- command line --------------------------------------------------------------------
 _EXAMPLES = """examples:
   ftcosim export-ssp scenarios/paper.toml -o out/paper.ssp
-  ftcosim export-ssp scenarios/paper.toml -o out/fdsc.ssp --set controller.mode=fdsc \
-      --integer-enums
+  ftcosim export-ssp scenarios/paper_fdsc.toml -o out/fdsc.ssp --integer-enums
+  ftcosim export-ssp scenarios/paper.toml -o out/cplant.ssp --fmu plant=out/swap/CPlant.fmu
   ftcosim run out/paper.ssp --stop 2
 """
 
@@ -327,7 +332,7 @@ _EXAMPLES = """examples:
 def cmd_export_ssp(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output else Path(args.scenario).with_suffix(".ssp")
     report = export_ssp(args.scenario, out, sets=parse_sets(args.set),
-                        integer_enums=args.integer_enums)
+                        integer_enums=args.integer_enums, swap=parse_swaps(args.fmu))
     print(f"wrote {report.path}: {len(report.components)} components "
           f"({', '.join(report.components)}), {report.connections} connections"
           + (f"; signal sources as generated FMU component '{report.signals_fmu}'"
@@ -347,6 +352,9 @@ def register(sub: Any) -> None:
     p.add_argument("-o", "--output", help="archive to write (default: SCENARIO.ssp)")
     p.add_argument("--set", action="append", metavar="COMP.VAR=VALUE", default=[],
                    help="set a parameter before exporting; repeatable")
+    p.add_argument("--fmu", action="append", metavar="COMP=FMU", default=[],
+                   help="put this FMU file in the archive for component COMP (as for "
+                        "ftcosim run); repeatable")
     p.add_argument("--integer-enums", action="store_true",
                    help="declare Enumeration variables Integer in the archive's FMI 2.0 FMU "
                         "copies, so that libcosim (which ignores Enumerations) sets them")

@@ -1,0 +1,682 @@
+#!/usr/bin/env python3
+"""Mutation testing of the master core: does the test suite notice when the code is wrong?
+
+A small AST mutator (no third-party tool): every mutation site of the target modules is
+changed one at a time in a scratch copy of the repository, the tests that execute the
+mutated line are run, and the mutant is *killed* when one of them fails (or the run times
+out) and *survives* when all pass. The score is killed / (killed + survived).
+
+    python benchmarks/mutation/mutate.py                      # master core, master tests
+    python benchmarks/mutation/mutate.py --modules ftcosim/master/events.py --list
+    python benchmarks/mutation/mutate.py --repo /path/to/other/checkout --out out/mut-before
+
+The repository is never modified: the scratch copy lives in a temporary folder that is
+removed at the end. Results go to ``<out>/mutants.json`` and ``<out>/report.md``
+(default ``out/mutation/``). Not part of the test suite: a full run takes 15-40 minutes
+on a 2-core machine.
+
+How it stays fast: one process imports pytest, numpy and fmpy once and forks a child per
+mutant (so each child starts warm and imports ``ftcosim`` fresh from the scratch copy); a
+first traced run records which tests execute which lines of the target modules, so each
+mutant runs only the tests that reach it, fastest first, stopping at the first failure;
+the mock FMUs are built once and shared by every child.
+
+Operators (each site gives one mutant): comparison swaps (< <=, > >=, == !=, in / not in,
+is / is not), arithmetic swaps (+ -, * /, // /), ``x +- c`` -> ``x``, ``and`` <-> ``or``,
+``not x`` -> ``x``, ``-x`` -> ``x``, numeric constants (0 <-> 1, n -> n + 1, tolerances
+below 1e-3 -> 0, other floats -> x + 1), ``math.floor`` / ``math.ceil`` -> ``round`` and
+``floor`` <-> ``ceil``, ``max`` <-> ``min``, ``if c:`` -> ``if False:``, ``True`` <->
+``False``, ``break`` <-> ``continue``, and deletion of call statements and of assignments
+to attributes or items (state updates). Not mutated: docstrings, string constants,
+f-strings and logging calls (messages), annotations, ``__all__``.
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import copy
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+DEFAULT_MODULES = ("ftcosim/master/events.py", "ftcosim/master/algorithms.py",
+                   "ftcosim/master/system.py", "ftcosim/master/recorder.py",
+                   "ftcosim/master/signals.py", "ftcosim/master/validate.py")
+#: Test files run against the mutants: the master's own tests on mock FMUs (the paper
+#: loop tests need the real FMUs built, which would cost a minute per child).
+DEFAULT_TESTS = "tests/test_master_*.py"
+EXCLUDE_TESTS = ("tests/test_master_paper.py",)
+COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "__pycache__",
+                                     "*.pyc", ".pytest_cache", ".hypothesis", "*.fmu",
+                                     ".ruff_cache", "*.egg-info")
+
+
+# ---- mutation sites -------------------------------------------------------------------
+@dataclass
+class Mutant:
+    module: str
+    index: int
+    line: int
+    operator: str
+    before: str
+    after: str
+    source: str = ""          # the stripped source line, the mutant's stable name
+    status: str = "pending"   # killed | survived | timeout | uncovered | equivalent
+    tests_run: int = 0
+    killer: str = ""
+    seconds: float = 0.0
+    note: str = ""
+
+
+_CMP = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt,
+        ast.Eq: ast.NotEq, ast.NotEq: ast.Eq, ast.In: ast.NotIn, ast.NotIn: ast.In,
+        ast.Is: ast.IsNot, ast.IsNot: ast.Is}
+_BIN = {ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult,
+        ast.FloorDiv: ast.Div}
+_SYMBOL = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==",
+           ast.NotEq: "!=", ast.In: "in", ast.NotIn: "not in", ast.Is: "is",
+           ast.IsNot: "is not", ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/",
+           ast.FloorDiv: "//"}
+_LOG_METHODS = {"debug", "info", "warning", "error", "exception", "critical", "log"}
+
+
+def _is_docstring(node: ast.AST, parent: ast.AST | None) -> bool:
+    return (isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)
+            and isinstance(node.value.value, str))
+
+
+def _skip_subtree(node: ast.AST) -> bool:
+    """Subtrees that are messages, annotations or declarations, never mutated."""
+    if isinstance(node, ast.JoinedStr):
+        return True
+    if isinstance(node, ast.Call):
+        f = node.func
+        if isinstance(f, ast.Attribute) and f.attr in _LOG_METHODS:
+            return True
+    if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets):
+        return True
+    return False
+
+
+def _call_name(node: ast.Call) -> str:
+    f = node.func
+    if isinstance(f, ast.Name):
+        return f.id
+    if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name):
+        return f"{f.value.id}.{f.attr}"
+    return ""
+
+
+class _Sites(ast.NodeVisitor):
+    """Enumerates (node path, operator, description) of every mutation site in order."""
+
+    def __init__(self) -> None:
+        self.sites: list[tuple[int, str, str, str, int]] = []  # (node id, op, before, after, line)
+        self._ids: dict[int, int] = {}
+        self._count = 0
+
+    def _id(self, node: ast.AST) -> int:
+        key = id(node)
+        if key not in self._ids:
+            self._ids[key] = len(self._ids)
+        return self._ids[key]
+
+    def add(self, node: ast.AST, op: str, before: str, after: str) -> None:
+        self.sites.append((self._id(node), op, before, after, getattr(node, "lineno", 0)))
+
+    def generic_visit(self, node: ast.AST) -> None:
+        for name, value in ast.iter_fields(node):
+            if name in ("annotation", "returns", "decorator_list"):
+                continue
+            items = value if isinstance(value, list) else [value]
+            for item in items:
+                if isinstance(item, ast.AST):
+                    if _skip_subtree(item) or _is_docstring(item, node):
+                        self._id(item)
+                        continue
+                    self.visit(item)
+
+    def visit_Compare(self, node: ast.Compare) -> None:
+        for i, op in enumerate(node.ops):
+            if type(op) in _CMP:
+                self.add(node, f"cmp{i}", _SYMBOL[type(op)], _SYMBOL[_CMP[type(op)]])
+        self.generic_visit(node)
+
+    def visit_BinOp(self, node: ast.BinOp) -> None:
+        if type(node.op) in _BIN:
+            self.add(node, "binop", _SYMBOL[type(node.op)], _SYMBOL[_BIN[type(node.op)]])
+        if isinstance(node.op, (ast.Add, ast.Sub)) and isinstance(node.right, ast.Constant) \
+                and isinstance(node.right.value, (int, float)) \
+                and not isinstance(node.right.value, bool):
+            self.add(node, "drop_offset", ast.unparse(node), ast.unparse(node.left))
+        self.generic_visit(node)
+
+    def visit_BoolOp(self, node: ast.BoolOp) -> None:
+        self.add(node, "boolop", "and" if isinstance(node.op, ast.And) else "or",
+                 "or" if isinstance(node.op, ast.And) else "and")
+        self.generic_visit(node)
+
+    def visit_UnaryOp(self, node: ast.UnaryOp) -> None:
+        if isinstance(node.op, (ast.Not, ast.USub)):
+            self.add(node, "unary", ast.unparse(node), ast.unparse(node.operand))
+        self.generic_visit(node)
+
+    def visit_Constant(self, node: ast.Constant) -> None:
+        v = node.value
+        if isinstance(v, bool):
+            self.add(node, "const", repr(v), repr(not v))
+        elif isinstance(v, (int, float)):
+            self.add(node, "const", repr(v), repr(_new_number(v)))
+
+    def visit_Call(self, node: ast.Call) -> None:
+        name = _call_name(node)
+        swaps = {"math.floor": ["round", "math.ceil"], "math.ceil": ["round", "math.floor"],
+                 "max": ["min"], "min": ["max"]}
+        for new in swaps.get(name, []):
+            self.add(node, f"call:{new}", name, new)
+        self.generic_visit(node)
+
+    def visit_If(self, node: ast.If) -> None:
+        self.add(node, "if_false", f"if {ast.unparse(node.test)}:", "if False:")
+        self.generic_visit(node)
+
+    def visit_Break(self, node: ast.Break) -> None:
+        self.add(node, "loopctl", "break", "continue")
+
+    def visit_Continue(self, node: ast.Continue) -> None:
+        self.add(node, "loopctl", "continue", "break")
+
+    def visit_Expr(self, node: ast.Expr) -> None:
+        if isinstance(node.value, ast.Call):
+            self.add(node, "delete", ast.unparse(node), "pass")
+        self.generic_visit(node)
+
+    def visit_Assign(self, node: ast.Assign) -> None:
+        if all(isinstance(t, (ast.Attribute, ast.Subscript)) for t in node.targets):
+            self.add(node, "delete", ast.unparse(node).splitlines()[0], "pass")
+        self.generic_visit(node)
+
+    def visit_AugAssign(self, node: ast.AugAssign) -> None:
+        self.add(node, "delete", ast.unparse(node), "pass")
+        self.generic_visit(node)
+
+
+def _new_number(v: int | float) -> int | float:
+    if isinstance(v, int):
+        return 1 if v == 0 else 0 if v == 1 else v + 1
+    if v == 0.0:
+        return 1.0
+    if abs(v) < 1e-3:
+        return 0.0
+    return v + 1.0
+
+
+def _apply(tree: ast.Module, site: tuple[int, str, str, str, int]) -> ast.Module:
+    """A copy of ``tree`` with the mutation ``site`` applied."""
+    target_id, op = site[0], site[1]
+    new = copy.deepcopy(tree)
+    finder = _Sites()
+    finder.visit(new)
+    # Node ids are assigned in the same traversal order on the copy: map back by position.
+    by_pos = {pos: key for key, pos in finder._ids.items()}
+    key = by_pos[target_id]
+    node = next(n for n in ast.walk(new) if id(n) == key)
+    _Mutator(node, op).visit(new)
+    ast.fix_missing_locations(new)
+    return new
+
+
+class _Mutator(ast.NodeTransformer):
+    def __init__(self, target: ast.AST, op: str):
+        self.target, self.op = target, op
+
+    def visit(self, node: ast.AST) -> ast.AST:
+        if node is not self.target:
+            return super().visit(node)
+        op = self.op
+        if op.startswith("cmp"):
+            i = int(op[3:])
+            node.ops[i] = _CMP[type(node.ops[i])]()
+        elif op == "binop":
+            node.op = _BIN[type(node.op)]()
+        elif op == "drop_offset":
+            return node.left
+        elif op == "boolop":
+            node.op = ast.Or() if isinstance(node.op, ast.And) else ast.And()
+        elif op == "unary":
+            return node.operand
+        elif op == "const":
+            v = node.value
+            node.value = (not v) if isinstance(v, bool) else _new_number(v)
+        elif op.startswith("call:"):
+            new = op[5:]
+            node.func = ast.parse(new, mode="eval").body
+        elif op == "if_false":
+            node.test = ast.Constant(False)
+        elif op == "loopctl":
+            return ast.Continue() if isinstance(node, ast.Break) else ast.Break()
+        elif op == "delete":
+            return ast.Pass()
+        return node
+
+
+def enumerate_mutants(root: Path, modules: list[str]) -> tuple[list[Mutant], dict]:
+    mutants, trees = [], {}
+    for mod in modules:
+        text = (root / mod).read_text(encoding="utf-8")
+        lines = text.splitlines()
+        tree = ast.parse(text)
+        sites = _Sites()
+        sites.visit(tree)
+        trees[mod] = (tree, sites.sites)
+        for i, (_nid, op, before, after, line) in enumerate(sites.sites):
+            mutants.append(Mutant(mod, i, line, op, before, after,
+                                  source=lines[line - 1].strip() if line else ""))
+    return mutants, trees
+
+
+EQUIVALENT = HERE / "equivalent.txt"
+
+
+def load_equivalent(path: Path = EQUIVALENT) -> dict[tuple[str, str, str, str, str], str]:
+    """Reviewed survivors that no test can kill (the program behaves the same), by name.
+
+    One per line: ``module | source line | operator | before -> after | reason``; lines
+    starting with # are comments. Matched by text, not index, so they survive edits
+    elsewhere in the module.
+    """
+    out = {}
+    if not path.is_file():
+        return out
+    for raw in path.read_text(encoding="utf-8").splitlines():
+        if not raw.strip() or raw.lstrip().startswith("#"):
+            continue
+        module, source, op, change, reason = (x.strip() for x in raw.split(" | ", 4))
+        before, after = (x.strip() for x in change.split(" -> ", 1))
+        out[(module, source, op, before, after)] = reason
+    return out
+
+
+def mark_equivalent(mutants: list[Mutant], known: dict) -> None:
+    for m in mutants:
+        reason = known.get((m.module, m.source, m.operator, m.before, m.after))
+        if reason is not None and m.status in ("survived", "uncovered"):
+            m.status, m.note = "equivalent", reason
+
+
+# ---- running --------------------------------------------------------------------------
+def _child_pytest(scratch: Path, args: list[str], plugins: list | None = None) -> int:
+    """In a forked child: run pytest on the scratch copy, return its exit code."""
+    os.chdir(scratch)
+    sys.dont_write_bytecode = True
+    sys.path.insert(0, str(scratch))
+    import pytest
+
+    return int(pytest.main(["-q", "-p", "no:randomly", "-p", "no:cacheprovider",
+                            "--no-header", "-o", "addopts=", "-W", "ignore", *args],
+                           plugins=plugins or []))
+
+
+def _spawn(fn) -> int:
+    """Fork a child that runs ``fn()`` (returns an exit code) in its own process group."""
+    pid = os.fork()
+    if pid == 0:  # child
+        code = 3
+        try:
+            os.setpgid(0, 0)
+            if not os.environ.get("MUTATE_DEBUG"):
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, 1)
+                os.dup2(devnull, 2)
+            code = fn()
+        except BaseException:  # noqa: BLE001 - the child must exit whatever happens
+            code = 3
+        finally:
+            # No atexit handlers: those copied from the parent (temporary folders) are not
+            # the child's to run; everything the child leaves is inside the parent's tmp.
+            os._exit(code)
+    return pid
+
+
+def _reap(pid: int, deadline: float, block: bool = False) -> tuple[bool, int | None]:
+    """(finished, exit code); exit code None when killed at ``deadline``."""
+    done, status = os.waitpid(pid, 0 if block else os.WNOHANG)
+    if done:
+        return True, os.waitstatus_to_exitcode(status)
+    if time.monotonic() > deadline:
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        os.waitpid(pid, 0)
+        return True, None
+    return False, None
+
+
+def _fork(fn, timeout: float) -> tuple[int | None, float]:
+    """Run ``fn()`` in a forked child and wait; exit code None on timeout."""
+    t0 = time.monotonic()
+    pid = _spawn(fn)
+    while True:
+        finished, code = _reap(pid, t0 + timeout)
+        if finished:
+            return code, time.monotonic() - t0
+        time.sleep(0.02)
+
+
+class _Tracer:
+    """pytest plugin recording, per test, the lines of the target files it executes."""
+
+    def __init__(self, files: dict[str, str]):
+        self.files = files          # absolute path -> module key
+        self.current = "<collection>"
+        self.lines: dict[str, set[tuple[str, int]]] = {}
+        self.durations: dict[str, float] = {}
+        self.outcomes: dict[str, str] = {}
+
+    def _local(self, frame, event, arg):
+        if event == "line":
+            self.lines.setdefault(self.current, set()).add(
+                (self.files[frame.f_code.co_filename], frame.f_lineno))
+        return self._local
+
+    def _global(self, frame, event, arg):
+        if frame.f_code.co_filename in self.files:
+            self.lines.setdefault(self.current, set()).add(
+                (self.files[frame.f_code.co_filename], frame.f_lineno))
+            return self._local
+        return None
+
+    def start(self) -> None:
+        import threading
+        sys.settrace(self._global)
+        threading.settrace(self._global)
+
+    def pytest_runtest_logstart(self, nodeid, location) -> None:
+        self.current = nodeid
+        self._t0 = time.monotonic()
+
+    def pytest_runtest_logreport(self, report) -> None:
+        if report.when == "call" or report.outcome != "passed":
+            self.outcomes.setdefault(report.nodeid, report.outcome)
+            if report.outcome != "passed":
+                self.outcomes[report.nodeid] = report.outcome
+
+    def pytest_runtest_logfinish(self, nodeid, location) -> None:
+        self.durations[nodeid] = time.monotonic() - self._t0
+        self.current = "<between>"
+
+
+def trace_coverage(scratch: Path, modules: list[str], tests: list[str], out: Path,
+                   timeout: float) -> dict:
+    files = {str((scratch / m).resolve()): m for m in modules}
+    result_file = out / "coverage.json"
+
+    def run() -> int:
+        tracer = _Tracer(files)
+        tracer.start()  # before pytest imports conftest: module-level lines count too
+        code = _child_pytest(scratch, tests, [tracer])
+        sys.settrace(None)
+        data = {"lines": {k: sorted(v) for k, v in tracer.lines.items()},
+                "durations": tracer.durations, "outcomes": tracer.outcomes, "code": code}
+        result_file.write_text(json.dumps(data))
+        return code
+
+    code, _ = _fork(run, timeout)
+    if code is None or not result_file.is_file():
+        raise SystemExit(f"the traced baseline run failed (exit {code})")
+    data = json.loads(result_file.read_text())
+    failed = [n for n, o in data["outcomes"].items() if o == "failed"]
+    if data["code"] not in (0,) or failed:
+        raise SystemExit(f"the unmutated tests do not pass (exit {data['code']}): {failed[:5]}")
+    return data
+
+
+def _tests_for(m: Mutant, cover: dict[tuple[str, int], list[str]],
+               durations: dict[str, float], lines_of: dict[tuple[str, int], set[int]]) -> list[str]:
+    nodes: set[str] = set()
+    for line in lines_of.get((m.module, m.line), {m.line}):
+        nodes.update(cover.get((m.module, line), []))
+    if "<collection>" in nodes or "<between>" in nodes:
+        return ["ALL"]
+    return sorted(nodes, key=lambda n: (durations.get(n, 1e9), n))
+
+
+def _statement_lines(tree: ast.Module) -> dict[int, set[int]]:
+    """For each line, the lines of the innermost statement containing it (a multi-line
+    expression is traced at its statement's lines)."""
+    out: dict[int, set[int]] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.stmt) and hasattr(node, "end_lineno"):
+            body_start = min((s.lineno for f in ("body", "orelse", "finalbody", "handlers")
+                              for s in getattr(node, f, []) or []), default=node.end_lineno + 1)
+            span = set(range(node.lineno, min(node.end_lineno, body_start - 1) + 1))
+            for line in span:
+                if line not in out or len(span) < len(out[line]):
+                    out[line] = span
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repo", type=Path, default=REPO, help="checkout to test (default: this one)")
+    ap.add_argument("--modules", nargs="+", default=list(DEFAULT_MODULES))
+    ap.add_argument("--tests", nargs="+", default=None,
+                    help=f"test files (default: {DEFAULT_TESTS} without {EXCLUDE_TESTS})")
+    ap.add_argument("--out", type=Path, default=REPO / "out" / "mutation")
+    ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    ap.add_argument("--only", nargs="*", default=None,
+                    help="run only mutants with these ids (module:index)")
+    ap.add_argument("--timeout-factor", type=float, default=5.0)
+    ap.add_argument("--jobs", type=int, default=1, help="mutants tested at once (default 1)")
+    args = ap.parse_args(argv)
+    # Started in the background, a shell leaves SIGINT ignored: let INT and TERM end the
+    # run through the cleanup below (the scratch copies are removed).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+
+    repo = args.repo.resolve()
+    mutants, trees = enumerate_mutants(repo, args.modules)
+    if args.list:
+        for m in mutants:
+            print(f"{m.module}:{m.index} line {m.line} {m.operator}: {m.before} -> {m.after}")
+        print(f"{len(mutants)} mutants")
+        return 0
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    tests = args.tests or sorted(
+        str(p.relative_to(repo)) for p in repo.glob(DEFAULT_TESTS)
+        if str(p.relative_to(repo)) not in EXCLUDE_TESTS)
+
+    tmp = Path(tempfile.mkdtemp(prefix="ftcosim-mutation-"))
+    try:
+        scratch = tmp / "repo"
+        shutil.copytree(repo, scratch, ignore=COPY_IGNORE)
+        os.environ["TMPDIR"] = str(tmp / "t")
+        (tmp / "t").mkdir()
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+        os.environ["PYTHONDONTWRITEBYTECODE"] = "1"
+        os.environ["MPLBACKEND"] = "Agg"
+        tempfile.tempdir = None
+        _share_mocks(scratch, tmp / "mocks")
+        import fmpy.fmi2  # noqa: F401
+        import numpy  # noqa: F401  - warm imports, inherited by every fork
+        import pytest  # noqa: F401
+
+        # Before any FMU is loaded: a pythonfmu FMU's embedded interpreter would otherwise
+        # import the pythonfmu copy inside the FMU's resources (no builder binaries).
+        import pythonfmu.builder  # noqa: F401
+        try:
+            import hypothesis  # noqa: F401
+        except ImportError:
+            pass
+
+        t0 = time.monotonic()
+        print(f"tracing {len(tests)} test files over {len(args.modules)} modules ...",
+              flush=True)
+        cov = trace_coverage(scratch, args.modules, tests, out, timeout=1800)
+        base = time.monotonic() - t0
+        cover: dict[tuple[str, int], list[str]] = {}
+        for node, lines in cov["lines"].items():
+            for mod, line in lines:
+                cover.setdefault((mod, line), []).append(node)
+        lines_of = {}
+        for mod, (tree, _s) in trees.items():
+            for line, span in _statement_lines(tree).items():
+                lines_of[(mod, line)] = span
+        total_time = sum(cov["durations"].values())
+        print(f"baseline: {len(cov['durations'])} tests pass in {base:.0f} s", flush=True)
+
+        # Mutants are written with ast.unparse: the unmutated module written that way must
+        # pass its tests, or every mutant of it would look killed.
+        for mod, (tree, _s) in trees.items():
+            nodes = sorted({n for (m_, _l), ns in cover.items() if m_ == mod for n in ns}
+                           - {"<collection>", "<between>"})
+            target = scratch / mod
+            original = target.read_bytes()
+            target.write_text(ast.unparse(tree), encoding="utf-8")
+            try:
+                args_ = ["-x", *(nodes or tests)]
+                code, secs = _fork(lambda a=args_: _child_pytest(scratch, a),
+                                   60.0 + 5 * total_time)
+            finally:
+                target.write_bytes(original)
+            if code != 0:
+                raise SystemExit(f"{mod}: the unparsed, unmutated module fails its tests "
+                                 f"(exit {code})")
+            print(f"identity check {mod}: {len(nodes)} tests pass ({secs:.0f} s)", flush=True)
+
+        selected = mutants if args.only is None else [
+            m for m in mutants if f"{m.module}:{m.index}" in set(args.only)]
+        _run_mutants(selected, trees, scratch, tmp, tests, cov, cover, lines_of, args.jobs,
+                     args.timeout_factor, lambda: _write(out, selected, repo, tests, base))
+        _write(out, selected, repo, tests, base)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+def _run_mutants(selected: list[Mutant], trees: dict, scratch: Path, tmp: Path, tests: list[str],
+                 cov: dict, cover: dict, lines_of: dict, jobs: int, timeout_factor: float,
+                 report: Any) -> None:
+    """Test every mutant of ``selected`` (``jobs`` at once), setting its status."""
+    total_time = sum(cov["durations"].values())
+    # One scratch copy per parallel job: each holds at most one mutated file at a time.
+    slots = [scratch]
+    for i in range(1, max(1, jobs)):
+        slots.append(tmp / f"repo{i}")
+        shutil.copytree(scratch, slots[-1])
+    free = list(slots)
+    running: dict[int, tuple[Mutant, Path, bytes, float, float]] = {}
+    queue = list(selected)
+    done_count = 0
+    while queue or running:
+        while queue and free:
+            m = queue.pop(0)
+            nodes = _tests_for(m, cover, cov["durations"], lines_of)
+            if not nodes:
+                m.status = "uncovered"
+                done_count += 1
+                continue
+            slot = free.pop()
+            tree, sites = trees[m.module]
+            target = slot / m.module
+            original = target.read_bytes()
+            target.write_text(ast.unparse(_apply(tree, sites[m.index])), encoding="utf-8")
+            run_nodes = tests if nodes == ["ALL"] else nodes
+            budget = total_time if nodes == ["ALL"] else \
+                sum(cov["durations"].get(x, 5.0) for x in nodes)
+            m.tests_run = len(run_nodes)
+            pid = _spawn(lambda a=("-x", *run_nodes), r=slot: _child_pytest(r, list(a)))
+            t0 = time.monotonic()
+            running[pid] = (m, slot, original, t0, t0 + 30.0 + timeout_factor * budget)
+        for pid in list(running):
+            m, slot, original, t0, deadline = running[pid]
+            finished, code = _reap(pid, deadline)
+            if not finished:
+                continue
+            del running[pid]
+            (slot / m.module).write_bytes(original)
+            free.append(slot)
+            m.seconds = round(time.monotonic() - t0, 2)
+            if code is None:
+                m.status = "timeout"
+            elif code == 0:
+                m.status = "survived"
+            else:  # 1: a test failed; other codes: the mutant breaks collection/import
+                m.status = "killed"
+                m.note = "" if code == 1 else f"pytest exit {code}"
+            done_count += 1
+            print(f"[{done_count}/{len(selected)}] {m.module}:{m.index} line {m.line} "
+                  f"{m.operator} {m.before!r} -> {m.after!r}: {m.status} "
+                  f"({m.seconds:.1f} s)", flush=True)
+            report()
+        time.sleep(0.02)
+
+
+def _share_mocks(scratch: Path, cache: Path) -> None:
+    """Build the mock FMUs once; every child gets them from ``mock_dir`` without a build."""
+    code = ("import shutil, sys; sys.path.insert(0, 'tests'); "
+            "from fixtures.mock_fmus import mock_dir; "
+            f"shutil.copytree(mock_dir(), {str(cache)!r})")
+    subprocess.run([sys.executable, "-c", code], cwd=scratch, check=True)
+    sys.path.insert(0, str(scratch / "tests"))
+    import fixtures.mock_fmus as mocks  # stdlib imports only: safe to hold in the parent
+
+    mocks.mock_dir = lambda: cache
+
+
+def _write(out: Path, mutants: list[Mutant], repo: Path, tests: list[str], base: float) -> None:
+    mark_equivalent(mutants, load_equivalent())
+    (out / "mutants.json").write_text(json.dumps([asdict(m) for m in mutants], indent=1))
+    done = [m for m in mutants if m.status != "pending"]
+    lines = ["# Mutation testing of the master core", "",
+             f"Checkout: `{repo}`; tests: {', '.join(f'`{t}`' for t in tests)}; "
+             f"baseline run {base:.0f} s.", "",
+             "| module | mutants | killed | timeout | survived | not covered | equivalent | "
+             "score | score without equivalent |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    by_mod: dict[str, list[Mutant]] = {}
+    for m in done:
+        by_mod.setdefault(m.module, []).append(m)
+    keys = ("killed", "timeout", "survived", "uncovered", "equivalent")
+
+    def row(name: str, ms: list[Mutant]) -> str:
+        c = {k: sum(m.status == k for m in ms) for k in keys}
+        dead = c["killed"] + c["timeout"]
+        raw = dead / max(1, len(ms))
+        net = dead / max(1, len(ms) - c["equivalent"])
+        return (f"| {name} | {len(ms)} | " + " | ".join(str(c[k]) for k in keys)
+                + f" | {100 * raw:.1f} % | {100 * net:.1f} % |")
+
+    for mod, ms in by_mod.items():
+        lines.append(row(mod, ms))
+    lines.append(row("**all**", done))
+    lines += ["", "Score = (killed + timeout) / mutants; without equivalent = the same over the "
+              "mutants not listed as equivalent in equivalent.txt (not covered counts as "
+              "surviving).", "", "## Surviving and not covered mutants", ""]
+    for m in done:
+        if m.status in ("survived", "uncovered"):
+            lines.append(f"- `{m.module}` line {m.line} `{m.source}`, {m.operator}: "
+                         f"`{m.before}` -> `{m.after}` ({m.status})")
+    lines += ["", "## Equivalent mutants (reviewed)", ""]
+    for m in done:
+        if m.status == "equivalent":
+            lines.append(f"- `{m.module}` line {m.line} `{m.source}`: `{m.before}` -> "
+                         f"`{m.after}`: {m.note}")
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

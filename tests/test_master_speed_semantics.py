@@ -1,0 +1,386 @@
+"""The compiled loop makes exactly the FMI calls of the reference algorithms (issue 10).
+
+Every scenario runs twice in this process, with the compiled loop and with the reference
+methods of ``Stepper`` (``compiled=False``); each FMI call (function, instance, values
+passed or returned, time and step) is traced, and the traces and the results must be equal.
+Also here: the pieces the loop is built from (signal tables on the grid, raw C calls), the
+reuse of loaded FMUs across runs and the FMI 3 mixed Int32/Enumeration read (issue 12).
+"""
+from __future__ import annotations
+
+import math
+import textwrap
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from ftcosim.master import slaves as slaves_module
+from ftcosim.master.errors import SimulationError
+from ftcosim.master.runner import check_scenario, run_wiring
+from ftcosim.master.signals import Constant, Ramp, Sine, Step, Table, on_grid
+from ftcosim.master.slaves import Slave
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper.toml"
+
+CHAIN = """
+[experiment]
+stop = {stop}
+step = 0.1
+{experiment}
+
+[components.src]
+fmu = "{m}/Source.fmu"
+[components.int]
+fmu = "{m}/Integrator.fmu"
+[components.gain]
+fmu = "{m}/Gain.fmu"
+parameters = {{ k = 3.0 }}
+
+[connections]
+"src.y" = "int.u"
+"int.x" = "gain.u"
+"""
+
+CASES = {
+    "plain": ("", ""),
+    "jacobi": ('algorithm = "jacobi"', ""),
+    "order": ('order = ["gain", "int", "src"]', ""),
+    "order_jacobi": ('order = ["gain", "int", "src"]\nalgorithm = "jacobi"', ""),
+    "signals": ("", """
+        [signals."int.w[1]"]
+        type = "sine"
+        amplitude = 0.5
+        omega = 2.0
+        phase = 0.3
+        offset = 1.0
+        [signals."int.w[2]"]
+        type = "table"
+        file = "{table}"
+        """),
+    "signals_jacobi": ('algorithm = "jacobi"', """
+        [signals."int.w"]
+        type = "step"
+        time = [0.3, 0.55]
+        before = [-1.0, 0.0]
+        after = [1.0, 2.0]
+        """),
+    "ramp_every3": ("", """
+        [signals."int.w"]
+        type = "ramp"
+        slope = [1.0, -2.0]
+        start = [0.2, 0.0]
+        stop = [0.7, 1.0]
+        offset = [0.5, 0.0]
+        [record]
+        every = 3
+        variables = ["int.x", "int.u", "int.w", "int.z", "gain.y", "gain.k", "src.y"]
+        """),
+    "events": ("", """
+        [signals."int.w[1]"]
+        type = "constant"
+        value = 0.25
+        [[events]]
+        target = "int.u"
+        action = "override"
+        value = 5.0
+        start = 0.2
+        stop = 0.4
+        [[events]]
+        target = "int.w[1]"
+        action = "scale"
+        value = 4.0
+        start = 0.5
+        [[events]]
+        target = "int.x"
+        action = "bias"
+        value = 1.0
+        start = 0.7
+        [[events]]
+        target = "gain.y"
+        action = "scale"
+        value = -2.0
+        start = 0.5
+        stop = 0.6
+        [[events]]
+        target = "gain.k"
+        action = "override"
+        value = 7.0
+        start = 0.3
+        stop = 0.8
+        """),
+    # A node-level cycle without an algebraic loop: gain.y feeds int.w[1] (z[1] follows it
+    # directly), int.x feeds gain.u: refreshes reach a node already being refreshed.
+    # (lines before any table header go on in [connections])
+    "cycle": ('order = ["int", "gain", "src"]', """
+        "gain.y" = "int.w[1]"
+        """),
+    "cycle_jacobi": ('algorithm = "jacobi"', """
+        "gain.y" = "int.w[1]"
+        """),
+}
+
+
+@contextmanager
+def traced() -> Iterator[list[tuple[Any, ...]]]:
+    """Trace every FMI call of every slave made while the context is open."""
+    trace: list[tuple[Any, ...]] = []
+    patches: list[tuple[Any, str, Any]] = []
+
+    def patch(cls: Any, name: str, new: Any) -> None:
+        patches.append((cls, name, cls.__dict__[name]))
+        setattr(cls, name, new)
+
+    def wrap(slave: Slave, call: Any, what: str) -> Any:
+        fn, args, name = call
+
+        def traced_call(*a: Any) -> int:
+            if what == "set":
+                trace.append((slave.name, name, tuple(slave.in_buf)))
+            status = fn(*a)
+            if what == "get":
+                trace.append((slave.name, name, status, tuple(slave.out_buf)))
+            elif what == "step":
+                trace.append((slave.name, name, status, slave.t_arg.value,
+                              slave.h_arg.value))
+            return status
+        return (traced_call, args, name)
+
+    for cls in (slaves_module.Slave,):
+        orig_clock = cls.use_clock
+
+        def use_clock(self: Slave, t_arg: Any, h_arg: Any, _orig: Any = orig_clock) -> None:
+            _orig(self, t_arg, h_arg)
+            self.set_call = wrap(self, self.set_call, "set")
+            self.get_call = wrap(self, self.get_call, "get")
+            self.step_call = wrap(self, self.step_call, "step")
+        patch(cls, "use_clock", use_clock)
+        orig_call = cls._call
+
+        def _call(self: Slave, function: str, *args: Any, _orig: Any = orig_call) -> Any:
+            trace.append((self.name, function, repr(args)))
+            return _orig(self, function, *args)
+        patch(cls, "_call", _call)
+    from ftcosim.master.fmi2 import Fmi2Slave
+    from ftcosim.master.fmi3 import Fmi3Slave
+
+    for cls in (Fmi2Slave, Fmi3Slave):
+        orig_readers = cls.typed_readers
+
+        def typed_readers(self: Slave, kind: str, vrs: list[int],
+                          _orig: Any = orig_readers) -> list[Any]:
+            out = []
+            for fn, args, name, buf, positions in _orig(self, kind, vrs):
+                def read(*a: Any, _fn: Any = fn, _name: str = name, _buf: Any = buf,
+                         _slave: Slave = self) -> int:
+                    status = _fn(*a)
+                    trace.append((_slave.name, _name, status, tuple(_buf)))
+                    return status
+                out.append((read, args, name, buf, positions))
+            return out
+        patch(cls, "typed_readers", typed_readers)
+    try:
+        yield trace
+    finally:
+        for cls, name, old in reversed(patches):
+            setattr(cls, name, old)
+
+
+def run_both(path: Path, **kw: Any) -> tuple[Any, Any]:
+    """(trace, data, error) of the compiled loop and of the reference methods."""
+    out = []
+    for compiled in (True, False):
+        wiring = check_scenario(path, **kw)
+        with traced() as trace:
+            try:
+                res = run_wiring(wiring, compiled=compiled)
+                error = None
+            except SimulationError as exc:
+                res, error = exc.result, str(exc)
+        out.append((trace, res.data.tobytes(), res.data.dtype.names, error))
+    return out[0], out[1]
+
+
+def assert_same(compiled: Any, reference: Any) -> None:
+    t1, d1, n1, e1 = compiled
+    t2, d2, n2, e2 = reference
+    assert len(t1) == len(t2)
+    for i, (a, b) in enumerate(zip(t1, t2)):
+        # repr: NaN equals NaN, and -0.0 differs from 0.0
+        assert repr(a) == repr(b), f"FMI call {i} differs: compiled {a} vs reference {b}"
+    assert (n1, e1) == (n2, e2)
+    assert d1 == d2
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_compiled_loop_makes_the_reference_calls_on_mocks(tmp_path, mocks, case):
+    experiment, extra = CASES[case]
+    table = tmp_path / "w2.csv"
+    table.write_text("time,w\n0,0\n0.35,1.5\n1,2\n")
+    path = tmp_path / f"{case}.toml"
+    path.write_text(CHAIN.format(m=mocks, experiment=experiment, stop=1.0)
+                    + textwrap.dedent(extra).replace("{table}", table.name))
+    compiled, reference = run_both(path)
+    assert compiled[0], "nothing traced"
+    assert_same(compiled, reference)
+
+
+FAIL = """
+[experiment]
+stop = 1.0
+step = 0.1
+[components.src]
+fmu = "{m}/Source.fmu"
+[components.fail]
+fmu = "{m}/Fail.fmu"
+parameters = {{ mode = {mode}, fail_time = 0.75 }}
+[connections]
+"src.y" = "fail.u"
+[record]
+every = {every}
+"""
+
+
+@pytest.mark.parametrize("mode,every", [(1, 1), (1, 4), (3, 1), (3, 4)])
+def test_compiled_loop_fails_like_the_reference(tmp_path, mocks, mode, every):
+    path = tmp_path / "fail.toml"
+    path.write_text(FAIL.format(m=mocks, mode=mode, every=every))
+    compiled, reference = run_both(path)
+    assert compiled[3] is not None
+    assert_same(compiled, reference)
+
+
+def _paper_variant(tmp_path: Path, fmus: dict[str, Path] | None = None, extra: str = "",
+                   parameters: dict[str, str] | None = None) -> Path:
+    lines = [f'extends = "{PAPER}"']
+    for name, fmu in (fmus or {}).items():
+        lines += [f"[components.{name}]", f'fmu = "{fmu}"']
+        if name in (parameters or {}):
+            lines.append(f"parameters = {parameters[name]}")
+    path = tmp_path / "paper_variant.toml"
+    path.write_text("\n".join(lines) + "\n" + textwrap.dedent(extra))
+    return path
+
+
+PAPER_EXTRA = """
+[[events]]
+target = "controller.q[1]"
+action = "bias"
+value = 0.01
+start = 0.05
+stop = 0.12
+[[events]]
+target = "actuator.tau_sd[2]"
+action = "scale"
+value = 0.5
+start = 0.1
+[record]
+every = {every}
+"""
+
+
+@pytest.fixture(scope="module")
+def native_paper_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[int, dict[str, Path]]:
+    from ftcosim.fmubuild.native import build_native
+
+    out: dict[int, dict[str, Path]] = {}
+    for fmi in (2, 3):
+        dest = tmp_path_factory.mktemp(f"native_fmi{fmi}")
+        out[fmi] = {name.lower(): build_native(name, dest, fmi=fmi)
+                    for name in ("Reference", "Controller", "Actuator", "Plant")}
+    return out
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("every", [1, 7])
+def test_compiled_loop_on_the_native_paper_loop(tmp_path, native_paper_fmus, fmi, algorithm,
+                                                every):
+    path = _paper_variant(tmp_path, native_paper_fmus[fmi], PAPER_EXTRA.format(every=every))
+    compiled, reference = run_both(path, stop=0.25, algorithm=algorithm)
+    assert_same(compiled, reference)
+
+
+def test_native_paper_loop_calls_per_step(tmp_path, native_paper_fmus):
+    """14 FMI calls per Gauss-Seidel step of the paper loop, 15 with the Integer record."""
+    path = _paper_variant(tmp_path, native_paper_fmus[2])
+    wiring = check_scenario(path, stop=0.1)
+    with traced() as trace:
+        run_wiring(wiring)
+    per_step: dict[str, int] = {}
+    for entry in trace:
+        if len(entry) >= 3 and entry[1].startswith("fmi2") and entry[1] != "fmi2GetInteger":
+            per_step[entry[1]] = per_step.get(entry[1], 0) + 1
+    steps = per_step["fmi2DoStep"] / 4
+    assert steps == 100
+    # the init's settles add a few sets and gets; per step: 4 doStep, 5 get, 5 set
+    assert per_step["fmi2GetReal"] <= 6 * steps + 20
+    assert per_step["fmi2SetReal"] <= 5 * steps + 20
+
+
+def test_on_grid_is_pointwise_exact():
+    rng = np.random.default_rng(7)
+    t0, h = 0.3, 1e-3
+    sources = [Sine(0.5, 1.0, 1.5707963267948966, 0.5), Sine(2.0, 7.3, -0.1, 1e-3),
+               Constant(1.25), Step(0.4, 2.0, -1.0), Ramp(3.0, 0.35, 0.1, 0.9),
+               Ramp(-1.0, 0.0, 0.0), Table(np.array([0.0, 0.31, 0.5, 2.0]),
+                                           rng.normal(size=4)),
+               lambda t: math.exp(-t)]
+    for source in sources:
+        for j0, n in ((0, 1), (0, 1500), (123, 1025)):
+            grid = on_grid(source, t0, h, j0, n)
+            assert grid == [source(t0 + j * h) for j in range(j0, j0 + n)]
+            assert all(type(v) is float for v in grid)
+
+
+def test_loaded_fmus_are_reused_across_runs_with_identical_results(tmp_path, native_paper_fmus):
+    path = _paper_variant(tmp_path, native_paper_fmus[2])
+    slaves_module._POOL.clear()
+    first = run_wiring(check_scenario(path, stop=0.2))
+    pooled = {k: list(v) for k, v in slaves_module._POOL.items()}
+    assert sum(len(v) for v in pooled.values()) == 4
+    second = run_wiring(check_scenario(path, stop=0.2))
+    assert first.data.tobytes() == second.data.tobytes()
+    # the second run took the same loaded objects and gave them back
+    assert {id(f) for v in slaves_module._POOL.values() for f in v} == \
+        {id(f) for v in pooled.values() for f in v}
+
+
+def test_fmi3_integer_read_mixing_int32_and_enumerations(tmp_path, native_paper_fmus):
+    """Issue 12: fault_active (Int32) and fault[n].kind (Enumeration) in one batch."""
+    params = {"actuator": '{ "fault[1].kind" = "stuck", "fault[2].kind" = "incipient" }'}
+    path = _paper_variant(tmp_path, native_paper_fmus[3], parameters=params, extra="""
+        [record]
+        variables = ["actuator.fault_active", "actuator.fault[1].kind", "actuator.tau",
+                     "actuator.fault[2].kind"]
+        """)
+    res = run_wiring(check_scenario(path, stop=5.2))
+    kinds = {"abrupt": 1, "incipient": 2, "stuck": 3, "float": 4}
+    assert set(res["actuator.fault[1].kind"]) == {kinds["stuck"]}
+    assert set(res["actuator.fault[2].kind"]) == {kinds["incipient"]}
+    active = res["actuator.fault_active"]
+    assert active[0] == 0 and active[-1] == 1  # the first window opens at t = 5 s
+    # the slave reads a mixed batch in the order asked, one getter per type
+    from ftcosim.master.fmi3 import Fmi3Slave
+    from ftcosim.master.validate import read_fmu
+
+    md = read_fmu(native_paper_fmus[3]["actuator"])
+    from ftcosim.master.fmi3 import normalise_types
+
+    normalise_types(md)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slave = Fmi3Slave("act", native_paper_fmus[3]["actuator"], md)
+    slave.instantiate(0.0, 1.0)
+    try:
+        slave.set_typed("Integer", [vr["fault[1].kind"]], [kinds["float"]])
+        names = ["fault[2].kind", "fault_active", "fault[1].kind"]
+        assert slave.get_typed("Integer", [vr[n] for n in names]) == \
+            [kinds["abrupt"], 0, kinds["float"]]
+        readers = slave.typed_readers("Integer", [vr[n] for n in names])
+        assert sorted(r[2] for r in readers) == ["fmi3GetInt32", "fmi3GetInt64"]
+    finally:
+        slave.free()

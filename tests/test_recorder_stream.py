@@ -1,0 +1,280 @@
+"""Results streamed to disk (issue 11 point 3) and the result formats (issue 10).
+
+Chunks are flushed during the run, the JSON says ``running`` until the run ends, an
+output folder that cannot be written is found before any FMU is loaded, write errors name
+the file and leave complete rows, a failed run's results end on its last good step
+whatever ``record.every`` is, and the CSV is byte for byte what ``numpy.savetxt`` wrote.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ftcosim
+from ftcosim.master.errors import SimulationError
+from ftcosim.master.recorder import (
+    CsvSink,
+    NpySink,
+    Recorder,
+    ResultWriteError,
+    read_result,
+    write_csv,
+)
+from ftcosim.master.runner import check_scenario, run_wiring
+from ftcosim.master.slaves import Slave
+from ftcosim.master.system import build_system
+
+CHAIN = """
+[experiment]
+stop = {stop}
+step = 0.01
+
+[components.src]
+fmu = "{m}/Source.fmu"
+[components.int]
+fmu = "{m}/Integrator.fmu"
+[components.gain]
+fmu = "{m}/Gain.fmu"
+parameters = {{ k = 3.0 }}
+
+[connections]
+"src.y" = "int.u"
+"int.x" = "gain.u"
+
+[signals."int.w[1]"]
+type = "sine"
+amplitude = 0.5
+"""
+
+FAIL = """
+[experiment]
+stop = 1.0
+step = 0.001
+
+[components.src]
+fmu = "{m}/Source.fmu"
+[components.fail]
+fmu = "{m}/Fail.fmu"
+parameters = {{ mode = {mode}, fail_time = 0.0825 }}
+
+[connections]
+"src.y" = "fail.u"
+
+[record]
+every = 10
+"""
+
+
+def chain(tmp_path: Path, mocks: Path, stop: float = 1.0, extra: str = "") -> Path:
+    path = tmp_path / "chain.toml"
+    path.write_text(CHAIN.format(m=mocks, stop=stop) + textwrap.dedent(extra))
+    return path
+
+
+def test_csv_is_what_savetxt_writes(tmp_path):
+    rng = np.random.default_rng(3)
+    plain = rng.normal(size=(500, 5)) * 10.0 ** rng.integers(-300, 300, size=(500, 5))
+    plain[3, 1], plain[7, 2], plain[9, 0] = np.nan, np.inf, -0.0
+    plain[10] = [0.0, 1.0, -1.0, 1e-320, 123456789.0]
+    names = ["time", 'a "quoted" name', "x[1]", "y.z", "w"]
+    header = ",".join('"' + n.replace('"', '""') + '"' for n in names)
+    np.savetxt(tmp_path / "ref.csv", plain, fmt="%.17g", delimiter=",", header=header,
+               comments="")
+    data = np.ascontiguousarray(plain).view([(n, "f8") for n in names]).reshape(-1)
+    write_csv(tmp_path / "ours.csv", data)
+    assert (tmp_path / "ours.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+    sink = CsvSink(tmp_path / "chunks.csv", names)
+    for start in range(0, 500, 37):
+        sink.write(plain[start:start + 37])
+    sink.close()
+    assert (tmp_path / "chunks.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+    back = read_result(tmp_path / "ours.csv")
+    assert back.tobytes() == data.tobytes()
+
+
+def test_chunked_run_streams_the_same_bytes(tmp_path, mocks):
+    path = chain(tmp_path, mocks)
+    whole = run_wiring(check_scenario(path), out=tmp_path / "whole")
+    seen = []
+
+    def progress(k: int, n: int) -> None:
+        # during the run: the CSV holds complete rows of the chunks flushed so far
+        text = (tmp_path / "small" / "chain.csv").read_text()
+        seen.append(text.count("\n") - 1)
+        assert text.endswith("\n")
+        meta = json.loads((tmp_path / "small" / "chain.json").read_text())
+        assert meta["status"] == "running"
+
+    small = run_wiring(check_scenario(path), out=tmp_path / "small", chunk_rows=7,
+                       progress=progress)
+    assert (tmp_path / "small" / "chain.csv").read_bytes() == \
+        (tmp_path / "whole" / "chain.csv").read_bytes()
+    assert small.data.tobytes() == whole.data.tobytes()
+    assert max(seen) > 0 and sorted(seen) == seen and all(r % 7 == 0 for r in seen)
+    meta = json.loads((tmp_path / "small" / "chain.json").read_text())
+    assert meta["status"] == "completed" and meta["steps"] == 100
+
+
+@pytest.mark.parametrize("fmt", ["npy", "npz", "csv,npz"])
+def test_binary_formats_load_back(tmp_path, mocks, fmt):
+    path = chain(tmp_path, mocks)
+    ref = run_wiring(check_scenario(path), out=tmp_path / "csv")
+    res = run_wiring(check_scenario(path), out=tmp_path / "bin", result_format=fmt,
+                     chunk_rows=16)
+    assert res.data.tobytes() == ref.data.tobytes()
+    for name in fmt.split(","):
+        back = read_result(res.paths[name])
+        assert back.dtype.names == ref.data.dtype.names
+        assert back.tobytes() == ref.data.tobytes()
+    if "npz" in fmt:
+        with np.load(res.paths["npz"]) as npz:
+            np.testing.assert_array_equal(npz["gain.y"], ref["gain.y"])
+        assert not (tmp_path / "bin" / "chain.npy").exists()
+    if fmt == "csv,npz":
+        assert (tmp_path / "bin" / "chain.csv").read_bytes() == \
+            (tmp_path / "csv" / "chain.csv").read_bytes()
+
+
+def test_npy_is_valid_during_the_run(tmp_path, mocks):
+    rows = []
+
+    def progress(k: int, n: int) -> None:
+        rows.append(len(np.load(tmp_path / "o" / "chain.npy")))
+
+    run_wiring(check_scenario(chain(tmp_path, mocks)), out=tmp_path / "o",
+               result_format="npy", chunk_rows=10, progress=progress)
+    assert max(rows) >= 10 and all(r % 10 == 0 for r in rows)
+
+
+def test_keep_data_false_reads_back_from_the_file(tmp_path, mocks):
+    path = chain(tmp_path, mocks)
+    ref = run_wiring(check_scenario(path))
+    for fmt in ("csv", "npz"):
+        res = run_wiring(check_scenario(path), out=tmp_path / fmt, keep_data=False,
+                         result_format=fmt, chunk_rows=8)
+        assert res._data is None
+        assert res.data.tobytes() == ref.data.tobytes()
+
+
+def test_background_writer_writes_the_same_files(tmp_path, mocks):
+    path = chain(tmp_path, mocks)
+    run_wiring(check_scenario(path), out=tmp_path / "a", chunk_rows=5)
+    run_wiring(check_scenario(path), out=tmp_path / "b", chunk_rows=5,
+               background_writer=True)
+    assert (tmp_path / "a" / "chain.csv").read_bytes() == \
+        (tmp_path / "b" / "chain.csv").read_bytes()
+
+
+def test_memory_does_not_grow_with_the_stop_time(tmp_path, mocks):
+    system = build_system(check_scenario(chain(tmp_path, mocks)))
+    rec = Recorder(system, 10**15, 1)
+    assert rec.cap * len(rec.names) * 8 <= 2 * 2**20
+    system.free()
+
+
+def test_unwritable_output_folder_fails_before_any_fmu_is_loaded(tmp_path, mocks,
+                                                                 monkeypatch):
+    loaded = []
+    original = Slave._load
+    monkeypatch.setattr(Slave, "_load", lambda self, cls: (loaded.append(self.name),
+                                                           original(self, cls))[1])
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    wiring = check_scenario(chain(tmp_path, mocks))
+    with pytest.raises(ResultWriteError) as exc:
+        run_wiring(wiring, out=blocker)
+    assert str(blocker) in str(exc.value)
+    assert isinstance(exc.value, OSError)
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    (folder / "chain.csv").mkdir()  # the CSV cannot be created
+    with pytest.raises(ResultWriteError) as exc:
+        run_wiring(wiring, out=folder)
+    assert "chain.csv" in str(exc.value)
+    assert loaded == []
+
+
+@pytest.mark.parametrize("mode", [1, 3])
+def test_failed_run_ends_on_its_last_good_step(tmp_path, mocks, mode):
+    path = tmp_path / "fail.toml"
+    path.write_text(FAIL.format(m=mocks, mode=mode))
+    with pytest.raises(SimulationError) as exc:
+        ftcosim.run(path, out=tmp_path / "o")
+    res = exc.value.result
+    t = res["time"]
+    # the step from t = 0.083 fails (mode 1) or its output is NaN (mode 3): 0.083 is the
+    # last good step, recorded although record.every = 10 samples 0.08 and 0.09 only
+    assert abs(t[-1] - 0.083) < 1e-12 and abs(t[-2] - 0.08) < 1e-12
+    text = (tmp_path / "o" / "fail.csv").read_text()
+    assert text.endswith("\n") and text.count("\n") == len(t) + 1
+    meta = json.loads((tmp_path / "o" / "fail.json").read_text())
+    assert meta["status"] == "failed" and "fail" in meta["error"]
+    assert meta["stop_time_reached"] == pytest.approx(0.083)
+
+
+def test_interrupted_run_keeps_its_results(tmp_path, mocks):
+    def progress(k: int, n: int) -> None:
+        if k > 30:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_wiring(check_scenario(chain(tmp_path, mocks)), out=tmp_path / "o",
+                   progress=progress, chunk_rows=4)
+    meta = json.loads((tmp_path / "o" / "chain.json").read_text())
+    assert meta["status"] == "interrupted"
+    data = read_result(tmp_path / "o" / "chain.csv")
+    assert data["time"][-1] == pytest.approx(0.01 * meta["steps"])
+    assert len(data) == meta["steps"] + 1
+
+
+WRITE_LIMIT = r"""
+import json, resource, sys
+from pathlib import Path
+import ftcosim
+from ftcosim.master.errors import SimulationError
+ftcosim.run(sys.argv[1], stop=0.02)  # FMUs extracted (once per process) before the limit
+resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit}))
+try:
+    ftcosim.run(sys.argv[1], out=sys.argv[2])
+except SimulationError as exc:
+    print(json.dumps({{"error": str(exc), "rows": len(exc.result.data)}}))
+    sys.exit(1)
+print(json.dumps({{"error": None}}))
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="RLIMIT_FSIZE")
+def test_file_size_limit_names_the_file_and_leaves_complete_rows(tmp_path, mocks):
+    path = chain(tmp_path, mocks, stop=20.0)
+    limit = 60_000
+    script = tmp_path / "limited.py"
+    script.write_text(WRITE_LIMIT.format(limit=limit))
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    proc = subprocess.run([sys.executable, str(script), str(path), str(tmp_path / "o")],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 1 and proc.stdout.strip(), proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    csv = tmp_path / "o" / "chain.csv"
+    assert str(csv) in out["error"] and "File too large" in out["error"]
+    text = csv.read_text()
+    assert text.endswith("\n") and len(text.encode()) <= limit
+    rows = text.splitlines()[1:]
+    assert rows and all(len(r.split(",")) == len(rows[0].split(",")) for r in rows)
+    meta = json.loads((tmp_path / "o" / "chain.json").read_text())
+    assert meta["status"] == "failed" and str(csv) in meta["error"]
+
+
+def test_npy_sink_after_a_failed_write_is_loadable(tmp_path):
+    sink = NpySink(tmp_path / "x.npy", ["time", "a"])
+    sink.write(np.arange(10.0).reshape(5, 2))
+    sink._file.good -= 4  # as if the last row had been cut short
+    sink.abort()
+    back = np.load(tmp_path / "x.npy")
+    assert len(back) == 4 and back["a"][-1] == 7.0
