@@ -163,11 +163,12 @@ def test_keep_data_false_reads_back_from_the_file(tmp_path, mocks):
         assert res.data.tobytes() == ref.data.tobytes()
 
 
-def test_background_writer_writes_the_same_files(tmp_path, mocks):
+@pytest.mark.parametrize("writer", ["thread", "process"])
+def test_background_writers_write_the_same_files(tmp_path, mocks, writer):
     path = chain(tmp_path, mocks)
-    run_wiring(check_scenario(path), out=tmp_path / "a", chunk_rows=5)
-    run_wiring(check_scenario(path), out=tmp_path / "b", chunk_rows=5,
-               background_writer=True)
+    run_wiring(check_scenario(path), out=tmp_path / "a", chunk_rows=5, writer="inline")
+    run_wiring(check_scenario(path), out=tmp_path / "b", chunk_rows=5, writer=writer,
+               result_format="csv,npy")
     assert (tmp_path / "a" / "chain.csv").read_bytes() == \
         (tmp_path / "b" / "chain.csv").read_bytes()
 

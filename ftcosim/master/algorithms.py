@@ -40,7 +40,7 @@ SIGNAL_BLOCK = 1024
 INLINE_DEPTH = 4
 
 _STEP_METHODS = ("step_gauss_seidel", "step_jacobi", "set_inputs", "get_outputs",
-                 "propagate", "tune")
+                 "propagate", "tune", "sync_inputs")
 
 
 class Stepper:
@@ -486,7 +486,8 @@ def compile_loop(stepper: Stepper) -> tuple[Callable[[int, int], None], str]:
 
     ns = src.ns
     ns.update(SELF=stepper, TK=stepper.clock[0], HK=stepper.clock[1], T0=t0, H=h, NST=n,
-              SAMPLE=rec.sample, FINITE=_check_finite, INEV=_apply_in_events,
+              SAMPLE=rec.compiled_sample(guard_sync=rec.sync == stepper.sync_inputs),
+              FINITE=_check_finite, INEV=_apply_in_events,
               OUTEV=_apply_out_events, PROP=stepper.propagate, TUNE=stepper.tune,
               REFILL=refill, NEXTB=next_bound, PROGRESS=stepper.progress,
               TICK=max(1, n // 200), W=width)

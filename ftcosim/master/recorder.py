@@ -41,9 +41,10 @@ import numpy as np
 
 from ftcosim.master.system import NonFinite, System
 
-__all__ = ["CsvSink", "NpySink", "NpzSink", "RESULT_FORMATS", "Recorder", "Result",
-           "ResultWriteError", "StatusFile", "ThreadedSink", "open_sinks", "read_csv",
-           "read_result", "write_csv", "write_json"]
+__all__ = ["CsvSink", "NpySink", "NpzSink", "ProcessCsvSink", "RESULT_FORMATS", "Recorder",
+           "Result", "ResultWriteError", "StatusFile", "ThreadedSink", "WRITERS",
+           "choose_writer", "open_sinks", "read_csv", "read_result", "write_csv",
+           "write_json"]
 
 RESULT_FORMATS = ("csv", "npy", "npz")
 #: Bytes of float64 per chunk (rows = this / 8 / columns, at least 64 rows).
@@ -296,6 +297,131 @@ class NpzSink(NpySink):
 
 _SINKS: dict[str, type] = {"csv": CsvSink, "npy": NpySink, "npz": NpzSink}
 
+#: The CSV writer process: reads length-prefixed blocks of doubles on stdin (a reader
+#: thread, so the master never waits for the formatting), formats them exactly as
+#: CsvSink does and appends them; a failed write keeps the complete rows, prints
+#: "errno<TAB>message" and exits 1. SIGINT is the master's to handle.
+_CSV_WRITER = r"""
+import os, queue, signal, sys, threading
+from array import array
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+path, ncols = sys.argv[1], int(sys.argv[2])
+row = ",".join(["%.17g"] * ncols) + "\n"
+fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+good = os.lseek(fd, 0, os.SEEK_END)
+blocks = queue.Queue(maxsize=8)
+inp = sys.stdin.buffer.raw
+def read_exact(n):
+    parts, left = [], n
+    while left:
+        chunk = inp.read(left)
+        if not chunk:
+            return None
+        parts.append(chunk)
+        left -= len(chunk)
+    return b"".join(parts)
+def reader():
+    while True:
+        head = read_exact(8)
+        data = read_exact(int.from_bytes(head, "little")) if head else None
+        blocks.put(data)
+        if data is None:
+            return
+threading.Thread(target=reader, daemon=True).start()
+while True:
+    data = blocks.get()
+    if data is None:
+        break
+    values = array("d")
+    values.frombytes(data)
+    text = ((row * (len(values) // ncols)) % tuple(values)).encode("ascii")
+    done = 0
+    try:
+        while done < len(text):
+            done += os.write(fd, text[done:])
+    except OSError as exc:
+        os.ftruncate(fd, good + text[:done].rfind(b"\n") + 1)
+        sys.stdout.write(f"{exc.errno}\t{exc.strerror or exc}\n")
+        sys.stdout.flush()
+        os._exit(1)
+    good += done
+os.close(fd)
+"""
+
+
+class ProcessCsvSink:
+    """The result CSV formatted and written by a separate Python process, in parallel.
+
+    Formatting ``%.17g`` text holds the GIL, so only another process takes it off the
+    master's core: the header is written here (the file exists before any FMU is loaded),
+    the rows go as raw doubles through a pipe to a small ``python -I -S`` process that
+    formats them exactly as :class:`CsvSink` does. A write error there comes back as a
+    :class:`ResultWriteError` at the next block or at :meth:`close`; the file keeps its
+    complete rows.
+    """
+
+    format = "csv"
+
+    def __init__(self, path: Path, names: Sequence[str]):
+        import subprocess
+        import sys
+
+        self.path = Path(path)
+        header = CsvSink(self.path, names)
+        header.close()
+        self._ncols = len(names)
+        self._proc = subprocess.Popen(
+            [sys.executable, "-I", "-S", "-c", _CSV_WRITER, str(self.path), str(self._ncols)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+    def _failure(self) -> ResultWriteError:
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass
+        out, err = self._proc.communicate()
+        text = out.decode("utf-8", "replace").strip()
+        if "\t" in text:
+            code, message = text.split("\t", 1)
+            exc = ResultWriteError(int(code) if code.isdigit() else 5, f"{self.path}: {message}")
+        else:
+            tail = err.decode("utf-8", "replace").strip().splitlines()[-1:] or ["no output"]
+            exc = ResultWriteError(5, f"{self.path}: the writer process failed "
+                                      f"(exit {self._proc.returncode}): {tail[0]}")
+        exc.filename = str(self.path)
+        return exc
+
+    def write(self, block: np.ndarray) -> None:
+        if not len(block):
+            return
+        data = np.ascontiguousarray(block, dtype="<f8").tobytes()
+        try:
+            self._proc.stdin.write(len(data).to_bytes(8, "little"))
+            self._proc.stdin.write(data)
+            self._proc.stdin.flush()
+        except OSError:
+            raise self._failure() from None
+
+    def close(self) -> None:
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            raise self._failure() from None
+        if self._proc.wait() != 0:
+            raise self._failure()
+        self._proc.stdout.close()
+        self._proc.stderr.close()
+
+    def abort(self) -> None:
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            self._proc.communicate(timeout=60)
+        except Exception:  # noqa: BLE001 - best effort after a failure
+            self._proc.kill()
+
 
 class ThreadedSink:
     """Runs another sink's formatting and writing in a background thread.
@@ -352,14 +478,43 @@ class ThreadedSink:
         self.sink.abort()
 
 
+WRITERS = ("inline", "thread", "process", "auto")
+#: ``writer = "auto"`` formats the CSV in a separate process from this many values on
+#: (about 0.1 s of formatting, against some 30 ms to start the process), on 2+ CPUs.
+AUTO_PROCESS_VALUES = 200_000
+
+
+def choose_writer(writer: str | bool | None, values: int) -> str:
+    """The CSV writer for ``values`` recorded values: inline, thread or process."""
+    if writer is True:
+        return "thread"
+    if writer in (None, False, "inline"):
+        return "inline"
+    if writer not in WRITERS:
+        raise ValueError(f"writer {writer!r} unknown; allowed: {', '.join(WRITERS)}")
+    if writer == "auto":
+        return "process" if values >= AUTO_PROCESS_VALUES and (os.cpu_count() or 1) > 1 \
+            else "inline"
+    return str(writer)
+
+
 def open_sinks(folder: Path, stem: str, names: Sequence[str], formats: Iterable[str],
-               threaded: bool = False) -> list[Any]:
-    """Create the result files of ``formats`` in ``folder`` (headers written)."""
+               threaded: bool | str = False) -> list[Any]:
+    """Create the result files of ``formats`` in ``folder`` (headers written).
+
+    ``threaded``: ``True`` or ``"thread"`` writes every file in a thread (:class:`ThreadedSink`),
+    ``"process"`` formats the CSV in a separate process (:class:`ProcessCsvSink`).
+    """
+    mode = choose_writer(threaded, 0) if threaded != "auto" else "inline"
     sinks: list[Any] = []
     try:
         for fmt in formats:
-            sink = _SINKS[fmt](folder / f"{stem}.{fmt}", names)
-            sinks.append(ThreadedSink(sink) if threaded else sink)
+            path = folder / f"{stem}.{fmt}"
+            if fmt == "csv" and mode == "process":
+                sinks.append(ProcessCsvSink(path, names))
+                continue
+            sink = _SINKS[fmt](path, names)
+            sinks.append(ThreadedSink(sink) if mode == "thread" else sink)
     except BaseException:
         for sink in sinks:
             sink.abort()
@@ -508,6 +663,61 @@ class Recorder:
             for view, chunk, _cols in self._groups:
                 chunk[i] = view
             self.pending = k
+
+    def compiled_sample(self, guard_sync: bool = False) -> Callable[[int, float, bool], None]:
+        """:meth:`sample` as a function written for this recorder (the compiled loop's).
+
+        The same reads, checks and copies as :meth:`sample`, with the extras' loops
+        unrolled and ``every`` decided once. ``guard_sync``: ``sync`` is
+        ``Stepper.set_inputs``, so it is called only when it would set something.
+        """
+        ns: dict[str, Any] = {"REC": self, "T": self._t, "F": self._f, "STAGE": self._stage,
+                              "CAP": self.cap, "EVERY": self.every, "SYNC": self.sync,
+                              "NonFinite": NonFinite, "_merge": _merge, "isfinite": math.isfinite}
+        body: list[str] = []
+        for e, (node, kind, readers, names, real_view) in enumerate(self._extras):
+            ns[f"N{e}"], ns[f"SL{e}"], ns[f"NAMES{e}"], ns[f"RD{e}"] = \
+                node, node.slave, names, readers
+            if self.sync is not None and guard_sync:
+                if node.in_names:
+                    guard = "" if node.always_set else f"if N{e}.in_dirty: "
+                    body.append(f"{guard}SYNC(N{e}, k)")
+            elif self.sync is not None:
+                body.append(f"SYNC(N{e}, k)")
+            for r, (fn, args, name, _buf, _pos) in enumerate(readers):
+                ns[f"RF{e}_{r}"], ns[f"RA{e}_{r}"], ns[f"RN{e}_{r}"] = fn, args, name
+                body += [f"st = RF{e}_{r}(*RA{e}_{r})",
+                         f"if st > 1: raise SL{e}.failure(RN{e}_{r}, st)"]
+            for r, mv in enumerate(real_view or []):
+                ns[f"MV{e}_{r}"] = mv
+                body += [f"s = sum(MV{e}_{r})",
+                         "if s - s != 0.0:",
+                         f"    bad = [n for n, v in zip(NAMES{e}, _merge(RD{e}, len(NAMES{e})))"
+                         " if not isfinite(v)]",
+                         f"    if bad: raise NonFinite(N{e}, bad)"]
+        copy = ["T[i] = t", "F[i] = STAGE"]
+        for g, (view, chunk, _cols) in enumerate(self._groups):
+            ns[f"V{g}"], ns[f"G{g}"] = view, chunk
+            copy.append(f"G{g}[i] = V{g}")
+        lines = ["def sample(k, t, final=False):"] + ["    " + line for line in body]
+        lines.append("    i = REC._i")
+        due = "True" if self.every == 1 else "final or k % EVERY == 0"
+        lines += [f"    if {due}:",
+                  "        if REC.n and t == REC._last_t:",
+                  "            return"]
+        lines += ["        " + line for line in copy]
+        lines += ["        REC._last_t = t",
+                  "        REC.pending = -1",
+                  "        REC.n += 1",
+                  "        i += 1",
+                  "        REC._i = i",
+                  "        if i == CAP:",
+                  "            REC.flush()"]
+        if self.every != 1:
+            lines += ["    else:"] + ["        " + line for line in copy] + \
+                     ["        REC.pending = k"]
+        exec(compile("\n".join(lines) + "\n", "<ftcosim sample>", "exec"), ns)
+        return ns["sample"]
 
     def commit_pending(self) -> bool:
         """Record the held point (a failed run's last good step) if it is not recorded."""

@@ -16,6 +16,7 @@ from ftcosim.master.recorder import (
     Result,
     ResultWriteError,
     StatusFile,
+    choose_writer,
     normalise_formats,
     open_sinks,
     read_result,
@@ -88,16 +89,18 @@ def _prepare_folder(folder: Path) -> None:
 def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
                progress: Callable[[int, int], None] | None = None,
                result_format: str | Sequence[str] | None = None, keep_data: bool = True,
-               background_writer: bool = False, compiled: bool = True,
+               writer: str | bool = "auto", compiled: bool = True,
                chunk_rows: int | None = None) -> Result:
     """Run a validated scenario. On failure raises SimulationError with ``.result`` set.
 
     With ``out``, the result files (``result_format``: ``csv`` by default, ``npy``,
     ``npz``, or several, e.g. ``"csv,npz"``; else the scenario's ``record.format`` if it
     has one) and ``<stem>.json`` are created before any FMU is loaded, filled chunk by
-    chunk during the run (``chunk_rows`` rows at a time; ``background_writer`` formats
-    and writes them in a thread) and finalised at the end, also when the run fails or is
-    interrupted. ``keep_data = False`` keeps no rows in memory: ``Result.data`` is then
+    chunk during the run (``chunk_rows`` rows at a time) and finalised at the end, also
+    when the run fails or is interrupted. ``writer``: ``"inline"`` formats and writes the
+    chunks in the loop's thread, ``"thread"`` in a background thread, ``"process"`` hands
+    the CSV's rows to a separate process (parallel on another CPU), ``"auto"`` (default)
+    takes the process for a large CSV on a machine with 2+ CPUs, else inline. ``keep_data = False`` keeps no rows in memory: ``Result.data`` is then
     read back from the files when first used. ``compiled = False`` runs the reference
     implementation of the algorithms instead of the compiled loop (same results).
     """
@@ -123,7 +126,11 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
                                              "n_steps": stepper.n_steps,
                                              "result_files": {f: f"{stem}.{f}" for f in
                                                               formats}})
-        sinks = open_sinks(folder, stem, names, formats, threaded=background_writer)
+        values = (stepper.n_steps // max(1, scenario.record.every) + 2) * len(names)
+        mode = choose_writer(writer, values if "csv" in formats else 0)
+        sinks = open_sinks(folder, stem, names, formats, threaded=mode)
+        if mode == "process" and chunk_rows is None:
+            chunk_rows = 2048  # short tail: the last chunk is formatted after the loop
         paths = {s.format: Path(getattr(s, "npz_path", s.path)) for s in sinks}
     keep = keep_data or out is None
     recorder = Recorder(system, stepper.n_steps, scenario.record.every, sinks=sinks,
@@ -239,16 +246,16 @@ def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | No
         sets: dict[str, Any] | None = None, fmus: str | None = None,
         progress: Callable[[int, int], None] | None = None,
         result_format: str | Sequence[str] | None = None, keep_data: bool = True,
-        background_writer: bool = False) -> Result:
+        writer: str | bool = "auto") -> Result:
     """Run ``scenario`` (a TOML path) and return its :class:`Result`.
 
     ``stop``, ``step``, ``algorithm`` override the experiment; ``sets`` maps
     ``"comp.var"`` to a parameter value; ``fmus = "python"`` runs the pythonfmu twin of
     every FMU instead of the native FMU the scenario names. With ``out``, writes
     ``<stem>.csv`` (or the ``result_format``: ``npy``, ``npz``, ``"csv,npz"``) and
-    ``<stem>.json`` there, streamed during the run and finalised also when it fails;
-    ``keep_data = False`` keeps no rows in memory (``Result.data`` is read back from the
-    file on first use). Raises ScenarioError on bad input and SimulationError (with
+    ``<stem>.json`` there, streamed during the run and finalised also when it fails
+    (``writer``: see :func:`run_wiring`); ``keep_data = False`` keeps no rows in memory
+    (``Result.data`` is read back from the file on first use). Raises ScenarioError on bad input and SimulationError (with
     ``.result``, the results up to the last good step) on failure; an output folder that
     cannot be written raises :class:`ResultWriteError` (an OSError) before any FMU is
     loaded.
@@ -256,4 +263,4 @@ def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | No
     wiring = check_scenario(scenario, stop=stop, step=step, algorithm=algorithm, sets=sets,
                             fmus=fmus)
     return run_wiring(wiring, out=out, progress=progress, result_format=result_format,
-                      keep_data=keep_data, background_writer=background_writer)
+                      keep_data=keep_data, writer=writer)
