@@ -140,8 +140,6 @@ def test_figures_plot_the_case_data(tmp_path, monkeypatch) -> None:
         assert saturated_pixels(tmp_path / name) > 300, name
 
 
-@pytest.mark.xfail(strict=True, reason="needs fix in ftcosim/paper/reproduce.py: U_M = "
-                   "(13, 10) is hard-coded instead of read from the scenario's actuator.u_M")
 def test_saturation_ratio_uses_the_scenarios_u_m(tree, tmp_path, monkeypatch) -> None:
     import shutil
 

@@ -63,6 +63,7 @@ COLUMNS = {
     "v1": "controller.v[1]", "v2": "controller.v[2]",
     "norm_W": "controller.norm_W", "norm_Wtau": "controller.norm_Wtau",
 }
+#: Table 1's saturation bounds: the default when a run names none (see :func:`run_u_m`).
 U_M = (13.0, 10.0)
 
 
@@ -77,6 +78,29 @@ class CaseRun:
     csv: str
     error: str | None = None
     data: dict[str, np.ndarray] | None = None  # the analysis signals (no CSV read-back)
+    u_m: tuple[float, ...] = U_M  # the run's actuator saturation bounds
+
+
+def run_u_m(meta: Mapping[str, Any]) -> tuple[float, ...]:
+    """u_M_i of a run: its scenario's ``actuator`` parameters, else the FMU's start values."""
+    from fmpy import read_model_description
+
+    params = meta.get("scenario", {}).get("components", {}).get("actuator", {}).get(
+        "parameters", {})
+    starts: dict[str, Any] = {}
+    path = meta.get("fmus", {}).get("actuator", {}).get("path")
+    if path:
+        starts = {v.name: v.start for v in read_model_description(path).modelVariables}
+    out = []
+    for i in range(1, len(U_M) + 1):
+        value = params.get(f"u_M[{i}]")
+        if value is None and "u_M" in params:  # vector shorthand: one value per element
+            vector = params["u_M"]
+            value = vector[i - 1] if isinstance(vector, list) else vector
+        if value is None:
+            value = starts.get(f"u_M[{i}]", U_M[i - 1])
+        out.append(float(value))
+    return tuple(out)
 
 
 def _signals(data: np.ndarray) -> dict[str, np.ndarray]:
@@ -149,13 +173,15 @@ def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
             n = int(result.meta.get("n_steps", 1))
             progress(n, n)
         return CaseRun(mode, stem, result.status, time.perf_counter() - t0,
-                       str(result.csv_path), data=_signals(result.data))
+                       str(result.csv_path), data=_signals(result.data),
+                       u_m=run_u_m(result.meta))
     except SimulationError as exc:
         partial = getattr(exc, "result", None)
         csv = partial.csv_path if partial is not None else None
         data = _signals(partial.data) if partial is not None and len(partial.data) else None
+        u_m = run_u_m(partial.meta) if partial is not None else U_M
         return CaseRun(mode, stem, "failed", time.perf_counter() - t0, str(csv or ""),
-                       str(exc), data)
+                       str(exc), data, u_m)
 
 
 class CaseProgress:
@@ -440,7 +466,7 @@ def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
                     d = r.data
                     metrics[r.mode] = case_metrics(
                         r.mode, d["t"], (d["e11"], d["e12"]), (d["b11"], d["b12"]),
-                        (d["tau_sd1"], d["tau_sd2"]), U_M)
+                        (d["tau_sd1"], d["tau_sd2"]), r.u_m)
             for line in _violations(metrics, runs):
                 log(f"warning: {line}")
             header = (f"# Table 2: max |e1| during the actuator faults\n\nPlant model: "
