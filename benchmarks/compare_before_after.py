@@ -109,6 +109,25 @@ MOCK_EXTRAS = {
         start = 0.3
         stop = 0.8
         """),
+    "events_every2": ("", """
+        [[events]]
+        target = "int.w[1]"
+        action = "bias"
+        value = 1.0
+        start = 0.2
+        [[events]]
+        target = "int.z[2]"
+        action = "bias"
+        value = 5.0
+        start = 0.4
+        [[events]]
+        target = "int.w[2]"
+        action = "scale"
+        value = 3.0
+        [record]
+        every = 2
+        variables = ["int.z[1]", "int.z[2]", "int.x"]
+        """),
     "every3": ("", """
         [record]
         every = 3

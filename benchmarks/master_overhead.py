@@ -3,16 +3,17 @@
 
 Runs scenarios/paper.toml (20 s at h = 1 ms unless --stop) three ways:
 1. ftcosim, plain: wall time per step.
-2. ftcosim, with every hot-path FMI call (fmi2SetReal, fmi2GetReal, fmi2DoStep) timed:
-   time inside the FMUs (including fmpy's ctypes layer) per step; master overhead =
-   plain wall time - FMU time.
+2. ftcosim, with every hot-path FMI call (set, doStep, get through the slaves' raw ctypes
+   calls) timed: time inside the FMUs (including the ctypes call) per step; master
+   overhead = plain wall time - FMU time.
 3. libcosim (libcosimpy 0.0.6) with the same four FMUs, parameters and connections, in a
    child process, twice: the disturbance on plant.tau_ext applied by an override
    manipulator before every step (libcosim has no signal sources), and held at its t0 value
    with one simulate_until call (libcosim with no Python in its loop).
 
 Goals (issue 3): master overhead <= 15 % of wall, ftcosim >= 2x faster than libcosim, the
-whole 20 s run <= 3 s. Not a timed test: run it by hand and read the figures.
+whole 20 s run <= 3 s (issue 10's figures: benchmarks/speed.py). Not a timed test: run it
+by hand and read the figures.
 
     python benchmarks/master_overhead.py [--stop 20] [--scenario scenarios/paper.toml]
 """
@@ -32,8 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import ftcosim  # noqa: E402
-from ftcosim.master.fmi2 import Fmi2Slave  # noqa: E402
 from ftcosim.master.runner import check_scenario, run_wiring  # noqa: E402
+from ftcosim.master.slaves import Slave  # noqa: E402
 
 
 def run_plain(scenario: Path, stop: float) -> tuple[float, float]:
@@ -44,39 +45,47 @@ def run_plain(scenario: Path, stop: float) -> tuple[float, float]:
 
 
 def run_timed(scenario: Path, stop: float) -> tuple[float, float, int, dict[str, float]]:
-    """Wall time and time inside the hot FMI calls, by timing wrappers around them."""
+    """Wall time and time inside the hot FMI calls, by timing wrappers around them.
+
+    The wrappers replace the slaves' raw calls (``set_call``, ``get_call``, ``step_call``)
+    once they are bound, so the compiled loop calls them as it calls the raw functions.
+    """
     spent = [0.0]
     calls = [0]
     per: dict[str, float] = {}
     clock = time.perf_counter
-    original = Fmi2Slave.bind_io
+    original = Slave.use_clock
 
-    def bind_io(self, in_vrs, out_vrs):
-        original(self, in_vrs, out_vrs)
-        for attr in ("_set", "_get", "_step"):
-            fn = getattr(self, attr)
-            key = f"{self.name}.{attr[1:]}"
-            per.setdefault(key, 0.0)
+    def wrap(slave, call, what):
+        fn, args, name = call
+        key = f"{slave.name}.{what}"
+        per.setdefault(key, 0.0)
 
-            def timed(*args, _fn=fn, _key=key):
-                t0 = clock()
-                try:
-                    return _fn(*args)
-                finally:
-                    dt = clock() - t0
-                    spent[0] += dt
-                    per[_key] += dt
-                    calls[0] += 1
-            setattr(self, attr, timed)
+        def timed(*a, _fn=fn, _key=key):
+            t0 = clock()
+            try:
+                return _fn(*a)
+            finally:
+                dt = clock() - t0
+                spent[0] += dt
+                per[_key] += dt
+                calls[0] += 1
+        return (timed, args, name)
 
-    Fmi2Slave.bind_io = bind_io
+    def use_clock(self, t_arg, h_arg):
+        original(self, t_arg, h_arg)
+        self.set_call = wrap(self, self.set_call, "set")
+        self.get_call = wrap(self, self.get_call, "get")
+        self.step_call = wrap(self, self.step_call, "step")
+
+    Slave.use_clock = use_clock
     try:
         wiring = check_scenario(scenario, stop=stop)
         t = clock()
         run_wiring(wiring)
         wall = clock() - t
     finally:
-        Fmi2Slave.bind_io = original
+        Slave.use_clock = original
     return wall, spent[0], calls[0], per
 
 

@@ -1,6 +1,9 @@
 #!/usr/bin/env python3
 """Every benchmark in one run, written to out/benchmarks/RESULTS.md with the machine noted.
 
+0. Issue 10's goals, each "met" or "NOT met" (``speed.py``: ``ftcosim run`` end to end,
+   the loop alone, master overhead per step, against libcosim, ``reproduce``, the Monte
+   Carlo campaign on 2 workers and its workers' memory).
 1. Per-FMU step cost (``step_cost.measure``: doStep, batched getReal / setReal).
 2. Master overhead share on the paper run (``master_overhead.run_timed``).
 3. Our master against libcosim on the same FMUs (``master_overhead.libcosim_run``).
@@ -15,9 +18,10 @@
 Figures are ratios measured within this one invocation, so they compare like with like on
 whatever machine runs it. Not a test: it always writes what it measured.
 
-    python benchmarks/run_all.py                # full: 20 s paper run (about 4 min)
+    python benchmarks/run_all.py                # full: 20 s paper run (about 6 min)
     python benchmarks/run_all.py --stop 2       # quicker: 2 s runs where 20 s is the default
     python benchmarks/run_all.py --skip libcosim --memory-runs 50
+    python benchmarks/run_all.py --update       # also rewrite the tracked benchmarks/RESULTS.md
 """
 from __future__ import annotations
 
@@ -36,11 +40,13 @@ ROOT = HERE.parent
 sys.path[:0] = [str(ROOT), str(HERE)]
 
 import master_overhead  # noqa: E402
+import speed  # noqa: E402
 import step_cost  # noqa: E402
 
 PAPER = ROOT / "scenarios" / "paper.toml"
 MEMORY_GOAL_MB = 50.0
-SECTIONS = ("step", "overhead", "libcosim", "monolithic", "campaign", "memory", "reproduce")
+SECTIONS = ("speed", "step", "overhead", "libcosim", "monolithic", "campaign", "memory",
+            "reproduce")
 
 
 def rss_mb() -> float:
@@ -295,7 +301,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip", nargs="+", choices=SECTIONS, default=[])
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "benchmarks" / "RESULTS.md",
                         help="report (default: out/benchmarks/RESULTS.md; the committed "
-                             "copy is benchmarks/RESULTS.md)")
+                             "copy is benchmarks/RESULTS.md, written with --update)")
+    parser.add_argument("--update", action="store_true",
+                        help="write the tracked benchmarks/RESULTS.md (instead of --out)")
+    parser.add_argument("--callgrind", action="store_true",
+                        help="section 0: instructions per step by callgrind (about 1 min)")
     parser.add_argument("--memory-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.memory_child:
@@ -310,7 +320,13 @@ def main(argv: list[str] | None = None) -> int:
         if name in args.skip:
             continue
         print(f"running {name} ...", file=sys.stderr, flush=True)
-        if name == "step":
+        if name == "speed":
+            sub, _data = speed.run_sections(list(speed.SECTIONS), None, 3, args.callgrind, 2)
+            parts.append(["## 0. Issue 10 (master speed): each goal met or NOT met", "",
+                          "From `benchmarks/speed.py` (its own numbering below)."])
+            parts += [[line.replace("## ", "### 0.", 1) if line.startswith("## ") else line
+                       for line in p] for p in sub]
+        elif name == "step":
             parts.append(section_step_cost(args.steps))
         elif name == "overhead":
             lines, ours = section_overhead(args.stop)
@@ -335,6 +351,8 @@ def main(argv: list[str] | None = None) -> int:
             "Every figure below comes from this one invocation; compare ratios, not absolute "
             "times, across machines."]
     text = "\n\n".join("\n".join(p) for p in [head, *parts]) + "\n"
+    if args.update:
+        args.out = HERE / "RESULTS.md"
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text, encoding="utf-8")
     print(text)

@@ -420,16 +420,18 @@ from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
 log_output_level(CosimLogLevel.ERROR)
 ssp, steps, repeat = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-walls = []
+walls = {"observer": [], "none": []}
 for _ in range(repeat):
-    execution = CosimExecution.from_ssp_file(ssp)
-    observer = CosimObserver.create_last_value()
-    execution.add_observer(observer=observer)
-    t = time.perf_counter()
-    assert execution.simulate_until(target_time=steps * 1_000_000)
-    walls.append(time.perf_counter() - t)
-    assert execution.status().current_time == steps * 1_000_000
-print(json.dumps({"walls": walls}))
+    for kind in walls:
+        execution = CosimExecution.from_ssp_file(ssp)
+        if kind == "observer":
+            observer = CosimObserver.create_last_value()
+            execution.add_observer(observer=observer)
+        t = time.perf_counter()
+        assert execution.simulate_until(target_time=steps * 1_000_000)
+        walls[kind].append(time.perf_counter() - t)
+        assert execution.status().current_time == steps * 1_000_000
+print(json.dumps(walls))
 """
 
 
@@ -454,26 +456,29 @@ def section_libcosim(tree: Path | None, repeat: int) -> tuple[list[str], dict]:
             rows[algorithm] = (ssp, min(ours["walls"]), ours["steps"])
         ssp, _, n = rows["jacobi"]
         lc = _child(LIBCOSIM, None, str(ssp), str(n), str(repeat))
-    theirs = min(lc["walls"])
+    theirs, bare = min(lc["observer"]), min(lc["none"])
     lines = ["## 4. The stepping loop against libcosim (same native FMUs, wiring and "
              "parameters, from one SSP archive)", "",
              "The paper loop of paper_ffdsc with tau_ext held at its t = 0 value (libcosim "
              "has no signal sources), 20 s at h = 1 ms; libcosimpy `simulate_until` with a "
-             "last-value observer; ftcosim's `advance()` on the same archive, recording 12 "
-             f"signals at every step; best of {repeat}.", "",
+             "last-value observer (and without any observer); ftcosim's `advance()` on the "
+             f"same archive, recording what the archive names at every step; best of "
+             f"{repeat}. Ratios against libcosim with its observer; in brackets against "
+             "libcosim without one.", "",
              "| run | wall [s] | per step [us] | ftcosim / libcosim | goal | |",
              "|---|---:|---:|---:|---:|:---:|",
-             f"| libcosim (its fixed-step algorithm, Jacobi-like) | {theirs:.3f} | "
-             f"{1e6 * theirs / n:.1f} | | | |"]
-    out = {"libcosim": theirs}
+             f"| libcosim, last-value observer (its fixed-step algorithm, Jacobi-like) | "
+             f"{theirs:.3f} | {1e6 * theirs / n:.1f} | | | |",
+             f"| libcosim, no observer | {bare:.3f} | {1e6 * bare / n:.1f} | | | |"]
+    out = {"libcosim": theirs, "libcosim_no_observer": bare}
     for algorithm, label in (("jacobi", "ftcosim, Jacobi"), ("gauss-seidel",
                                                             "ftcosim, Gauss-Seidel")):
         wall = rows[algorithm][1]
         ratio = wall / theirs
         goal = f"<= {GOALS['libcosim']:g}" if algorithm == "jacobi" else ""
         met = f"**{verdict(ratio, GOALS['libcosim'])}**" if algorithm == "jacobi" else ""
-        lines.append(f"| {label} | {wall:.3f} | {1e6 * wall / n:.1f} | **{ratio:.2f}** | "
-                     f"{goal} | {met} |")
+        lines.append(f"| {label} | {wall:.3f} | {1e6 * wall / n:.1f} | **{ratio:.2f}** "
+                     f"({wall / bare:.2f}) | {goal} | {met} |")
         out[algorithm] = wall
         out[f"ratio_{algorithm}"] = ratio
     return lines, out

@@ -236,6 +236,7 @@ def test_grid_from_a_nonzero_start(tmp_path, mocks):
     np.testing.assert_allclose(res["int.x"], np.concatenate([[0.0], np.cumsum(h * u)]),
                                rtol=1e-12, atol=1e-15)
     assert res.meta["n_steps"] == 10
+    assert not [w for w in res.meta["warnings"] if "multiple of step" in w]
 
 
 def test_refresh_reaches_a_chain_of_feedthrough_consumers(tmp_path, mocks):
@@ -253,13 +254,14 @@ def test_refresh_reaches_a_chain_of_feedthrough_consumers(tmp_path, mocks):
 
 
 def test_events_on_unconnected_input_and_record_only_output(tmp_path, mocks):
-    """w[1] is driven by nothing but its start value and an event; z[2] is read for the
-    record only (every 2nd point): the event on each still acts on its window."""
+    """w[1] and w[2] are driven by nothing but their start values and events; z[2] is
+    read for the record only (every 2nd point): each event still acts on its window."""
     extra = """
         [record]
         every = 2
         variables = ["int.z[1]", "int.z[2]", "int.x"]
-        """ + event("int.w[1]", "bias", 1.0, 0.2) + event("int.z[2]", "bias", 5.0, 0.4)
+        """ + event("int.w[1]", "bias", 1.0, 0.2) + event("int.z[2]", "bias", 5.0, 0.4) \
+        + event("int.w[2]", "scale", 3.0)  # w[2] keeps its start value 0: 0 * 3
     path = chain(tmp_path, mocks, extra)
     path.write_text(path.read_text().replace('fmu = "' + str(mocks) + '/Integrator.fmu"',
                                              'fmu = "' + str(mocks) + '/Integrator.fmu"\n'
@@ -300,10 +302,10 @@ def test_progress_is_reported_in_order_about_200_times(tmp_path, mocks):
                 progress=lambda k, n: calls.append((k, n)))
     assert calls == [(k, 10) for k in range(1, 11)]  # few steps: every one
     calls.clear()
-    ftcosim.run(chain(tmp_path, mocks, stop=60.0, step=0.1),
+    ftcosim.run(chain(tmp_path, mocks, stop=60.1, step=0.1),  # 601 steps: not 200 * 3
                 progress=lambda k, n: calls.append((k, n)))
     done = [k for k, n in calls]
-    assert {n for _k, n in calls} == {600}
+    assert {n for _k, n in calls} == {601}
     assert done[0] == 1 and done == sorted(set(done)) and done[-1] > 590
     assert 150 <= len(done) <= 201  # throttled: a bar redraw per step would cost
 
@@ -332,5 +334,7 @@ def test_non_finite_record_only_output_fails_the_run(tmp_path, mocks):
     msg = str(info.value)
     assert msg.startswith("component 'f' failed at t = ") and "non-finite value in y" in msg
     assert info.value.component == "f" and info.value.status == "NaN/Inf"
-    np.testing.assert_allclose(info.value.result.data["time"], [0.0, 0.2, 0.4], atol=1e-15)
-    assert np.all(np.isfinite(info.value.result.data["f.y"]))
+    partial = info.value.result.data
+    assert partial["time"][-1] <= 0.5 + 1e-12 and list(partial["time"][:3]) == \
+        pytest.approx([0.0, 0.2, 0.4], abs=1e-15)
+    assert np.all(np.isfinite(partial["f.y"]))

@@ -9,6 +9,9 @@ reuse of loaded FMUs across runs and the FMI 3 mixed Int32/Enumeration read (iss
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 import textwrap
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -68,6 +71,25 @@ CASES = {
         time = [0.3, 0.55]
         before = [-1.0, 0.0]
         after = [1.0, 2.0]
+        """),
+    "events_every2": ("", """
+        [[events]]
+        target = "int.w[1]"
+        action = "bias"
+        value = 1.0
+        start = 0.2
+        [[events]]
+        target = "int.z[2]"
+        action = "bias"
+        value = 5.0
+        start = 0.4
+        [[events]]
+        target = "int.w[2]"
+        action = "scale"
+        value = 3.0
+        [record]
+        every = 2
+        variables = ["int.z[1]", "int.z[2]", "int.x"]
         """),
     "ramp_every3": ("", """
         [signals."int.w"]
@@ -348,6 +370,13 @@ def test_loaded_fmus_are_reused_across_runs_with_identical_results(tmp_path, nat
     # the second run took the same loaded objects and gave them back
     assert {id(f) for v in slaves_module._POOL.values() for f in v} == \
         {id(f) for v in pooled.values() for f in v}
+    # and both equal a run in a fresh process (nothing loaded before it)
+    code = ("import sys; from ftcosim.master.runner import check_scenario, run_wiring; "
+            "sys.stdout.buffer.write(run_wiring(check_scenario(sys.argv[1], stop=0.2))"
+            ".data.tobytes())")
+    fresh = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
+                           check=True, env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout
+    assert fresh == first.data.tobytes()
 
 
 def test_fmi3_integer_read_mixing_int32_and_enumerations(tmp_path, native_paper_fmus):

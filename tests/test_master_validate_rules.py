@@ -146,3 +146,171 @@ def test_fmi_1_fmu_is_refused_by_version(tmp_path) -> None:
     path = write(tmp_path, f'[components.old]\nfmu = "{fmu}"\n')
     assert problems(path) == ["component 'old': Old.fmu is FMI 1.0; FMI 2.0 and 3.0 are "
                               "supported"]
+
+
+def test_every_problem_of_every_kind_is_reported_at_once(tmp_path, mocks) -> None:
+    """Two of each: a check that stopped at its first problem (break for continue) shows."""
+    from fixtures.mock_fmus import patch_model_description
+
+    src_int = patch_model_description(mocks / "Source.fmu", retype={"y": "Integer"},
+                                      dest=tmp_path / "SourceInt.fmu")
+    gain_str = patch_model_description(mocks / "Gain.fmu", retype={"k": "String"},
+                                       dest=tmp_path / "GainStr.fmu")
+    int_int = patch_model_description(mocks / "Integrator.fmu",
+                                      retype={"w[1]": "Integer", "w[2]": "Integer"},
+                                      dest=tmp_path / "IntegratorInt.fmu")
+    path = write(tmp_path, f"""
+        [experiment]
+        order = ["src", "int"]
+        [components.gone1]
+        fmu = "{tmp_path}/gone1.fmu"
+        [components.gone2]
+        fmu = "{tmp_path}/gone2.fmu"
+        [components.src]
+        fmu = "{mocks}/Source.fmu"
+        [components.int]
+        fmu = "{mocks}/Integrator.fmu"
+        parameters = {{ nope1 = 1.0, nope2 = 2.0, u = 1.0, trace = true }}
+        start = {{ w = [1.0, 2.0, 3.0], x = 1.0 }}
+        [components.gain]
+        fmu = "{mocks}/GainInt.fmu"
+        [components.isrc]
+        fmu = "{src_int}"
+        [components.sgain]
+        fmu = "{gain_str}"
+        [components.iint]
+        fmu = "{int_int}"
+        [connections]
+        "src.qqq1" = "int.u"
+        "src.qqq2" = "int.u"
+        "int.z" = "gain.u"
+        "isrc.y" = "gain.u"
+        "src.y" = ["int.w[1]", "int.w[2]"]
+        [signals."int.w"]
+        type = "constant"
+        value = 1.0
+        [signals."src.y"]
+        type = "constant"
+        value = 1.0
+        [signals."int.nope"]
+        type = "constant"
+        value = 1.0
+        [[events]]
+        target = "int.nope3"
+        action = "bias"
+        value = 1.0
+        [[events]]
+        target = "int.nope4"
+        action = "bias"
+        value = 1.0
+        [[events]]
+        target = "iint.w"
+        action = "bias"
+        value = 1.0
+        [record]
+        variables = ["int.nope5", "int.nope6", "sgain.k", "int.x"]
+        """)
+    assert problems(path) == [
+        f"component 'gone1': FMU file not found: {tmp_path}/gone1.fmu",
+        f"component 'gone2': FMU file not found: {tmp_path}/gone2.fmu",
+        "component 'int': parameter 'nope1' not found in Integrator.fmu",
+        "component 'int': parameter 'nope2' not found in Integrator.fmu",
+        "component 'int': 'u' is not a parameter (causality input); set it under start",
+        "component 'int': start 'w': 3 values for 2 elements",
+        "component 'int': start 'x': variable has no start value to set (causality output)",
+        "connection 'src.qqq1' -> 'int.u': variable 'qqq1' not found in component 'src' "
+        "(Source.fmu)",
+        "connection 'src.qqq2' -> 'int.u': variable 'qqq2' not found in component 'src' "
+        "(Source.fmu)",
+        "connection 'int.z' -> 'gain.u': 2 source elements for 1 destination elements",
+        "connection 'isrc.y' -> 'gain.u': only Real connections are supported (this is "
+        "Integer)",
+        "input 'int.w[1]' is driven twice: by connection from 'src.y' and by a constant signal",
+        "input 'int.w[2]' is driven twice: by connection from 'src.y' and by a constant signal",
+        "signal 'src.y': 'src.y' must be a Real input (is Real output)",
+        "signal 'int.nope': variable 'nope' not found in component 'int' (Integrator.fmu)",
+        "event #1 on 'int.nope3': variable 'nope3' not found in component 'int' "
+        "(Integrator.fmu)",
+        "event #2 on 'int.nope4': variable 'nope4' not found in component 'int' "
+        "(Integrator.fmu)",
+        "event #3 on 'iint.w': 'iint.w[1]' must be a Real input, output or tunable parameter "
+        "(is Integer input, continuous)",
+        "event #3 on 'iint.w': 'iint.w[2]' must be a Real input, output or tunable parameter "
+        "(is Integer input, continuous)",
+        "[record] variables: variable 'nope5' not found in component 'int' (Integrator.fmu)",
+        "[record] variables: variable 'nope6' not found in component 'int' (Integrator.fmu)",
+        "[record] variables: 'sgain.k' is String; only numeric variables are recorded",
+        "[experiment] order ['src', 'int'] must list every component exactly once: gone1, "
+        "gone2, src, int, gain, isrc, sgain, iint",
+    ]
+
+
+def test_two_signals_on_one_input_are_refused(tmp_path, mocks) -> None:
+    path = write(tmp_path, f"""
+        [components.int]
+        fmu = "{mocks}/Integrator.fmu"
+        [signals."int.w"]
+        type = "constant"
+        value = 1.0
+        [signals."int.w[2]"]
+        type = "sine"
+        amplitude = 1.0
+        """)
+    assert problems(path) == ["input 'int.w[2]' is driven twice: by a constant signal and by "
+                              "a sine signal"]
+
+
+def test_algebraic_loop_is_named_by_its_cycle_only(tmp_path, mocks) -> None:
+    # a.y feeds c (a dead end, searched first) and b; b.y feeds a: the loop is a -> b -> a.
+    path = write(tmp_path, f"""
+        [components.a]
+        fmu = "{mocks}/Gain.fmu"
+        [components.b]
+        fmu = "{mocks}/Gain.fmu"
+        [components.c]
+        fmu = "{mocks}/Gain.fmu"
+        [connections]
+        "a.y" = ["c.u", "b.u"]
+        "b.y" = "a.u"
+        """)
+    assert problems(path) == ["algebraic loop of direct-feedthrough outputs: a.y -> b.y -> a.y"]
+
+
+def test_duplicate_record_names_are_recorded_once(tmp_path, mocks) -> None:
+    path = write(tmp_path, f"""
+        [components.int]
+        fmu = "{mocks}/Integrator.fmu"
+        [record]
+        variables = ["int.z", "int.z[1]", "int.x", "int.z"]
+        """)
+    wiring = check(load_scenario(path))
+    assert [p.name for p in wiring.record] == ["int.z[1]", "int.z[2]", "int.x"]
+    # the unconnected inputs are the only warnings (not every variable without a driver)
+    assert wiring.warnings == [
+        "s.toml: input 'int.u' is not connected; it keeps its start value 0",
+        "s.toml: input 'int.w[1]' is not connected; it keeps its start value 0",
+        "s.toml: input 'int.w[2]' is not connected; it keeps its start value 0"]
+
+
+def test_stop_a_nanosecond_off_the_grid_is_a_warning(tmp_path, mocks) -> None:
+    path = write(tmp_path, f"""
+        [experiment]
+        start = 0.5
+        stop = 0.600000001
+        step = 0.001
+        [components.src]
+        fmu = "{mocks}/Source.fmu"
+        """)
+    assert check(load_scenario(path)).warnings == [
+        "s.toml: stop - start is not a multiple of step: the grid ends at t = 0.6 s, before "
+        "stop = 0.6 s"]
+    path.write_text(path.read_text().replace("0.600000001", "0.6"))
+    assert check(load_scenario(path)).warnings == []  # on the grid from start = 0.5
+
+
+def test_table_with_only_a_time_column_is_refused(tmp_path) -> None:
+    from ftcosim.master.signals import make_sources
+
+    (tmp_path / "t.csv").write_text("time\n0\n1\n")
+    with pytest.raises(ValueError, match=r"^table column None not in \[\]$"):
+        make_sources("table", {"file": str(tmp_path / "t.csv")}, 1)

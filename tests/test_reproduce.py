@@ -7,6 +7,8 @@ compiled models), never on the repository's fmus/, which it would rebuild when s
 """
 from __future__ import annotations
 
+import csv
+
 import numpy as np
 import pytest
 from fixtures.figures import capture_figures, plotted, saturated_pixels, shows
@@ -61,6 +63,23 @@ def test_reproduce_writes_every_report(repro) -> None:
     assert len(csv_lines) == 1 + len(CASES)
     assert csv_lines[0].startswith('"case","mode","e11_max_fault"')
     assert "VIOLATED" not in (out / "constraints.md").read_text()
+    # The reports carry the numbers of the runs: Table 2's max |e1| over the fault windows
+    # recomputed here from each run's CSV, and the constraint ratios as the metrics say.
+    with open(out / "table2.csv", newline="") as fh:
+        rows = {r["mode"]: r for r in csv.DictReader(fh)}
+    constraints = (out / "constraints.md").read_text()
+    for _stem, mode, label in CASES:
+        data = case_data(out / "runs" / f"paper_{mode}.csv")
+        m = metrics[mode]
+        for i, key in enumerate(("e11", "e12")):
+            t, e = data["t"], np.abs(data[key])
+            inside = ((t >= 5.0) & (t <= 10.0)) | ((t >= 13.0) & (t <= 18.0))
+            assert m.fault_max[i] == np.max(e[inside]), (mode, key)
+            assert float(rows[mode][f"{key}_max_fault"]) == m.fault_max[i]
+            assert m.barrier_ratio[i] == np.max(e / np.abs(data[f"b1{i + 1}"]))
+        row = f"| {label} | {m.barrier_ratio[0]:.3f} | {m.barrier_ratio[1]:.3f} | holds | " \
+              f"{m.saturation_ratio[0]:.3f} | {m.saturation_ratio[1]:.3f} |"
+        assert row in constraints.splitlines(), row
 
 
 def test_output_constraint_holds_for_ffdsc(repro) -> None:

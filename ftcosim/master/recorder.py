@@ -203,7 +203,7 @@ class CsvSink:
 def _npy_header(dtype: np.dtype, rows: int, size: int | None = None) -> bytes:
     """A ``.npy`` header for ``rows`` records of ``dtype``, padded to ``size`` bytes."""
     descr = np.lib.format.dtype_to_descr(dtype)
-    text = "{'descr': %r, 'fortran_order': False, 'shape': (%d,), }" % (descr, rows)
+    text = f"{{'descr': {descr!r}, 'fortran_order': False, 'shape': ({rows},), }}"
     try:
         raw = text.encode("latin1")
         versions = ((1, 0, 2), (2, 0, 4))
@@ -621,7 +621,7 @@ class Recorder:
     def read_extras(self, j: int) -> None:
         """Read the variables that are not exchanged outputs (sync first) at point j."""
         sync = self.sync
-        for node, kind, readers, names, real_view in self._extras:
+        for node, _kind, readers, names, real_view in self._extras:
             if sync is not None:
                 sync(node, j)
             slave = node.slave
@@ -675,7 +675,7 @@ class Recorder:
                               "CAP": self.cap, "EVERY": self.every, "SYNC": self.sync,
                               "NonFinite": NonFinite, "_merge": _merge, "isfinite": math.isfinite}
         body: list[str] = []
-        for e, (node, kind, readers, names, real_view) in enumerate(self._extras):
+        for e, (node, _kind, readers, names, real_view) in enumerate(self._extras):
             ns[f"N{e}"], ns[f"SL{e}"], ns[f"NAMES{e}"], ns[f"RD{e}"] = \
                 node, node.slave, names, readers
             if self.sync is not None and guard_sync:

@@ -5,7 +5,6 @@ import logging
 import platform
 import time
 from collections.abc import Callable, Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +31,8 @@ log = logging.getLogger("ftcosim")
 
 
 def _version(dist: str) -> str:
+    from importlib import metadata  # imported when a run starts, not with the package
+
     try:
         return metadata.version(dist)
     except metadata.PackageNotFoundError:
@@ -86,11 +87,16 @@ def _prepare_folder(folder: Path) -> None:
         raise ResultWriteError(20, f"{folder}: the output folder is not a folder")
 
 
+#: ``keep_data=None`` keeps the rows in memory up to this many bytes of them (files written
+#: too); a longer run is kept on disk only, so memory does not grow with the stop time.
+KEEP_LIMIT_BYTES = 256 * 2**20
+
+
 def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
                progress: Callable[[int, int], None] | None = None,
-               result_format: str | Sequence[str] | None = None, keep_data: bool = True,
-               writer: str | bool = "auto", compiled: bool = True,
-               chunk_rows: int | None = None) -> Result:
+               result_format: str | Sequence[str] | None = None,
+               keep_data: bool | None = None, writer: str | bool = "auto",
+               compiled: bool = True, chunk_rows: int | None = None) -> Result:
     """Run a validated scenario. On failure raises SimulationError with ``.result`` set.
 
     With ``out``, the result files (``result_format``: ``csv`` by default, ``npy``,
@@ -100,8 +106,10 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     when the run fails or is interrupted. ``writer``: ``"inline"`` formats and writes the
     chunks in the loop's thread, ``"thread"`` in a background thread, ``"process"`` hands
     the CSV's rows to a separate process (parallel on another CPU), ``"auto"`` (default)
-    takes the process for a large CSV on a machine with 2+ CPUs, else inline. ``keep_data = False`` keeps no rows in memory: ``Result.data`` is then
-    read back from the files when first used. ``compiled = False`` runs the reference
+    takes the process for a large CSV on a machine with 2+ CPUs, else inline.
+    ``keep_data``: keep the rows in memory for ``Result.data`` (``False``: read back
+    from the files when first used; ``None``: keep unless files are written and the rows
+    would pass :data:`KEEP_LIMIT_BYTES`). ``compiled = False`` runs the reference
     implementation of the algorithms instead of the compiled loop (same results).
     """
     scenario = wiring.scenario
@@ -109,10 +117,10 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
         result_format = getattr(scenario.record, "format", None)
     formats = normalise_formats(result_format)
     system = build_system(wiring)
-    exp = scenario.experiment
     stepper = Stepper(system, Recorder(system, 0, 1), progress, compiled=compiled)
     meta = _meta(scenario, wiring, stepper)
     names = ["time"] + [p.name for p in wiring.record]
+    rows = stepper.n_steps // max(1, scenario.record.every) + 2
     sinks: list[Any] = []
     status_file: StatusFile | None = None
     paths: dict[str, Path] = {}
@@ -124,14 +132,14 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
         json_path = folder / f"{stem}.json"
         status_file = StatusFile(json_path, {**meta, "status": "running", "steps": 0,
                                              "n_steps": stepper.n_steps,
-                                             "result_files": {f: f"{stem}.{f}" for f in
-                                                              formats}})
-        values = (stepper.n_steps // max(1, scenario.record.every) + 2) * len(names)
-        mode = choose_writer(writer, values if "csv" in formats else 0)
+                                             "result_files": [f"{stem}.{f}" for f in formats]})
+        mode = choose_writer(writer, rows * len(names) if "csv" in formats else 0)
         sinks = open_sinks(folder, stem, names, formats, threaded=mode)
-        if mode == "process" and chunk_rows is None:
-            chunk_rows = 2048  # short tail: the last chunk is formatted after the loop
         paths = {s.format: Path(getattr(s, "npz_path", s.path)) for s in sinks}
+        if mode == "process" and chunk_rows is None:
+            chunk_rows = 2048  # a short tail: the last chunk is formatted after the loop
+    if keep_data is None:
+        keep_data = out is None or rows * len(names) * 8 <= KEEP_LIMIT_BYTES
     keep = keep_data or out is None
     recorder = Recorder(system, stepper.n_steps, scenario.record.every, sinks=sinks,
                         keep=keep, chunk_rows=chunk_rows)
@@ -154,30 +162,22 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
         # Interrupted (KeyboardInterrupt, SystemExit): free the FMUs, keep the results up to
         # the last completed step, mark the JSON, and let the interruption go on.
         system.free()
-        _finish(stepper, recorder, status_file, meta, wall, "interrupted", None)
+        _finish(stepper, recorder, status_file, meta, wall, "interrupted", None, None)
         raise
     finally:
         system.free()
-    status = "completed" if error is None and write_error is None else "failed"
-    write_error = _finish(stepper, recorder, status_file, meta, wall, status,
+    write_error = _finish(stepper, recorder, status_file, meta, wall,
+                          "completed" if error is None and write_error is None else "failed",
                           error, write_error)
     if write_error is not None and error is None:
         t = stepper.time(stepper.k)
         error = SimulationError(f"writing results failed at t = {t:.9g} s: {write_error}",
                                 time=t, status="write failed")
-        meta["status"] = "failed"
-        meta["error"] = str(error)
-        if status_file is not None:
-            try:
-                status_file.finalise(meta)
-            except OSError:
-                pass
-    status = meta["status"]
     if keep:
-        result = Result(recorder.array(), status, meta)
+        result = Result(recorder.array(), meta["status"], meta)
     else:
-        source = paths.get("npy") or paths.get("npz") or paths.get("csv")
-        result = Result(None, status, meta, loader=lambda: read_result(source))
+        source = paths.get("npy") or paths.get("npz") or paths["csv"]
+        result = Result(None, meta["status"], meta, loader=lambda: read_result(source))
     result.paths = paths
     result.csv_path = paths.get("csv")
     result.json_path = json_path
@@ -189,8 +189,12 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
 
 def _finish(stepper: Stepper, recorder: Recorder, status_file: StatusFile | None,
             meta: dict[str, Any], wall: float, status: str, error: Exception | None,
-            write_error: ResultWriteError | None = None) -> ResultWriteError | None:
-    """Last rows (a failed run's last good step) to the files, then the final JSON."""
+            write_error: ResultWriteError | None) -> ResultWriteError | None:
+    """A failed run's last good step to the files, the last rows, then the final JSON.
+
+    Returns the write error that made (or left) the results incomplete, if any; the
+    JSON then says ``failed`` and names the file.
+    """
     if status != "completed" and write_error is None:
         recorder.commit_pending()
     if write_error is None:
@@ -200,22 +204,29 @@ def _finish(stepper: Stepper, recorder: Recorder, status_file: StatusFile | None
             write_error = exc
     if write_error is not None:
         recorder.abort()
-        status = "failed"
     exp = stepper.system.wiring.scenario.experiment
-    meta.update(wall_time_s=time.perf_counter() - wall, status=status, steps=stepper.k,
+    meta.update(wall_time_s=time.perf_counter() - wall, steps=stepper.k,
                 n_steps=stepper.n_steps,
                 stop_time_reached=stepper.time(stepper.k) if recorder.n else exp.start)
-    if error is not None:
-        meta["error"] = str(error)
-    elif write_error is not None:
-        meta["error"] = f"writing results failed: {write_error}"
-    if status == "interrupted":
-        meta["error"] = f"interrupted at t = {stepper.time(stepper.k):.9g} s"
-    if status_file is not None:
+    for attempt in range(2):
+        if write_error is not None and status != "interrupted":
+            status = "failed"
+        meta["status"] = status
+        if status == "interrupted":
+            meta["error"] = f"interrupted at t = {stepper.time(stepper.k):.9g} s"
+        elif error is not None:
+            meta["error"] = str(error)
+        elif write_error is not None:
+            meta["error"] = f"writing results failed: {write_error}"
+        if status_file is None:
+            break
         try:
             status_file.finalise(meta)
+            break
         except ResultWriteError as exc:
-            write_error = write_error or exc
+            if write_error is not None or attempt:
+                break  # already failed for the files: the JSON is written as far as it goes
+            write_error = exc  # the JSON failed on its own: say so in it, once more
     return write_error
 
 
@@ -245,7 +256,7 @@ def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | No
         step: float | None = None, algorithm: str | None = None,
         sets: dict[str, Any] | None = None, fmus: str | None = None,
         progress: Callable[[int, int], None] | None = None,
-        result_format: str | Sequence[str] | None = None, keep_data: bool = True,
+        result_format: str | Sequence[str] | None = None, keep_data: bool | None = None,
         writer: str | bool = "auto") -> Result:
     """Run ``scenario`` (a TOML path) and return its :class:`Result`.
 
@@ -254,11 +265,11 @@ def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | No
     every FMU instead of the native FMU the scenario names. With ``out``, writes
     ``<stem>.csv`` (or the ``result_format``: ``npy``, ``npz``, ``"csv,npz"``) and
     ``<stem>.json`` there, streamed during the run and finalised also when it fails
-    (``writer``: see :func:`run_wiring`); ``keep_data = False`` keeps no rows in memory
-    (``Result.data`` is read back from the file on first use). Raises ScenarioError on bad input and SimulationError (with
-    ``.result``, the results up to the last good step) on failure; an output folder that
-    cannot be written raises :class:`ResultWriteError` (an OSError) before any FMU is
-    loaded.
+    (``writer``, ``keep_data``: see :func:`run_wiring`; with ``keep_data = False`` no
+    rows stay in memory and ``Result.data`` is read back from the file on first use).
+    Raises ScenarioError on bad input and SimulationError (with ``.result``, the results
+    up to the last good step) on failure; an output folder that cannot be written raises
+    :class:`ResultWriteError` (an OSError) before any FMU is loaded.
     """
     wiring = check_scenario(scenario, stop=stop, step=step, algorithm=algorithm, sets=sets,
                             fmus=fmus)

@@ -225,7 +225,7 @@ class Slave(ABC):
         if self.step_flags is not None:
             self.check_step_flags()
 
-    def check_step_flags(self) -> None:
+    def check_step_flags(self) -> None:  # noqa: B027 - FMI 2 has no flags to check
         """FMI 3 doStep flags (terminateSimulation, earlyReturn); nothing for FMI 2."""
 
     def read(self, readers: list[Reader]) -> None:

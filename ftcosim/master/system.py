@@ -2,7 +2,10 @@
 
 A node's ``in_raw`` holds the latest value delivered to each driven input (from a
 connection or a signal); events are applied on top of it when the inputs are set, so a
-bias never accumulates. ``out_buf`` holds the outputs as last read (events applied).
+bias never accumulates. Without input events, ``in_raw`` is (a memoryview of) the slave's
+input buffer itself once :meth:`System.bind` has run. ``out_buf`` holds the outputs as
+last read (events applied); all nodes' output buffers lie side by side in
+:attr:`System.stage`, which the recorder copies with one row copy per point.
 """
 from __future__ import annotations
 
@@ -217,12 +220,13 @@ def _io_lists(wiring: Wiring) -> tuple[dict[str, list[str]], dict[str, list[str]
     for port, ev in wiring.events:
         if not ev.is_parameter:
             need(driven if ev.is_input else needed, port.component, port.var.name)
-    # Recorded Real outputs are read with the exchanged ones, one get call per component
-    # and step, whatever record.every is: the recorder keeps the last completed point at
-    # hand, so that a failed run's results always end on its last good step.
-    for port in wiring.record:
-        if port.var.causality == "output" and port.var.type == "Real":
-            need(needed, port.component, port.var.name)
+    if wiring.scenario.record.every == 1:
+        # recorded at every point anyway: one get call for exchange and record. Otherwise
+        # record-only outputs are read by the recorder after its sync (so that an input
+        # event starting at a recorded point shows in a feedthrough output recorded there).
+        for port in wiring.record:
+            if port.var.causality == "output" and port.var.type == "Real":
+                need(needed, port.component, port.var.name)
     return driven, needed
 
 
