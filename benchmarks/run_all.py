@@ -306,6 +306,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="write the tracked benchmarks/RESULTS.md (instead of --out)")
     parser.add_argument("--callgrind", action="store_true",
                         help="section 0: instructions per step by callgrind (about 1 min)")
+    parser.add_argument("--before", metavar="REV",
+                        help="section 0: also a before/after table against this git revision "
+                             "(its ftcosim package, extracted read-only with git archive)")
     parser.add_argument("--memory-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.memory_child:
@@ -322,6 +325,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"running {name} ...", file=sys.stderr, flush=True)
         if name == "speed":
             sub, _data = speed.run_sections(list(speed.SECTIONS), None, 3, args.callgrind, 2)
+            if args.before:
+                import compare_before_after
+
+                with tempfile.TemporaryDirectory() as tree:
+                    compare_before_after._tree_of(args.before, Path(tree))
+                    lines, _ = speed.section_before_after(
+                        Path(tree), 3, True, 2, label=f"git {args.before} (its ftcosim package)")
+                sub.insert(0, lines)
             parts.append(["## 0. Issue 10 (master speed): each goal met or NOT met", "",
                           "From `benchmarks/speed.py` (its own numbering below)."])
             parts += [[line.replace("## ", "### 0.", 1) if line.startswith("## ") else line

@@ -15,12 +15,14 @@
    memory of each worker along the campaign (goal: flat within 50 MB).
 
 Every ratio is measured within one invocation. ``--tree DIR`` measures another ftcosim
-package (e.g. a ``git archive`` of the commit before) with the same FMUs, for before/after
-figures. Writes out/benchmarks/speed.md (``--out`` to change); nothing in the work tree.
+package (e.g. a ``git archive`` of the commit before) with the same FMUs; ``--before DIR``
+measures it beside the work tree's, interleaved, for a before/after table. Writes
+out/benchmarks/speed.md (``--out`` to change); nothing in the work tree.
 
     python benchmarks/speed.py                      # everything (about 3 min)
     python benchmarks/speed.py --only run loop libcosim overhead --callgrind
     python benchmarks/speed.py --tree /tmp/before --only run loop
+    python benchmarks/speed.py --before /tmp/before --only run  # before/after, interleaved
 """
 from __future__ import annotations
 
@@ -86,6 +88,13 @@ def section_run(tree: Path | None, repeat: int) -> tuple[list[str], dict]:
             if proc.returncode != 0:
                 raise RuntimeError(proc.stderr)
         meta = json.loads((Path(tmp) / "paper_ffdsc.json").read_text())
+    lean = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", NO_PLUGINS, str(PAPER_FFDSC), tmp],
+                           capture_output=True, check=True, env=_env(tree))
+            lean.append(time.perf_counter() - t0)
     imports = _imports(tree)
     parts = _phases(tree)
     best, med = min(walls), statistics.median(walls)
@@ -97,15 +106,27 @@ def section_run(tree: Path | None, repeat: int) -> tuple[list[str], dict]:
              f"**{verdict(best, GOALS['run'])}** |",
              f"| wall, median [s] | {med:.3f} | | |",
              f"| run as the JSON reports it (initialise, loop, files) [s] | "
-             f"{meta['wall_time_s']:.3f} | | |", "",
+             f"{meta['wall_time_s']:.3f} | | |",
+             f"| the same command with the CLI's plugin modules not imported (no matplotlib: "
+             f"what `ftcosim run` costs once `ftcosim.paper.reproduce` imports its figures "
+             f"lazily), best [s] | {min(lean):.3f} | <= {GOALS['run']:g} | "
+             f"{verdict(min(lean), GOALS['run'])} |", "",
              "Where the time goes (one run in one process, phases timed in order):", "",
              "| phase | s |", "|---|---:|"]
     lines += [f"| {k} | {v:.3f} |" for k, v in parts.items()]
     lines += ["", "Imports (`python -X importtime`, cumulative, of `ftcosim run`'s parser and "
               "the master; 0 = not imported):", "", "| module | ms |", "|---|---:|"]
     lines += [f"| {k} | {v:.1f} |" for k, v in imports.items()]
-    return lines, {"run_best": best, "run_median": med, "phases": parts, "imports": imports}
+    return lines, {"run_best": best, "run_median": med, "run_no_plugins": min(lean),
+                   "phases": parts, "imports": imports}
 
+
+NO_PLUGINS = """
+import sys
+from ftcosim.cli import build_parser
+args = build_parser(plugins=[]).parse_args(["run", sys.argv[1], "--out", sys.argv[2]])
+sys.exit(args.func(args))
+"""
 
 IMPORTS_OF_RUN = """
 import sys
@@ -150,21 +171,24 @@ from ftcosim.master import recorder as rec
 t2 = time.perf_counter()
 wiring = check_scenario(sys.argv[1])
 t3 = time.perf_counter()
-box = {"loop": 0.0, "write": 0.0}
+box = {"loop": 0.0, "write": 0.0, "in_loop": 0.0}
 adv = Stepper.advance
 def advance(self):
-    t = time.perf_counter()
+    t, w = time.perf_counter(), box["write"]
     adv(self)
     box["loop"] = time.perf_counter() - t
+    box["in_loop"] = box["write"] - w
 Stepper.advance = advance
 sink = getattr(rec, "CsvSink", None)
 if sink is not None:
-    write = sink.write
-    def timed_write(self, block):
-        t = time.perf_counter()
-        write(self, block)
-        box["write"] += time.perf_counter() - t
-    sink.write = timed_write
+    for cls, names in ((sink, ("write",)),
+                       (getattr(rec, "ProcessCsvSink", None), ("write", "close"))):
+        for name in names if cls is not None else ():
+            def timed(self, *a, _f=getattr(cls, name)):
+                t = time.perf_counter()
+                _f(self, *a)
+                box["write"] += time.perf_counter() - t
+            setattr(cls, name, timed)
 else:
     wc = rec.write_csv
     def timed_csv(path, data):
@@ -181,11 +205,12 @@ with tempfile.TemporaryDirectory() as tmp:
 print(json.dumps({"python start to main() [s]": t0 - T_START,
                   "imports of the command line (plugins included)": t1 - t0,
                   "check the scenario (TOML, 4 model descriptions, wiring)": t3 - t2,
-                  "stepping loop (advance, CSV chunks written in it excluded)":
-                      box["loop"] - (box["write"] if sink is not None else 0.0),
-                  "CSV formatting and writing": box["write"],
+                  "stepping loop (advance, CSV chunks handed over in it excluded)":
+                      box["loop"] - box["in_loop"],
+                  "CSV: formatting and writing, or handing rows to the writer process "
+                  "and waiting for it at the end": box["write"],
                   "instantiate, initialise, free, JSON (the rest of run)":
-                      t5 - t4 - box["loop"] - (0.0 if sink is not None else box["write"])}))
+                      t5 - t4 - box["loop"] - (box["write"] - box["in_loop"])}))
 """
 
 
@@ -310,7 +335,10 @@ print(json.dumps({"plain": plain, "timed": best[0], "inside": best[1], "calls": 
 
 
 def section_overhead(tree: Path | None, repeat: int, callgrind: bool) -> tuple[list[str], dict]:
-    r = _child(OVERHEAD, tree, str(PAPER_FFDSC), str(repeat))
+    try:
+        r = _child(OVERHEAD, tree, str(PAPER_FFDSC), str(repeat))
+    except RuntimeError as exc:  # a package without the raw calls (before issue 10)
+        return ["## 3. Master overhead per step", "", f"not measurable here: {exc}"[:400]], {}
     n = r["steps"]
     over = 1e6 * (r["plain"] - r["inside"]) / n
     upper = 1e6 * (r["timed"] - r["inside"]) / n
@@ -569,6 +597,42 @@ print(json.dumps({{"wall": wall, "runs": sum(summary.counts.values()),
     return lines, {"campaign": r["wall"], "memory_growth": worst, "runs": r["runs"]}
 
 
+def section_before_after(before: Path, repeat: int, campaign: bool,
+                         workers: int, label: str | None = None) -> tuple[list[str], dict]:
+    """The same figures for another ftcosim package and this one, interleaved."""
+    trees = {"before": before, "after": None}
+    e2e: dict[str, list[float]] = {k: [] for k in trees}
+    loop: dict[str, list[float]] = {k: [] for k in trees}
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeat):
+            for key, tree in trees.items():
+                t0 = time.perf_counter()
+                subprocess.run([*_cli(tree), "run", str(PAPER_FFDSC), "--out", tmp],
+                               capture_output=True, check=True, env=_env(tree))
+                e2e[key].append(time.perf_counter() - t0)
+                loop[key].append(min(loop_walls(PAPER_FFDSC, tree, repeat=1)["walls"]))
+    rows = [("`ftcosim run scenarios/paper_ffdsc.toml`, process start to files [s]",
+             min(e2e["before"]), min(e2e["after"])),
+            ("stepping loop alone, Gauss-Seidel, 20 000 steps [s]",
+             min(loop["before"]), min(loop["after"]))]
+    data = {"run": (rows[0][1], rows[0][2]), "loop": (rows[1][1], rows[1][2])}
+    for key, tree in trees.items():
+        data[f"reproduce_{key}"] = section_reproduce(tree)[1].get("reproduce", math.nan)
+    rows.append(("`ftcosim reproduce` [s]", data["reproduce_before"], data["reproduce_after"]))
+    if campaign:
+        for key, tree in trees.items():
+            data[f"campaign_{key}"] = section_campaign(tree, workers)[1]["campaign"]
+        rows.append((f"`campaigns/monte_carlo.toml` on {workers} workers [s]",
+                     data["campaign_before"], data["campaign_after"]))
+    lines = ["## 0. Before and after", "",
+             f"Before: {label or f'the ftcosim package in {before}'}; after: this work "
+             f"tree's; the same "
+             f"FMUs. Best of {repeat}, the two interleaved.", "",
+             "| figure | before | after | before / after |", "|---|---:|---:|---:|"]
+    lines += [f"| {label} | {a:.3f} | {b:.3f} | **{a / b:.2f}x** |" for label, a, b in rows]
+    return lines, data
+
+
 def run_sections(names: list[str], tree: Path | None, repeat: int, callgrind: bool,
                  workers: int) -> tuple[list[list[str]], dict]:
     parts, data = [], {}
@@ -604,9 +668,21 @@ def main(argv: list[str] | None = None) -> int:
                         help="instructions per step of the loop (valgrind, about 1 min)")
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "benchmarks" / "speed.md")
     parser.add_argument("--json", type=Path, help="also write the figures as JSON here")
+    parser.add_argument("--before", type=Path,
+                        help="also measure this ftcosim package beside the work tree's "
+                             "(before/after table; with 'campaign' in --only, the campaign too)")
     args = parser.parse_args(argv)
     load = os.getloadavg()
-    parts, data = run_sections(args.only, args.tree, args.repeat, args.callgrind, args.workers)
+    parts, data = [], {}
+    if args.before:
+        print("speed: before/after ...", file=sys.stderr, flush=True)
+        lines, d = section_before_after(args.before, args.repeat, "campaign" in args.only,
+                                        args.workers)
+        parts.append(lines)
+        data["before_after"] = d
+    more, d = run_sections(args.only, args.tree, args.repeat, args.callgrind, args.workers)
+    parts += more
+    data.update(d)
     head = ["# Issue 10: master speed", "",
             f"ftcosim package: {args.tree or ROOT}; load average before: "
             f"{', '.join(f'{x:.2f}' for x in load)}, after: "

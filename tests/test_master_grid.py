@@ -338,3 +338,22 @@ def test_non_finite_record_only_output_fails_the_run(tmp_path, mocks):
     assert partial["time"][-1] <= 0.5 + 1e-12 and list(partial["time"][:3]) == \
         pytest.approx([0.0, 0.2, 0.4], abs=1e-15)
     assert np.all(np.isfinite(partial["f.y"]))
+
+
+def test_inputs_are_set_in_initialisation_mode_with_point_0_values(tmp_path, mocks):
+    # Latch keeps the u it sees on leaving initialisation: the master must have set u
+    # (the signal at t0 = 0) before exitInitializationMode, not only after it.
+    path = tmp_path / "latch.toml"
+    path.write_text(textwrap.dedent(f"""
+        [experiment]
+        stop = 0.3
+        step = 0.1
+        [components.latch]
+        fmu = "{mocks}/Latch.fmu"
+        [signals."latch.u"]
+        type = "ramp"
+        slope = 1.0
+        offset = 2.0
+        """))
+    res = ftcosim.run(path)
+    np.testing.assert_array_equal(res["latch.y"], [2.0, 2.0, 2.0, 2.0])

@@ -170,8 +170,8 @@ def test_every_problem_of_every_kind_is_reported_at_once(tmp_path, mocks) -> Non
         fmu = "{mocks}/Source.fmu"
         [components.int]
         fmu = "{mocks}/Integrator.fmu"
-        parameters = {{ nope1 = 1.0, nope2 = 2.0, u = 1.0, trace = true }}
-        start = {{ w = [1.0, 2.0, 3.0], x = 1.0 }}
+        parameters = {{ nope1 = 1.0, nope2 = 2.0, u = 1.0, w = 1.0, trace = true }}
+        start = {{ w = [1.0, 2.0, 3.0], x = 1.0, z = 1.0 }}
         [components.gain]
         fmu = "{mocks}/GainInt.fmu"
         [components.isrc]
@@ -195,6 +195,18 @@ def test_every_problem_of_every_kind_is_reported_at_once(tmp_path, mocks) -> Non
         [signals."int.nope"]
         type = "constant"
         value = 1.0
+        [signals."int.nope7"]
+        type = "constant"
+        value = 1.0
+        [signals."int.z"]
+        type = "constant"
+        value = 1.0
+        [signals."sgain.u"]
+        type = "table"
+        file = "{tmp_path}/none1.csv"
+        [signals."iint.u"]
+        type = "table"
+        file = "{tmp_path}/none2.csv"
         [[events]]
         target = "int.nope3"
         action = "bias"
@@ -216,8 +228,14 @@ def test_every_problem_of_every_kind_is_reported_at_once(tmp_path, mocks) -> Non
         "component 'int': parameter 'nope1' not found in Integrator.fmu",
         "component 'int': parameter 'nope2' not found in Integrator.fmu",
         "component 'int': 'u' is not a parameter (causality input); set it under start",
+        "component 'int': 'w[1]' is not a parameter (causality input); set it under start",
+        "component 'int': 'w[2]' is not a parameter (causality input); set it under start",
         "component 'int': start 'w': 3 values for 2 elements",
         "component 'int': start 'x': variable has no start value to set (causality output)",
+        "component 'int': start 'z[1]': variable has no start value to set (causality "
+        "output)",
+        "component 'int': start 'z[2]': variable has no start value to set (causality "
+        "output)",
         "connection 'src.qqq1' -> 'int.u': variable 'qqq1' not found in component 'src' "
         "(Source.fmu)",
         "connection 'src.qqq2' -> 'int.u': variable 'qqq2' not found in component 'src' "
@@ -229,6 +247,11 @@ def test_every_problem_of_every_kind_is_reported_at_once(tmp_path, mocks) -> Non
         "input 'int.w[2]' is driven twice: by connection from 'src.y' and by a constant signal",
         "signal 'src.y': 'src.y' must be a Real input (is Real output)",
         "signal 'int.nope': variable 'nope' not found in component 'int' (Integrator.fmu)",
+        "signal 'int.nope7': variable 'nope7' not found in component 'int' (Integrator.fmu)",
+        "signal 'int.z': 'int.z[1]' must be a Real input (is Real output)",
+        "signal 'int.z': 'int.z[2]' must be a Real input (is Real output)",
+        f"signal 'sgain.u': [Errno 2] No such file or directory: '{tmp_path}/none1.csv'",
+        f"signal 'iint.u': [Errno 2] No such file or directory: '{tmp_path}/none2.csv'",
         "event #1 on 'int.nope3': variable 'nope3' not found in component 'int' "
         "(Integrator.fmu)",
         "event #2 on 'int.nope4': variable 'nope4' not found in component 'int' "

@@ -67,11 +67,14 @@ def _ignore_sigint() -> None:
 class ProcessPoolExecutorBackend(Executor):
     """A pool of ``workers`` spawned processes (spawn: no FMU state inherited by fork).
 
-    Every ``recycle`` runs per worker the pool is replaced by a fresh one, so that memory a
-    process does not give back (pythonfmu keeps every FMU library loaded; about 0.1 MB per
-    run of the paper loop, benchmarks/RESULTS.md; more with other FMUs) cannot pile up over
-    a long campaign. The cost is one pool start (about a second) per ``workers * recycle``
-    runs.
+    A worker extracts each FMU once and keeps its loaded library (fmpy's object with the
+    resolved functions) between runs: the next run instantiates on it instead of unzipping
+    and loading again (``ftcosim.master.slaves``), with the same results as a fresh
+    process (tests/test_master_speed_semantics.py). Every ``recycle`` runs per worker the
+    pool is replaced by a fresh one, so that memory a process does not give back
+    (pythonfmu FMUs: about 0.1 MB per run of the paper loop; the native FMUs' workers stay
+    flat, benchmarks/RESULTS.md) cannot pile up over a long campaign. The cost is one pool
+    start (about a second) per ``workers * recycle`` runs.
     """
 
     name = "process pool"

@@ -178,7 +178,11 @@ def failed_row(task: RunTask, error: str, t_end: float = math.nan) -> dict[str, 
 
 
 def execute_run(task: RunTask) -> dict[str, Any]:
-    """Run one task and return its row; never raises for a failing run (records it)."""
+    """Run one task and return its row; never raises for a failing run (records it).
+
+    Runs of one process share its extracted FMUs and loaded libraries (the master keeps
+    them between runs); nothing is written to disk, the rows stay in memory for the metrics.
+    """
     from ftcosim.master import ScenarioError, SimulationError, run
 
     log = logging.getLogger("ftcosim")

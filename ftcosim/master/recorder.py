@@ -511,8 +511,13 @@ def open_sinks(folder: Path, stem: str, names: Sequence[str], formats: Iterable[
         for fmt in formats:
             path = folder / f"{stem}.{fmt}"
             if fmt == "csv" and mode == "process":
-                sinks.append(ProcessCsvSink(path, names))
-                continue
+                try:
+                    sinks.append(ProcessCsvSink(path, names))
+                    continue
+                except ResultWriteError:
+                    raise
+                except OSError:  # no interpreter to start: format in this process
+                    pass
             sink = _SINKS[fmt](path, names)
             sinks.append(ThreadedSink(sink) if mode == "thread" else sink)
     except BaseException:
@@ -695,10 +700,12 @@ class Recorder:
                          f"    bad = [n for n, v in zip(NAMES{e}, _merge(RD{e}, len(NAMES{e})))"
                          " if not isfinite(v)]",
                          f"    if bad: raise NonFinite(N{e}, bad)"]
-        copy = ["T[i] = t", "F[i] = STAGE"]
+        # Row views made once: ``row[...] = values`` copies without making a view per point.
+        ns["FR"] = [self._f[i] for i in range(self.cap)]
+        copy = ["T[i] = t", "FR[i][...] = STAGE"]
         for g, (view, chunk, _cols) in enumerate(self._groups):
-            ns[f"V{g}"], ns[f"G{g}"] = view, chunk
-            copy.append(f"G{g}[i] = V{g}")
+            ns[f"V{g}"], ns[f"GR{g}"] = view, [chunk[i] for i in range(self.cap)]
+            copy.append(f"GR{g}[i][...] = V{g}")
         lines = ["def sample(k, t, final=False):"] + ["    " + line for line in body]
         lines.append("    i = REC._i")
         due = "True" if self.every == 1 else "final or k % EVERY == 0"

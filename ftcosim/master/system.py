@@ -116,7 +116,9 @@ class System:
             n = len(node.out_names)
             node.out_offset = offset
             out_buf = (ctypes.c_double * n).from_buffer(self.stage, 8 * offset) if n else None
-            vrs = {v.name: v.valueReference for v in node.slave.md.modelVariables}
+            vrs: dict[str, int] = {}
+            for v in node.slave.md.modelVariables:
+                vrs.setdefault(v.name, v.valueReference)  # the first of a duplicated name
             node.slave.bind_io([vrs[n_] for n_ in node.in_names],
                                [vrs[n_] for n_ in node.out_names], out_buf)
             offset += n
