@@ -105,8 +105,6 @@ def test_grid_ends_at_the_last_point_not_after_stop(tmp_path, mocks, caplog, sto
                             f"ends at t = {n * step:.9g} s, before stop = {stop:g} s"]
 
 
-@pytest.mark.xfail(strict=True, reason="needs fix in ftcosim/master/algorithms.py: "
-                   "n_steps = max(1, ...) takes one step past stop when stop - start < step")
 def test_stop_shorter_than_one_step_stays_at_start(tmp_path, mocks):
     path = chain(tmp_path, mocks, stop=0.05, step=0.1)
     warnings = check_scenario(path).warnings

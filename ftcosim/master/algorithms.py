@@ -54,7 +54,7 @@ class Stepper:
         exp = system.wiring.scenario.experiment
         self.t0, self.h = exp.start, exp.step
         # The tolerance lets a stop time on the grid be reached despite binary fractions.
-        self.n_steps = max(1, math.floor((exp.stop - exp.start) / exp.step + 1e-9))
+        self.n_steps = math.floor((exp.stop - exp.start) / exp.step + 1e-9)
         self.algorithm = exp.algorithm
         self.progress = progress
         self.compiled = compiled
