@@ -289,12 +289,13 @@ def enumerate_mutants(root: Path, modules: list[str]) -> tuple[list[Mutant], dic
 EQUIVALENT = HERE / "equivalent.txt"
 
 
-def load_equivalent(path: Path = EQUIVALENT) -> dict[tuple[str, str, str, str, str], str]:
+def load_equivalent(path: Path = EQUIVALENT) -> dict[tuple[str, str, str, str, str, int], str]:
     """Reviewed survivors that no test can kill (the program behaves the same), by name.
 
-    One per line: ``module | source line | operator | before -> after | reason``; lines
-    starting with # are comments. Matched by text, not index, so they survive edits
-    elsewhere in the module.
+    One per line: ``module | source line | operator | before -> after | n | reason``, n
+    counting the mutants of the module with the same source line and change (1 for the
+    first); lines starting with # are comments. Matched by text, not index, so they
+    survive edits elsewhere in the module.
     """
     out = {}
     if not path.is_file():
@@ -302,15 +303,22 @@ def load_equivalent(path: Path = EQUIVALENT) -> dict[tuple[str, str, str, str, s
     for raw in path.read_text(encoding="utf-8").splitlines():
         if not raw.strip() or raw.lstrip().startswith("#"):
             continue
-        module, source, op, change, reason = (x.strip() for x in raw.split(" | ", 4))
+        module, source, op, change, nth, reason = (x.strip() for x in raw.split(" | ", 5))
         before, after = (x.strip() for x in change.split(" -> ", 1))
-        out[(module, source, op, before, after)] = reason
+        out[(module, source, op, before, after, int(nth))] = reason
     return out
 
 
+def mutant_key(m: Mutant, seen: dict) -> tuple[str, str, str, str, str, int]:
+    base = (m.module, m.source, m.operator, m.before, m.after)
+    seen[base] = seen.get(base, 0) + 1
+    return (*base, seen[base])
+
+
 def mark_equivalent(mutants: list[Mutant], known: dict) -> None:
-    for m in mutants:
-        reason = known.get((m.module, m.source, m.operator, m.before, m.after))
+    seen: dict = {}
+    for m in sorted(mutants, key=lambda x: (x.module, x.index)):
+        reason = known.get(mutant_key(m, seen))
         if reason is not None and m.status in ("survived", "uncovered"):
             m.status, m.note = "equivalent", reason
 
