@@ -171,10 +171,17 @@ def _child(cases: list[dict], out: str) -> None:
 
 
 def _tree_of(rev: str, dest: Path) -> Path:
-    """``git archive`` of the ftcosim package at ``rev`` into ``dest`` (read-only git)."""
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "ftcosim"],
+    """``git archive`` of the ftcosim package (and the scenarios, campaigns and components
+    its paper layer reads) at ``rev`` into ``dest``, read-only for git; ``dest/fmus`` links
+    to the work tree's FMUs, so both sides run the same FMUs."""
+    paths = [p for p in ("ftcosim", "scenarios", "campaigns", "components")
+             if subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{rev}:{p}"],
+                               capture_output=True).returncode == 0]
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, *paths],
                              capture_output=True, check=True).stdout
     subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    if not (dest / "fmus").exists():
+        (dest / "fmus").symlink_to(ROOT / "fmus", target_is_directory=True)
     return dest
 
 

@@ -72,6 +72,8 @@ def _child(code: str, tree: Path | None, *args: str, timeout: float = 1800) -> d
 
 # ---- 1. ftcosim run end to end -----------------------------------------------------------
 def _cli(tree: Path | None) -> list[str]:
+    """The command line; for another tree ``python -m ftcosim`` (run it with ``cwd`` outside
+    the work tree, or ``-m`` finds the work tree's package before ``PYTHONPATH``)."""
     if tree is None:
         return [str(FTCOSIM)]
     return [sys.executable, "-m", "ftcosim"]
@@ -83,7 +85,7 @@ def section_run(tree: Path | None, repeat: int) -> tuple[list[str], dict]:
         for _ in range(repeat):
             t0 = time.perf_counter()
             proc = subprocess.run([*_cli(tree), "run", str(PAPER_FFDSC), "--out", tmp],
-                                  capture_output=True, text=True, env=_env(tree))
+                                  capture_output=True, text=True, env=_env(tree), cwd=tmp)
             walls.append(time.perf_counter() - t0)
             if proc.returncode != 0:
                 raise RuntimeError(proc.stderr)
@@ -93,7 +95,7 @@ def section_run(tree: Path | None, repeat: int) -> tuple[list[str], dict]:
         for _ in range(repeat):
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-c", NO_PLUGINS, str(PAPER_FFDSC), tmp],
-                           capture_output=True, check=True, env=_env(tree))
+                           capture_output=True, check=True, env=_env(tree), cwd=tmp)
             lean.append(time.perf_counter() - t0)
     imports = _imports(tree)
     parts = _phases(tree)
@@ -442,7 +444,9 @@ variables = {record}
 """
 
 LIBCOSIM = """
-import json, sys, time
+import json, os, sys, time
+if sys.argv[4] == "pinned":  # libcosim's worker threads on one CPU: no cross-CPU wake-ups
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
@@ -483,7 +487,12 @@ def section_libcosim(tree: Path | None, repeat: int) -> tuple[list[str], dict]:
             ours = loop_walls(ssp, tree, repeat=repeat)
             rows[algorithm] = (ssp, min(ours["walls"]), ours["steps"])
         ssp, _, n = rows["jacobi"]
-        lc = _child(LIBCOSIM, None, str(ssp), str(n), str(repeat))
+        free = _child(LIBCOSIM, None, str(ssp), str(n), str(repeat), "free")
+        pinned = _child(LIBCOSIM, None, str(ssp), str(n), str(repeat), "pinned")
+    # libcosim steps its slaves in a thread pool: on this 2-CPU machine it runs up to 5x
+    # slower when the other CPU idles (each step wakes it) than when pinned to one CPU or
+    # when the machine is busy. Its better figure is the reference.
+    lc = {k: free[k] + pinned[k] for k in ("observer", "none")}
     theirs, bare = min(lc["observer"]), min(lc["none"])
     lines = ["## 4. The stepping loop against libcosim (same native FMUs, wiring and "
              "parameters, from one SSP archive)", "",
@@ -492,7 +501,10 @@ def section_libcosim(tree: Path | None, repeat: int) -> tuple[list[str], dict]:
              "last-value observer (and without any observer); ftcosim's `advance()` on the "
              f"same archive, recording what the archive names at every step; best of "
              f"{repeat}. Ratios against libcosim with its observer; in brackets against "
-             "libcosim without one.", "",
+             "libcosim without one. libcosim steps its slaves in a thread pool; on this "
+             "2-CPU machine that is up to 5x slower when the other CPU idles than when "
+             f"its threads share one CPU: free {min(free['none']):.3f} s, pinned to one CPU "
+             f"{min(pinned['none']):.3f} s (no observer); the better is used.", "",
              "| run | wall [s] | per step [us] | ftcosim / libcosim | goal | |",
              "|---|---:|---:|---:|---:|:---:|",
              f"| libcosim, last-value observer (its fixed-step algorithm, Jacobi-like) | "
@@ -515,10 +527,13 @@ def section_libcosim(tree: Path | None, repeat: int) -> tuple[list[str], dict]:
 # ---- 4. reproduce --------------------------------------------------------------------------
 def section_reproduce(tree: Path | None) -> tuple[list[str], dict]:
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        proc = subprocess.run([*_cli(tree), "reproduce", "--out", tmp, "--no-build",
-                               "--quiet"], capture_output=True, text=True, env=_env(tree))
-        wall = time.perf_counter() - t0
+        for flags in (["--no-build", "--quiet"], ["--no-build"]):  # older: no --quiet
+            t0 = time.perf_counter()
+            proc = subprocess.run([*_cli(tree), "reproduce", "--out", tmp, *flags],
+                                  capture_output=True, text=True, env=_env(tree), cwd=tmp)
+            wall = time.perf_counter() - t0
+            if "unrecognized arguments" not in proc.stderr:
+                break
         if proc.returncode != 0:
             return ["## 5. `ftcosim reproduce`", "", f"failed: {proc.stderr[-800:]}"], {}
         runs = []
@@ -608,7 +623,7 @@ def section_before_after(before: Path, repeat: int, campaign: bool,
             for key, tree in trees.items():
                 t0 = time.perf_counter()
                 subprocess.run([*_cli(tree), "run", str(PAPER_FFDSC), "--out", tmp],
-                               capture_output=True, check=True, env=_env(tree))
+                               capture_output=True, check=True, env=_env(tree), cwd=tmp)
                 e2e[key].append(time.perf_counter() - t0)
                 loop[key].append(min(loop_walls(PAPER_FFDSC, tree, repeat=1)["walls"]))
     rows = [("`ftcosim run scenarios/paper_ffdsc.toml`, process start to files [s]",

@@ -355,3 +355,26 @@ def test_inputs_are_set_in_initialisation_mode_with_point_0_values(tmp_path, moc
         """))
     res = ftcosim.run(path)
     np.testing.assert_array_equal(res["latch.y"], [2.0, 2.0, 2.0, 2.0])
+
+
+def test_every_fmu_is_freed_even_when_one_free_fails(tmp_path, mocks, monkeypatch, caplog):
+    import logging
+
+    from ftcosim.master.fmi2 import Fmi2Slave
+
+    freed: list[str] = []
+    original = Fmi2Slave.free
+
+    def free(self) -> None:
+        freed.append(self.name)
+        original(self)
+        if self.name == "int":
+            raise RuntimeError("cannot free int")
+
+    monkeypatch.setattr(Fmi2Slave, "free", free)
+    with caplog.at_level(logging.WARNING, logger="ftcosim"):
+        res = ftcosim.run(chain(tmp_path, mocks))
+    assert res.status == "completed"
+    assert sorted(freed) == ["gain", "int", "src"]  # one free each, the failure not in the way
+    assert [r.getMessage() for r in caplog.records if "freeing" in r.getMessage()] == \
+        ["freeing FMUs: int: cannot free int"]

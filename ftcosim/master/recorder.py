@@ -480,12 +480,28 @@ class ThreadedSink:
 
 WRITERS = ("inline", "thread", "process", "auto")
 #: ``writer = "auto"`` formats the CSV in a separate process from this many values on
-#: (about 0.1 s of formatting, against some 30 ms to start the process), on 2+ CPUs.
+#: (about 0.1 s of formatting, against some 30 ms to start the process), when a CPU is idle.
 AUTO_PROCESS_VALUES = 200_000
 
 
+def _idle_cpus() -> float:
+    """CPUs this process may use minus the load average of the last minute."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cpus = os.cpu_count() or 1
+    try:
+        return cpus - os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return 0.0
+
+
 def choose_writer(writer: str | bool | None, values: int) -> str:
-    """The CSV writer for ``values`` recorded values: inline, thread or process."""
+    """The CSV writer for ``values`` recorded values: inline, thread or process.
+
+    ``"auto"`` takes the process only for a large CSV and when a CPU is idle: on a busy
+    machine the formatting costs the same CPU time wherever it runs, plus the process.
+    """
     if writer is True:
         return "thread"
     if writer in (None, False, "inline"):
@@ -493,7 +509,7 @@ def choose_writer(writer: str | bool | None, values: int) -> str:
     if writer not in WRITERS:
         raise ValueError(f"writer {writer!r} unknown; allowed: {', '.join(WRITERS)}")
     if writer == "auto":
-        return "process" if values >= AUTO_PROCESS_VALUES and (os.cpu_count() or 1) > 1 \
+        return "process" if values >= AUTO_PROCESS_VALUES and _idle_cpus() >= 1.0 \
             else "inline"
     return str(writer)
 

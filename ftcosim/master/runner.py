@@ -106,7 +106,7 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     when the run fails or is interrupted. ``writer``: ``"inline"`` formats and writes the
     chunks in the loop's thread, ``"thread"`` in a background thread, ``"process"`` hands
     the CSV's rows to a separate process (parallel on another CPU), ``"auto"`` (default)
-    takes the process for a large CSV on a machine with 2+ CPUs, else inline.
+    takes the process for a large CSV when a CPU is idle, else inline.
     ``keep_data``: keep the rows in memory for ``Result.data`` (``False``: read back
     from the files when first used; ``None``: keep unless files are written and the rows
     would pass :data:`KEEP_LIMIT_BYTES`). ``compiled = False`` runs the reference
