@@ -5,7 +5,8 @@ Runs scenarios/paper.toml (20 s at h = 1 ms unless --stop) three ways:
 1. ftcosim, plain: wall time per step.
 2. ftcosim, with every hot-path FMI call (set, doStep, get through the slaves' raw ctypes
    calls) timed: time inside the FMUs (including the ctypes call) per step; master
-   overhead = plain wall time - FMU time.
+   overhead = the timed run's wall time - FMU time (the timing calls themselves count as
+   overhead, so the figure is an upper bound).
 3. libcosim (libcosimpy 0.0.6) with the same four FMUs, parameters and connections, in a
    child process, twice: the disturbance on plant.tau_ext applied by an override
    manipulator before every step (libcosim has no signal sources), and held at its t0 value

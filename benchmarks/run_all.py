@@ -99,7 +99,8 @@ def section_overhead(stop: float) -> tuple[list[str], float]:
              f"| CPU time of that run [s] (CPU / wall) | {cpu:.3f} ({cpu / plain:.2f}) |",
              f"| timed run: inside FMU calls [s] | {fmu:.3f} ({calls / n:.1f} calls/step) |",
              f"| timed run: master overhead [s] | {overhead:.3f} |",
-             f"| **master overhead share** | **{overhead / wall:.3f}** (goal <= 0.15) |"]
+             f"| **master overhead share** | **{overhead / wall:.3f}** (goal <= 0.15) |",
+             f"| goal | the whole 20 s run <= 3 s: {'met' if plain <= 3.0 else 'not met'} |"]
     if per:
         comps: dict[str, float] = {}
         for key, t in per.items():

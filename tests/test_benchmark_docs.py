@@ -23,9 +23,6 @@ def _overhead_minuend(source: str) -> str:
     raise AssertionError("no 'overhead = ... - ...' in master_overhead.py")
 
 
-@pytest.mark.xfail(strict=True, reason="needs fix in benchmarks/master_overhead.py: the "
-                   "docstring says 'master overhead = plain wall time - FMU time', the code "
-                   "computes overhead = timed_wall - fmu (the timed run's wall)")
 def test_master_overhead_docstring_names_the_wall_it_uses() -> None:
     source = OVERHEAD.read_text(encoding="utf-8")
     doc = " ".join(ast.get_docstring(ast.parse(source)).split())

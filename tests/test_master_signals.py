@@ -85,9 +85,6 @@ def test_bad_tables_are_refused_with_the_reason(tmp_path, text, message) -> None
         read_table(write(tmp_path, text))
 
 
-@pytest.mark.xfail(strict=True, reason="needs fix in ftcosim/master/signals.py: a ragged row "
-                   "is reported as 'non-numeric cell (setting an array element with a "
-                   "sequence...)' instead of 'every row must have N columns'")
 def test_ragged_table_row_is_named_as_such(tmp_path) -> None:
     with pytest.raises(ValueError, match="table t.csv: every row must have 2 columns"):
         read_table(write(tmp_path, "time,a\n0,1\n1,2,3\n"))

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import io
 import sys
-import time
+import threading
 import types
 
 import pytest
@@ -24,6 +24,13 @@ class Stream(io.StringIO):
     def __init__(self, tty: bool) -> None:
         super().__init__()
         self._tty = tty
+        self.three_lines = threading.Event()
+
+    def write(self, text: str) -> int:
+        n = super().write(text)
+        if self.getvalue().count("\n") >= 3:
+            self.three_lines.set()
+        return n
 
     def isatty(self) -> bool:
         return self._tty
@@ -108,9 +115,9 @@ def test_campaign_progress_reports_by_time_between_counts():
     out = Stream(tty=False)
     bar = _Progress(100, 0, stream=out, interval=0.05)
     bar.update(1, 0)  # 1 % : not a 5 % step, nothing by count
-    deadline = time.perf_counter() + 5.0
-    while out.getvalue().count("\n") < 3 and time.perf_counter() < deadline:
-        time.sleep(0.02)
+    # An event, not a deadline: the ticker thread writes every 0.05 s however slow the
+    # machine; the 60 s bound only stops a broken ticker from hanging the suite.
+    assert out.three_lines.wait(60.0), out.getvalue()
     bar.close()
     lines = out.getvalue().splitlines()
     assert lines[0].startswith("ftcosim campaign: 0/100 runs, 0 failed, 00:00 elapsed, "

@@ -84,6 +84,10 @@ def read_table(path: Path) -> tuple[list[str], np.ndarray]:
     if len(rows) < 2:
         raise ValueError(f"table {path.name}: needs a header row and at least one data row")
     header = [h.strip() for h in rows[0]]
+    for line, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise ValueError(f"table {path.name}: every row must have {len(header)} columns "
+                             f"(data row {line - 1} has {len(row)})")
     try:
         data = np.array([[float(x) for x in r] for r in rows[1:]], dtype=float)
     except ValueError as exc:
