@@ -22,6 +22,9 @@ __all__ = [
     "table2_rows",
     "table2_markdown",
     "table2_csv",
+    "GROUPS",
+    "MAX_POINTS",
+    "thin",
 ]
 
 #: The five cases of Table 2: (scenario stem, controller mode, label in the paper).
@@ -185,3 +188,20 @@ def table2_csv(metrics: Mapping[str, CaseMetrics]) -> str:
         out.append(",".join(f'"{r[k]}"' if isinstance(r[k], str) else repr(float(r[k]))
                             for k in keys))
     return "\n".join(out) + "\n"
+
+
+#: The figure groups of ``ftcosim.paper.figures.paper_figures`` (kept here, with
+#: :func:`thin`, so that running cases never imports matplotlib).
+GROUPS = ("mb", "nn", "compare")
+
+#: Samples per line at most. A 20 s run at 1 ms (20001 samples) is drawn whole: keeping
+#: every n-th sample aliases the MB mode's 1 ms chatter of v and tau_SD into smooth lines
+#: (measured: Fig. 5 showed no chatter before t = 5 s with n = 5), and drawing all of them
+#: costs no measurable time. Longer runs keep every n-th.
+MAX_POINTS = 25000
+
+
+def thin(data: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Every n-th sample, n the smallest that keeps at most MAX_POINTS."""
+    step = max(1, -(-len(data["t"]) // MAX_POINTS))
+    return {k: np.asarray(v)[::step] for k, v in data.items()}

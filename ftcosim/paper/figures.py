@@ -14,7 +14,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ftcosim.paper.analysis import CASES, FAULT_WINDOWS  # noqa: E402
+from ftcosim.paper.analysis import (  # noqa: E402
+    CASES,
+    FAULT_WINDOWS,
+    GROUPS,
+    MAX_POINTS,  # noqa: F401  (ftcosim.paper.figures.MAX_POINTS, as before)
+    thin,
+)
 
 __all__ = ["SIGNALS", "GROUPS", "PLANT_LABELS", "STYLES", "figure_context", "paper_figures",
            "thin"]
@@ -24,19 +30,6 @@ SIGNALS = ("t", "q1", "q2", "yd1", "yd2", "e11", "e12", "b11", "b12", "tau_sd1",
            "v1", "v2", "norm_W", "norm_Wtau")
 
 Case = Mapping[str, np.ndarray]
-
-#: Samples per line at most. A 20 s run at 1 ms (20001 samples) is drawn whole: keeping
-#: every n-th sample aliases the MB mode's 1 ms chatter of v and tau_SD into smooth lines
-#: (measured: Fig. 5 showed no chatter before t = 5 s with n = 5), and drawing all of them
-#: costs no measurable time. Longer runs keep every n-th.
-MAX_POINTS = 25000
-
-
-def thin(data: Case) -> dict[str, np.ndarray]:
-    """Every n-th sample, n the smallest that keeps at most MAX_POINTS."""
-    step = max(1, -(-len(data["t"]) // MAX_POINTS))
-    return {k: np.asarray(v)[::step] for k, v in data.items()}
-
 
 #: Subtitle of every figure, per plant model (``reproduce --plant-model``).
 PLANT_LABELS = {
@@ -168,8 +161,6 @@ def _comparison(cases: Mapping[str, Case], j: int, title: str, context: str,
     ax2.set_title("PD (no barrier; own scale)", fontsize=9)
     _finish(fig, [ax1, ax2], title, context, path)
 
-
-GROUPS = ("mb", "nn", "compare")
 
 #: The scenario of each figure group (Figs. 14-15 use all five).
 _GROUP_SCENARIOS = {"mb": "scenarios/paper_mb.toml", "nn": "scenarios/paper_ffdsc.toml",

@@ -28,15 +28,16 @@ from ftcosim.master import read_csv
 from ftcosim.paper.analysis import (
     CASES,
     FAULT_WINDOWS,
+    GROUPS,
     RECOVERY_BAND,
     CaseMetrics,
     case_metrics,
     table2_csv,
     table2_markdown,
     table2_rows,
+    thin,
 )
 from ftcosim.paper.feasibility import feasibility_markdown
-from ftcosim.paper.figures import GROUPS, paper_figures, thin
 
 __all__ = ["SCENARIOS_DIR", "FMU_DIR", "PLANT_MODELS", "reproduce", "case_data",
            "constraints_markdown", "horizon_warning", "table2_report", "CaseProgress"]
@@ -65,6 +66,18 @@ COLUMNS = {
 }
 #: Table 1's saturation bounds: the default when a run names none (see :func:`run_u_m`).
 U_M = (13.0, 10.0)
+
+
+def paper_figures(cases: Mapping[str, Mapping[str, np.ndarray]], out: Path,
+                  groups: tuple[str, ...], **options: Any) -> list[Path]:
+    """:func:`ftcosim.paper.figures.paper_figures`, imported when first drawn.
+
+    matplotlib takes ~0.6 s to import; every command that loads this module as a CLI
+    plugin (``ftcosim run`` among them) would pay for it otherwise.
+    """
+    from ftcosim.paper.figures import paper_figures as draw
+
+    return draw(cases, out, groups, **options)
 
 
 @dataclass(frozen=True)
