@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ftcosim.master.errors import ScenarioError, SimulationError
-from ftcosim.master.scenario import FMU_FLAVOURS, parse_swaps
+from ftcosim.master.scenario import FMU_FLAVOURS, normalise_formats, parse_swaps
 from ftcosim.master.scenario import parse_sets as _parse_sets
 
 __all__ = ["main", "build_parser", "PLUGIN_MODULES", "info_lines", "result_units", "tidy_times"]
@@ -75,6 +75,13 @@ class Progress:
             self.stream.flush()
 
 
+def _formats(text: str) -> tuple[str, ...]:
+    try:
+        return normalise_formats(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _swaps(args: argparse.Namespace) -> dict[str, Path]:
     return parse_swaps(getattr(args, "fmu", None))
 
@@ -107,13 +114,16 @@ def cmd_run(args: argparse.Namespace) -> int:
               file=sys.stderr)
     progress = Progress()
     try:
-        result = run_wiring(wiring, out=folder, progress=progress)
+        # keep_data=False: the rows go to the files only; nothing here reads them back.
+        result = run_wiring(wiring, out=folder, progress=progress, keep_data=False,
+                            result_format=args.format)
     finally:
         progress.close()
     meta = result.meta
+    files = ", ".join(str(p) for p in result.paths.values())
     print(f"{Path(args.scenario).name}: completed {meta['steps']} steps to "
           f"t = {meta['stop_time_reached']:.6g} s in {meta['wall_time_s']:.2f} s"
-          + (f"; results in {result.csv_path}" if result.csv_path else ""))
+          + (f"; results in {files}" if files else ""))
     return EXIT_OK
 
 
@@ -326,6 +336,9 @@ def _add_core(sub: Any) -> None:
                    help="set a parameter (TOML value: 1e-3, true, \"fdsc\"); repeatable")
     p.add_argument("--fmu", action="append", metavar="COMP=FMU", default=[], help=_FMU_HELP)
     p.add_argument("--fmus", choices=FMU_FLAVOURS, help=_FMUS_HELP)
+    p.add_argument("--format", type=_formats, metavar="FORMATS",
+                   help="result files: csv (default), npy, npz or several, e.g. csv,npz "
+                        "(overrides [record] format)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check", help="validate a scenario without running it",
                        description=_para("Validate a scenario against its FMUs' model "

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -140,6 +141,56 @@ def test_binary_formats_load_back(tmp_path, mocks, fmt):
     if fmt == "csv,npz":
         assert (tmp_path / "bin" / "chain.csv").read_bytes() == \
             (tmp_path / "csv" / "chain.csv").read_bytes()
+
+
+def test_record_format_in_the_scenario_and_on_the_command_line(tmp_path, mocks, capsys):
+    from ftcosim.cli import main
+
+    path = chain(tmp_path, mocks, stop=0.1, extra="""
+        [record]
+        format = "npz"
+    """)
+    assert check_scenario(path).scenario.record.format == ("npz",)
+    assert main(["run", str(path), "--out", str(tmp_path / "a")]) == 0
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["chain.json", "chain.npz"]
+    assert str(tmp_path / "a" / "chain.npz") in capsys.readouterr().out
+    # --format overrides the scenario's; the printed line names every file written
+    assert main(["run", str(path), "--out", str(tmp_path / "b"), "--format", "csv,npy"]) == 0
+    said = capsys.readouterr().out
+    assert f"{tmp_path / 'b' / 'chain.csv'}, {tmp_path / 'b' / 'chain.npy'}" in said
+    assert read_result(tmp_path / "b" / "chain.npy").tobytes() == \
+        read_result(tmp_path / "a" / "chain.npz").tobytes()
+    meta = json.loads((tmp_path / "b" / "chain.json").read_text())
+    assert meta["result_files"] == ["chain.csv", "chain.npy"]
+
+
+@pytest.mark.parametrize("value, said", [
+    ('"xls"', "[record] format = 'xls': result format 'xls' unknown; allowed: csv, npy, npz"),
+    ("3", "[record] format = 3: must be a string"),
+    ("[]", "[record] format = []: no result format given"),
+])
+def test_bad_record_format_is_a_schema_problem(tmp_path, mocks, value, said):
+    path = chain(tmp_path, mocks, extra=f"""
+        [record]
+        format = {value}
+    """)
+    with pytest.raises(ftcosim.ScenarioError, match=re.escape(said)):
+        check_scenario(path)
+
+
+def test_run_swaps_a_component_like_the_fmu_option(tmp_path, mocks):
+    """``ftcosim.run(swap=...)`` is ``--fmu comp=path``: the swap is checked and run."""
+    path = chain(tmp_path, mocks, stop=0.05)
+    plain = ftcosim.run(path)
+    copy = tmp_path / "copy" / "Gain.fmu"
+    copy.parent.mkdir()
+    copy.write_bytes((mocks / "Gain.fmu").read_bytes())
+    swapped = ftcosim.run(path, swap={"gain": copy})
+    assert swapped.data.tobytes() == plain.data.tobytes()
+    assert swapped.meta["scenario"]["components"]["gain"]["fmu"] == str(copy)
+    with pytest.raises(ftcosim.ScenarioError, match="src.y") as err:
+        ftcosim.run(path, swap={"src": mocks / "Integrator.fmu"})
+    assert "Integrator.fmu" in str(err.value)
 
 
 def test_npy_is_valid_during_the_run(tmp_path, mocks):

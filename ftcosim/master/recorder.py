@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from ftcosim.master.scenario import RESULT_FORMATS
 from ftcosim.master.system import NonFinite, System
 
 __all__ = ["CsvSink", "NpySink", "NpzSink", "ProcessCsvSink", "RESULT_FORMATS", "Recorder",
@@ -46,7 +47,6 @@ __all__ = ["CsvSink", "NpySink", "NpzSink", "ProcessCsvSink", "RESULT_FORMATS", 
            "choose_writer", "open_sinks", "read_csv", "read_result", "write_csv",
            "write_json"]
 
-RESULT_FORMATS = ("csv", "npy", "npz")
 #: Bytes of float64 per chunk (rows = this / 8 / columns, at least 64 rows).
 CHUNK_BYTES = 1 << 20
 #: Spaces reserved after the JSON written at start, so the final JSON fits in place.
@@ -541,24 +541,6 @@ def open_sinks(folder: Path, stem: str, names: Sequence[str], formats: Iterable[
             sink.abort()
         raise
     return sinks
-
-
-def normalise_formats(result_format: str | Sequence[str] | None) -> tuple[str, ...]:
-    """``"csv"``, ``"npz"``, ``"csv,npz"`` or a sequence of names -> a tuple of formats."""
-    if result_format is None:
-        return ("csv",)
-    items = result_format.split(",") if isinstance(result_format, str) else list(result_format)
-    out: list[str] = []
-    for item in items:
-        name = str(item).strip().lower().lstrip(".")
-        if name not in RESULT_FORMATS:
-            raise ValueError(f"result format {item!r} unknown; allowed: "
-                             f"{', '.join(RESULT_FORMATS)}")
-        if name not in out:
-            out.append(name)
-    if not out:
-        raise ValueError("no result format given")
-    return tuple(out)
 
 
 # ---- the recorder -----------------------------------------------------------------------

@@ -16,11 +16,10 @@ from ftcosim.master.recorder import (
     ResultWriteError,
     StatusFile,
     choose_writer,
-    normalise_formats,
     open_sinks,
     read_result,
 )
-from ftcosim.master.scenario import Scenario, load_scenario
+from ftcosim.master.scenario import Scenario, load_scenario, normalise_formats
 from ftcosim.master.slaves import FmiCallFailed
 from ftcosim.master.system import NonFinite, build_system
 from ftcosim.master.validate import Wiring, check
@@ -113,9 +112,8 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     implementation of the algorithms instead of the compiled loop (same results).
     """
     scenario = wiring.scenario
-    if result_format is None:
-        result_format = getattr(scenario.record, "format", None)
-    formats = normalise_formats(result_format)
+    formats = normalise_formats(scenario.record.format if result_format is None
+                                else result_format)
     system = build_system(wiring)
     stepper = Stepper(system, Recorder(system, 0, 1), progress, compiled=compiled)
     meta = _meta(scenario, wiring, stepper)
@@ -130,9 +128,9 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
         stem = scenario.path.stem
         _prepare_folder(folder)
         json_path = folder / f"{stem}.json"
+        meta["result_files"] = [f"{stem}.{f}" for f in formats]
         status_file = StatusFile(json_path, {**meta, "status": "running", "steps": 0,
-                                             "n_steps": stepper.n_steps,
-                                             "result_files": [f"{stem}.{f}" for f in formats]})
+                                             "n_steps": stepper.n_steps})
         mode = choose_writer(writer, rows * len(names) if "csv" in formats else 0)
         sinks = open_sinks(folder, stem, names, formats, threaded=mode)
         paths = {s.format: Path(getattr(s, "npz_path", s.path)) for s in sinks}
@@ -257,13 +255,14 @@ def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | No
         sets: dict[str, Any] | None = None, fmus: str | None = None,
         progress: Callable[[int, int], None] | None = None,
         result_format: str | Sequence[str] | None = None, keep_data: bool | None = None,
-        writer: str | bool = "auto") -> Result:
+        writer: str | bool = "auto", swap: dict[str, str | Path] | None = None) -> Result:
     """Run ``scenario`` (a TOML path) and return its :class:`Result`.
 
     ``stop``, ``step``, ``algorithm`` override the experiment; ``sets`` maps
     ``"comp.var"`` to a parameter value; ``fmus = "python"`` runs the pythonfmu twin of
-    every FMU instead of the native FMU the scenario names. With ``out``, writes
-    ``<stem>.csv`` (or the ``result_format``: ``npy``, ``npz``, ``"csv,npz"``) and
+    every FMU instead of the native FMU the scenario names; ``swap`` maps a component
+    name to another FMU file with the same I/O contract (``ftcosim run --fmu``). With
+    ``out``, writes ``<stem>.csv`` (or the ``result_format``: ``npy``, ``npz``, ``"csv,npz"``) and
     ``<stem>.json`` there, streamed during the run and finalised also when it fails
     (``writer``, ``keep_data``: see :func:`run_wiring`; with ``keep_data = False`` no
     rows stay in memory and ``Result.data`` is read back from the file on first use).
@@ -272,6 +271,6 @@ def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | No
     :class:`ResultWriteError` (an OSError) before any FMU is loaded.
     """
     wiring = check_scenario(scenario, stop=stop, step=step, algorithm=algorithm, sets=sets,
-                            fmus=fmus)
+                            fmus=fmus, swap=swap)
     return run_wiring(wiring, out=out, progress=progress, result_format=result_format,
                       keep_data=keep_data, writer=writer)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import copy
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -52,7 +52,9 @@ _COMPONENT_KEYS = {"fmu", "parameters", "start", "description"}
 _DROP_KEY = "drop"
 #: A component's settings as ``(table, name)``: table is "parameters" or "start".
 Setting = tuple[str, str]
-_RECORD_KEYS = {"variables", "every"}
+_RECORD_KEYS = {"variables", "every", "format"}
+#: Result file formats of ``[record] format`` / ``ftcosim run --format``.
+RESULT_FORMATS = ("csv", "npy", "npz")
 _EVENT_KEYS = {"target", "action", "value", "start", "stop"}
 _EVENT_ACTIONS = {"override", "bias", "scale"}
 SIGNAL_KEYS: dict[str, set[str]] = {
@@ -112,6 +114,7 @@ class EventSpec:
 class RecordSpec:
     variables: list[str] | None = None
     every: int = 1
+    format: tuple[str, ...] = ("csv",)
 
 
 @dataclass(frozen=True)
@@ -526,7 +529,33 @@ def _record(c: SchemaChecker, doc: dict[str, Any]) -> RecordSpec:
     if not isinstance(every, int) or isinstance(every, bool) or every < 1:
         c.add(f"[record] every = {every!r} must be an integer >= 1")
         every = 1
-    return RecordSpec(variables, every)
+    fmt = table.get("format", "csv")
+    try:
+        if not isinstance(fmt, (str, list)):
+            raise ValueError("must be a string such as \"csv,npz\" or a list of formats")
+        formats = normalise_formats(fmt)
+    except ValueError as exc:
+        c.add(f"[record] format = {fmt!r}: {exc}")
+        formats = ("csv",)
+    return RecordSpec(variables, every, formats)
+
+
+def normalise_formats(result_format: str | Sequence[str] | None) -> tuple[str, ...]:
+    """``"csv"``, ``"npz"``, ``"csv,npz"`` or a sequence of names -> a tuple of formats."""
+    if result_format is None:
+        return ("csv",)
+    items = result_format.split(",") if isinstance(result_format, str) else list(result_format)
+    out: list[str] = []
+    for item in items:
+        name = str(item).strip().lower().lstrip(".")
+        if name not in RESULT_FORMATS:
+            raise ValueError(f"result format {item!r} unknown; allowed: "
+                             f"{', '.join(RESULT_FORMATS)}")
+        if name not in out:
+            out.append(name)
+    if not out:
+        raise ValueError("no result format given")
+    return tuple(out)
 
 
 #: ``--set events[i].field=value``: event i (1-based, file order after ``extends``). Component
