@@ -109,9 +109,8 @@ def section_run(tree: Path | None, repeat: int) -> tuple[list[str], dict]:
              f"| wall, median [s] | {med:.3f} | | |",
              f"| run as the JSON reports it (initialise, loop, files) [s] | "
              f"{meta['wall_time_s']:.3f} | | |",
-             f"| the same command with the CLI's plugin modules not imported (no matplotlib: "
-             f"what `ftcosim run` costs once `ftcosim.paper.reproduce` imports its figures "
-             f"lazily), best [s] | {min(lean):.3f} | <= {GOALS['run']:g} | "
+             f"| the same command with the CLI's plugin modules (paper, campaign) not "
+             f"imported, best [s] | {min(lean):.3f} | <= {GOALS['run']:g} | "
              f"{verdict(min(lean), GOALS['run'])} |", "",
              "Where the time goes (one run in one process, phases timed in order):", "",
              "| phase | s |", "|---|---:|"]

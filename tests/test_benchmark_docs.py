@@ -33,9 +33,6 @@ def test_master_overhead_docstring_names_the_wall_it_uses() -> None:
     assert said.group(1) == ("plain" if uses == "wall" else "the timed run's")
 
 
-@pytest.mark.xfail(strict=True, reason="needs fix in benchmarks/run_all.py and "
-                   "benchmarks/RESULTS.md: the '20 s run <= 3 s' goal master_overhead.py sets "
-                   "is missing from the report (and not met)")
 def test_results_report_every_goal_of_master_overhead() -> None:
     doc = " ".join(ast.get_docstring(ast.parse(OVERHEAD.read_text(encoding="utf-8"))).split())
     assert "the whole 20 s run <= 3 s" in doc  # the goal the script sets
