@@ -8,8 +8,6 @@ import ast
 import re
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 OVERHEAD = ROOT / "benchmarks" / "master_overhead.py"
 
