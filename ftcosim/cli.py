@@ -31,7 +31,7 @@ __all__ = ["main", "build_parser", "PLUGIN_MODULES", "info_lines", "result_units
 
 PLUGIN_MODULES = ["ftcosim.paper.reproduce", "ftcosim.campaign.cli", "ftcosim.ssp.export"]
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 _EXAMPLES = """examples:
   ftcosim check scenarios/paper.toml
@@ -382,7 +382,8 @@ def _add_globals(p: argparse.ArgumentParser, default: Any) -> None:
 def build_parser(plugins: list[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ftcosim", description="Co-simulation master for FMI 2.0 and 3.0 Co-Simulation FMUs.",
-        epilog=_EXAMPLES + "\nexit codes: 0 done, 1 simulation failed, 2 bad input",
+        epilog=_EXAMPLES + "\nexit codes: 0 done, 1 simulation failed, 2 bad input, "
+               "130 interrupted (Ctrl-C or SIGTERM)",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_globals(parser, None)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -419,6 +420,26 @@ class _TidyFormatter(logging.Formatter):
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM through ftcosim._entry
+        if "--debug" in (sys.argv[1:] if argv is None else argv):
+            raise
+        print(f"ftcosim: {_interrupted_line(exc)}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _interrupted_line(exc: KeyboardInterrupt) -> str:
+    result = getattr(exc, "result", None)
+    t = getattr(exc, "time", None)
+    if result is None or t is None:
+        return "interrupted before the first step; nothing was run"
+    files = ", ".join(str(p) for p in getattr(result, "paths", {}).values())
+    state = "all steps done" if result.status == "completed" else "results up to there"
+    return f"interrupted at t = {t:.9g} s; {state}" + (f" in {files}" if files else "")
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     handler = logging.StreamHandler(sys.stderr)

@@ -160,6 +160,13 @@ def native_fmus(_fmu_builds: dict[str, FmuBuilds],
     return _builds_of(_fmu_builds, tmp_path_factory, "native")
 
 
+@pytest.fixture(scope="session")
+def python_fmus(_fmu_builds: dict[str, FmuBuilds],
+                tmp_path_factory: pytest.TempPathFactory) -> FmuBuilds:
+    """The pythonfmu twins of this session, for tests of that flavour alone."""
+    return _builds_of(_fmu_builds, tmp_path_factory, "python")
+
+
 @dataclass
 class Instance:
     """One fmpy FMU2Slave with its model description, value references and log messages."""

@@ -4,6 +4,7 @@ It knows nothing of the paper, campaigns, SSP or the command line (tests/test_ar
 keeps it so). What other layers may use of it is exported here; its modules are internals.
 """
 from ftcosim.master.errors import FtcosimError, ScenarioError, SimulationError
+from ftcosim.master.interrupts import Interrupted
 from ftcosim.master.recorder import Result, ResultWriteError, read_csv, read_result
 from ftcosim.master.runner import check_scenario, run
 from ftcosim.master.scenario import (
@@ -14,6 +15,6 @@ from ftcosim.master.scenario import (
     register_loader,
 )
 
-__all__ = ["FtcosimError", "Result", "ResultWriteError", "ScenarioError", "SchemaChecker",
-           "SimulationError", "check_scenario", "load_scenario", "parse_sets", "parse_value",
-           "read_csv", "read_result", "register_loader", "run"]
+__all__ = ["FtcosimError", "Interrupted", "Result", "ResultWriteError", "ScenarioError",
+           "SchemaChecker", "SimulationError", "check_scenario", "load_scenario", "parse_sets",
+           "parse_value", "read_csv", "read_result", "register_loader", "run"]

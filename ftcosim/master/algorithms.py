@@ -27,6 +27,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from ftcosim.master.interrupts import Interrupted, StopFlag
 from ftcosim.master.recorder import Recorder
 from ftcosim.master.signals import on_grid
 from ftcosim.master.system import Node, NonFinite, System
@@ -65,6 +66,8 @@ class Stepper:
         """(t_k, h) as passed to every doStep: one pair of C doubles, updated in place."""
         self.loop_source = ""
         """The compiled loop's Python source (after :meth:`advance` compiled it)."""
+        self.stop = StopFlag()
+        """Set on SIGINT/SIGTERM (:mod:`ftcosim.master.interrupts`); read after each step."""
         recorder.sync = self.sync_inputs
 
     def sync_inputs(self, node: Node, j: int) -> None:
@@ -246,7 +249,15 @@ class Stepper:
             rec.sample(k + 1, self.t0 + (k + 1) * self.h, final=k + 1 == n)
             if progress is not None and k % tick == 0:
                 progress(k + 1, n)
+            if self.stop.signum:
+                raise Interrupted(self.stop.signum, self.t0 + (k + 1) * self.h)
         self.current = None
+
+    def check_stop(self) -> None:
+        """Raise :class:`Interrupted` if a signal arrived (between stages of a run)."""
+        if self.stop.signum:
+            reached = self.time(self.k) if self.recorder.n else None
+            raise Interrupted(self.stop.signum, reached)
 
 
 # ---- helpers shared by the methods and the compiled loop ----------------------------------
@@ -490,11 +501,11 @@ def compile_loop(stepper: Stepper) -> tuple[Callable[[int, int], None], str]:
               FINITE=_check_finite, INEV=_apply_in_events,
               OUTEV=_apply_out_events, PROP=stepper.propagate, TUNE=stepper.tune,
               REFILL=refill, NEXTB=next_bound, PROGRESS=stepper.progress,
-              TICK=max(1, n // 200), W=width)
+              TICK=max(1, n // 200), W=width, STOP=stepper.stop, INTR=Interrupted)
     src.used.update({"SELF", "TK", "HK", "T0", "H", "NST", "SAMPLE"})
     lines = ["def loop(k0, k1):"]
     names = sorted(src.used | {"FINITE", "INEV", "OUTEV", "PROP", "TUNE", "REFILL", "NEXTB",
-                               "PROGRESS", "TICK", "W"})
+                               "PROGRESS", "TICK", "W", "STOP", "INTR"})
     lines += [f"    {name} = _G_{name}" for name in names]
     lines += ["    HK.value = H",
               "    done = k0",
@@ -517,6 +528,7 @@ def compile_loop(stepper: Stepper) -> tuple[Callable[[int, int], None], str]:
     tail = ["done = j", "SAMPLE(j, T0 + j * H, j == NST)"]
     if stepper.progress is not None:
         tail += ["if k % TICK == 0:", "    PROGRESS(j, NST)"]
+    tail += ["if STOP.signum:", "    raise INTR(STOP.signum, T0 + j * H)"]
     lines += ["            " + line for line in tail]
     lines += ["    finally:",
               "        SELF.k = done"]

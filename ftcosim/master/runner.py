@@ -10,6 +10,7 @@ from typing import Any
 
 from ftcosim.master.algorithms import Stepper
 from ftcosim.master.errors import SimulationError
+from ftcosim.master.interrupts import Interrupted, StopFlag, deferred_signals
 from ftcosim.master.recorder import (
     Recorder,
     Result,
@@ -110,12 +111,34 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     from the files when first used; ``None``: keep unless files are written and the rows
     would pass :data:`KEEP_LIMIT_BYTES`). ``compiled = False`` runs the reference
     implementation of the algorithms instead of the compiled loop (same results).
+
+    SIGINT and SIGTERM (from the main thread) stop the run at the next step boundary: the
+    FMUs are freed, the files end on the last completed step, the JSON says
+    ``interrupted``, and :class:`Interrupted` (a KeyboardInterrupt, with ``.result``) is
+    raised. A signal that arrives after the last step still raises it, with the complete
+    result, so that a caller running many scenarios stops.
     """
+    flag = StopFlag()
+    with deferred_signals(flag):
+        result = _run_deferred(wiring, flag, out, progress, result_format, keep_data, writer,
+                               compiled, chunk_rows)
+    if flag.signum:
+        stopped = Interrupted(flag.signum, result.meta.get("stop_time_reached"))
+        stopped.result = result
+        raise stopped
+    return result
+
+
+def _run_deferred(wiring: Wiring, flag: StopFlag, out: str | Path | None,
+                  progress: Callable[[int, int], None] | None,
+                  result_format: str | Sequence[str] | None, keep_data: bool | None,
+                  writer: str | bool, compiled: bool, chunk_rows: int | None) -> Result:
     scenario = wiring.scenario
     formats = normalise_formats(scenario.record.format if result_format is None
                                 else result_format)
     system = build_system(wiring)
     stepper = Stepper(system, Recorder(system, 0, 1), progress, compiled=compiled)
+    stepper.stop = flag
     meta = _meta(scenario, wiring, stepper)
     names = ["time"] + [p.name for p in wiring.record]
     rows = stepper.n_steps // max(1, scenario.record.every) + 2
@@ -146,8 +169,11 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     wall = time.perf_counter()
     error: SimulationError | None = None
     write_error: ResultWriteError | None = None
+    interrupted: Interrupted | None = None
     try:
+        stepper.check_stop()
         stepper.initialise()
+        stepper.check_stop()
         stepper.advance()
         for node in system.nodes:
             stepper.current = node
@@ -156,6 +182,8 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
         error = _simulation_error(exc, stepper)
     except ResultWriteError as exc:
         write_error = exc
+    except Interrupted as exc:
+        interrupted = exc
     except BaseException:
         # Interrupted (KeyboardInterrupt, SystemExit): free the FMUs, keep the results up to
         # the last completed step, mark the JSON, and let the interruption go on.
@@ -164,9 +192,12 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
         raise
     finally:
         system.free()
-    write_error = _finish(stepper, recorder, status_file, meta, wall,
-                          "completed" if error is None and write_error is None else "failed",
-                          error, write_error)
+    if interrupted is not None:
+        status = "interrupted"
+    else:
+        status = "completed" if error is None and write_error is None else "failed"
+    write_error = _finish(stepper, recorder, status_file, meta, wall, status, error,
+                          write_error)
     if write_error is not None and error is None:
         t = stepper.time(stepper.k)
         error = SimulationError(f"writing results failed at t = {t:.9g} s: {write_error}",
@@ -179,6 +210,10 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     result.paths = paths
     result.csv_path = paths.get("csv")
     result.json_path = json_path
+    if interrupted is not None:
+        flag.signum = 0  # reported here; run_wiring must not raise it a second time
+        interrupted.result = result
+        raise interrupted
     if error is not None:
         error.result = result
         raise error
