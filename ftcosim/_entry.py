@@ -22,7 +22,12 @@ def main() -> int:
         print("ftcosim: interrupted before the first step (while starting); nothing was run",
               file=sys.stderr)
         return EXIT_INTERRUPTED
-    return cli_main()
+    code = cli_main()
+    # A process that loaded a pythonfmu FMU can abort in the C runtime's exit handlers
+    # (a pythonfmu 0.7.0 bug): end it without them, keeping the exit code.
+    from ftcosim.master.process_exit import exit_code
+
+    return exit_code(code)
 
 
 if __name__ == "__main__":

@@ -7,15 +7,20 @@ axes and random variables over any ``comp.var`` parameter, and the metrics to ke
 deterministic id ``<index>-<hash of its settings>``. :func:`run_campaign` executes the runs
 not yet in the results table on an executor (:mod:`ftcosim.campaign.executors`) and appends each
 finished row at once (flush + fsync), so an interrupted campaign resumes where it stopped.
+One campaign at a time writes a folder (:class:`FolderLock`), and every check of the folder
+happens before the first write into it, so a refused call leaves it as it was.
 """
 from __future__ import annotations
 
 import hashlib
 import itertools
 import json
+import logging
 import math
+import os
 import shlex
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +32,11 @@ try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
+
+try:
+    import fcntl
+except ImportError:  # Windows has no flock: campaigns run there, only without the folder lock
+    fcntl = None  # type: ignore[assignment]
 
 from ftcosim.campaign.metrics import (
     METRICS,
@@ -42,11 +52,12 @@ from ftcosim.campaign.metrics import (
 from ftcosim.campaign.table import RESULTS, CampaignError, Table, read_results
 from ftcosim.master import SchemaChecker
 
-__all__ = ["CampaignError", "Campaign", "Variable", "Run", "CampaignSummary", "load_campaign",
-           "run_campaign", "read_results", "reproduce_command", "DISTRIBUTIONS", "RESULTS",
-           "PLAN", "MANIFEST"]
+__all__ = ["CampaignError", "Campaign", "Variable", "Run", "CampaignSummary", "FolderLock",
+           "load_campaign", "run_campaign", "read_results", "reproduce_command",
+           "DISTRIBUTIONS", "RESULTS", "PLAN", "MANIFEST", "LOCK"]
 
 PLAN, MANIFEST, TIMINGS, SCENARIO = "plan.json", "campaign.json", "timings.csv", "scenario.toml"
+LOCK = "campaign.lock"
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 #: Distribution -> required keys; all drawn with numpy's Generator of the same name.
@@ -214,21 +225,25 @@ def _draw(p: SchemaChecker, spec: dict[str, Any], where: str, rng: np.random.Gen
     if not all(_is_number(x) for x in a):
         p.add(f"{where}: {', '.join(needed)} must be numbers")
         return []
-    if dist == "uniform":
-        x = rng.uniform(a[0], a[1], n)
-    elif dist == "normal":
-        x = rng.normal(a[0], a[1], n)
-    elif dist == "lognormal":
-        x = rng.lognormal(a[0], a[1], n)
-    elif dist == "loguniform":
-        if a[0] <= 0 or a[1] <= 0:
-            p.add(f"{where}: loguniform needs low > 0 and high > 0")
-            return []
-        x = np.exp(rng.uniform(math.log(a[0]), math.log(a[1]), n))
-    elif dist == "triangular":
-        x = rng.triangular(a[0], a[1], a[2], n)
-    else:  # integers, high inclusive like a grid range
-        return [int(v) for v in rng.integers(a[0], a[1], n, endpoint=True)]
+    try:  # numpy refuses bad parameters (scale < 0, a range past float) with these
+        if dist == "uniform":
+            x = rng.uniform(a[0], a[1], n)
+        elif dist == "normal":
+            x = rng.normal(a[0], a[1], n)
+        elif dist == "lognormal":
+            x = rng.lognormal(a[0], a[1], n)
+        elif dist == "loguniform":
+            if a[0] <= 0 or a[1] <= 0:
+                p.add(f"{where}: loguniform needs low > 0 and high > 0")
+                return []
+            x = np.exp(rng.uniform(math.log(a[0]), math.log(a[1]), n))
+        elif dist == "triangular":
+            x = rng.triangular(a[0], a[1], a[2], n)
+        else:  # integers, high inclusive like a grid range
+            return [int(v) for v in rng.integers(a[0], a[1], n, endpoint=True)]
+    except (ValueError, OverflowError) as exc:
+        p.add(f"{where}: {dist}({', '.join(repr(v) for v in a)}): {exc}")
+        return []
     clip = spec.get("clip")
     if clip is not None:
         if not (isinstance(clip, list) and len(clip) == 2 and all(_is_number(c) for c in clip)):
@@ -493,6 +508,8 @@ class CampaignSummary:
     wall_s: float
     executor: str
     workers: int
+    ran: int = 0  # runs finished by this call
+    left: int = 0  # runs still to do after this call (not attempted: --limit)
 
     @property
     def failed(self) -> int:
@@ -501,9 +518,10 @@ class CampaignSummary:
     def line(self, label: str) -> str:
         parts = [f"{self.counts.get(s, 0)} {s}" for s in (STATUS_OK, STATUS_VIOLATED,
                                                             STATUS_FAILED)]
-        return (f"{label}: {self.total} runs ({self.skipped} already done), {', '.join(parts)}"
-                f"; {self.wall_s:.1f} s on {self.executor} ({self.workers} workers); "
-                f"results in {self.out / RESULTS}")
+        later = f", {self.left} not attempted (rerun to continue)" if self.left else ""
+        return (f"{label}: {self.total} runs ({self.skipped} already done), {self.ran} ran "
+                f"now{later}; {', '.join(parts)}; {self.wall_s:.1f} s on {self.executor} "
+                f"({self.workers} workers); results in {self.out / RESULTS}")
 
 
 class _Progress:
@@ -513,17 +531,20 @@ class _Progress:
     log or pipe (batch jobs) a line every 5 % of the runs and, between them, one every
     ``interval`` seconds (a timer thread: runs may take longer than that), so a campaign
     is never silent for long. The ETA counts only this invocation's runs (a resumed
-    campaign starts part-done).
+    campaign starts part-done). With ``campaign`` (the campaign's size, when this call does
+    only ``total`` of its runs: ``--limit``) the counts are this call's and say so, so that
+    the first line does not promise the whole campaign.
     """
 
     def __init__(self, total: int, done: int, stream: Any = None, interval: float = 5.0,
-                 tty: bool | None = None):
+                 tty: bool | None = None, campaign: int | None = None):
         import threading
 
         self.stream = stream or sys.stderr
         self.tty = (hasattr(self.stream, "isatty") and self.stream.isatty()) if tty is None \
             else tty
         self.total, self.start_done, self.t0 = total, done, time.perf_counter()
+        self.campaign = campaign
         self.done, self.failed = done, 0
         self.every = max(1, total // 20)
         self.interval = interval
@@ -545,7 +566,8 @@ class _Progress:
         new = self.done - self.start_done
         eta = elapsed / new * (self.total - self.done) if new else math.nan
         eta_txt = "--:--" if math.isnan(eta) else f"{int(eta) // 60:02d}:{int(eta) % 60:02d}"
-        return (f"{self.done}/{self.total} runs, {self.failed} failed, "
+        scope = "" if self.campaign is None else f" this call ({self.campaign} in the campaign)"
+        return (f"{self.done}/{self.total} runs{scope}, {self.failed} failed, "
                 f"{int(elapsed) // 60:02d}:{int(elapsed) % 60:02d} elapsed, eta {eta_txt}")
 
     def _show(self) -> None:
@@ -573,42 +595,205 @@ class _Progress:
                 self.stream.flush()
 
 
-def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...], list[str]]:
-    """Write the derived scenario, check it with run 0's settings, guard against mixing."""
+class FolderLock:
+    """An exclusive advisory lock on ``folder/campaign.lock`` while one campaign writes it.
+
+    ``flock`` without waiting: a second campaign on the folder is refused at once, with the
+    holder's pid (written into the file). The kernel drops the lock when its process dies,
+    so the file a killed campaign leaves behind blocks nobody. The holder removes the file
+    before it lets go, and an acquirer keeps a lock only if the file it locked is still the
+    one at that path: otherwise a campaign that opened the file just before its removal
+    and one that created the next file could both believe they hold the folder.
+    """
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.path = folder / LOCK
+        self.fd: int | None = None
+
+    def _holder(self, fd: int) -> str:
+        try:
+            text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+        except OSError:
+            text = ""
+        return f"pid {text}" if text.isdigit() else "pid unknown"
+
+    def acquire(self) -> None:
+        """Take the lock or raise CampaignError; creates nothing else in the folder."""
+        if fcntl is None:
+            return
+        while True:
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise CampaignError(f"{self.path}: cannot create the campaign's lock file: "
+                                    f"{exc.strerror}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = self._holder(fd)
+                os.close(fd)
+                raise CampaignError(f"{self.folder}: another campaign ({holder}) is writing "
+                                    "this folder; wait for it to end or use another --out "
+                                    "folder") from None
+            except OSError as exc:
+                # A file system without flock (some network mounts): run unguarded rather
+                # than not at all.
+                os.close(fd)
+                logging.getLogger("ftcosim").warning(
+                    "%s: cannot lock (%s); nothing stops a second campaign on this folder",
+                    self.path, exc.strerror)
+                return
+            if self._is_ours(fd):
+                break
+            os.close(fd)  # locked a file that was just removed: try the new one
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        self.fd = fd
+
+    def _is_ours(self, fd: int) -> bool:
+        try:
+            here, ours = os.stat(self.path), os.fstat(fd)
+        except FileNotFoundError:
+            return False
+        return (here.st_dev, here.st_ino) == (ours.st_dev, ours.st_ino)
+
+    def release(self) -> None:
+        if self.fd is None:
+            return
+        try:
+            if self._is_ours(self.fd):
+                os.unlink(self.path)  # while still locked: see the class docstring
+        finally:
+            os.close(self.fd)
+            self.fd = None
+
+    def __enter__(self) -> FolderLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+@dataclass
+class _Checked:
+    """What the checks of :func:`_check` found, for :func:`_commit` to write."""
+
+    scenario: str  # the derived scenario's text
+    fingerprint: str
+    defaults: tuple[float, ...]  # limit defaults from the model descriptions
+    fmus: list[str]
+
+
+def _manifest_fingerprint(manifest: Path) -> Any:
+    try:
+        return json.loads(manifest.read_text(encoding="utf-8")).get("fingerprint")
+    except (OSError, ValueError, AttributeError) as exc:
+        raise CampaignError(f"{manifest}: unreadable ({exc}); use another --out folder or "
+                            "delete it") from None
+
+
+def _check(c: Campaign, out: Path, work: Path) -> _Checked:
+    """Check the derived scenario (written into ``work``) with run 0's settings, guard
+    against mixing campaigns in ``out``; writes nothing into ``out``."""
     from ftcosim.master import check_scenario
 
-    out.mkdir(parents=True, exist_ok=True)
-    scenario = out / SCENARIO
-    scenario.write_text(_derived_scenario(c), encoding="utf-8")
-    wiring = check_scenario(scenario, sets=c.runs[0].sets if c.runs else None)
-    fingerprint = _fingerprint(c, scenario, wiring)
+    text = _derived_scenario(c)
+    # Same name as in the folder, so that messages read the same; its only path (extends)
+    # is absolute, so the folder it is checked from cannot change the result.
+    trial = work / SCENARIO
+    trial.write_text(text, encoding="utf-8")
+    wiring = check_scenario(trial, sets=c.runs[0].sets if c.runs else None)
+    fingerprint = _fingerprint(c, trial, wiring)
     manifest = out / MANIFEST
     if manifest.is_file() and (out / RESULTS).is_file():
-        old = json.loads(manifest.read_text(encoding="utf-8")).get("fingerprint")
-        if old != fingerprint:
+        if _manifest_fingerprint(manifest) != fingerprint:
             raise CampaignError(f"{out} holds results of another campaign definition (base "
                                 "scenario, FMUs, fixed settings or metrics changed); use "
                                 "another --out folder or delete it")
+    return _Checked(text, fingerprint, _model_defaults(wiring, c.metrics),
+                    [str(comp.fmu) for comp in wiring.scenario.components.values()])
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """A kill mid-write must not leave a cut manifest: the next start could not read it."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _commit(c: Campaign, out: Path, checked: _Checked) -> str:
+    """Write the derived scenario, ``campaign.json`` and ``plan.json``; the scenario's path."""
     from ftcosim._version import __version__
 
+    scenario = out / SCENARIO
+    _write_atomic(scenario, checked.scenario)
     info = {"campaign": str(c.path), "description": c.description, "scenario": str(c.scenario),
             "experiment": c.experiment, "fixed": c.fixed, "seed": c.seed, "samples": c.samples,
-            "runs": len(c.runs), "fingerprint": fingerprint, "ftcosim": __version__,
+            "runs": len(c.runs), "fingerprint": checked.fingerprint, "ftcosim": __version__,
             "variables": [{"name": v.name, "kind": v.kind, "targets": list(v.targets),
                            "plus": v.plus, "levels": len(v.values) if v.kind == "grid" else None}
                           for v in c.variables],
             "metrics": {"keep": list(c.metrics.keep), "saturation": c.metrics.saturation,
                         "settle_time": c.metrics.settle_time}, "report": c.report}
-    manifest.write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
+    _write_atomic(out / MANIFEST, json.dumps(info, indent=2) + "\n")
     plan = [{"index": r.index, "id": r.id, "values": r.values, "sets": r.sets} for r in c.runs]
-    (out / PLAN).write_text(json.dumps(plan, indent=1) + "\n", encoding="utf-8")
-    files = [str(scenario), str(c.scenario),
-             *(str(comp.fmu) for comp in wiring.scenario.components.values())]
-    return str(scenario), _model_defaults(wiring, c.metrics), files
+    _write_atomic(out / PLAN, json.dumps(plan, indent=1) + "\n")
+    return str(scenario)
+
+
+def _prepare(c: Campaign, out: Path) -> tuple[str, tuple[float, ...], list[str]]:
+    """Check and write the folder without the lock (benchmarks that execute runs by hand).
+
+    Returns the derived scenario's path, the limit defaults and the files workers must see.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="ftcosim-campaign-") as work:
+        checked = _check(c, out, Path(work))
+    scenario = _commit(c, out, checked)
+    return scenario, checked.defaults, [scenario, str(c.scenario), *checked.fmus]
 
 
 def _default_out(c: Campaign) -> Path:
     return c.out or Path("out") / "campaigns" / c.path.stem
+
+
+def _check_limit(limit: Any) -> None:
+    if limit is not None and (not isinstance(limit, int) or isinstance(limit, bool)
+                              or limit < 1):
+        raise CampaignError(f"limit = {limit!r}: must be an integer >= 1 (the number of new "
+                            "runs to do now), or None for all")
+
+
+def _open_folder(folder: Path) -> tuple[FolderLock, bool]:
+    """Create the folder if needed and lock it; (lock, whether the folder was created)."""
+    if folder.exists() and not folder.is_dir():
+        raise CampaignError(f"{folder}: --out must be a folder; this is a file")
+    created = not folder.exists()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CampaignError(f"{folder}: cannot create the results folder: "
+                            f"{exc.strerror}") from None
+    lock = FolderLock(folder)
+    try:
+        lock.acquire()
+    except BaseException:
+        if created:
+            _remove_if_empty(folder)
+        raise
+    return lock, created
+
+
+def _remove_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()  # only an empty folder: a refused call leaves no trace
+    except OSError:
+        pass
 
 
 def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = None,
@@ -619,39 +804,76 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
 
     ``workers``: local pool size (default: CPUs; 0 = in this process); ``scheduler``: a
     Dask scheduler address instead. ``retry_failed`` reruns runs recorded as failed;
-    ``limit`` stops after that many new runs (for trying a file out). ``executor``: an
-    :class:`ftcosim.campaign.executors.Executor` to use instead (tests, benchmarks).
-    """
-    from ftcosim.campaign.executors import DaskExecutor, make_executor
+    ``limit`` (>= 1) stops after that many new runs (for trying a file out). ``executor``:
+    an :class:`ftcosim.campaign.executors.Executor` to use instead (tests, benchmarks).
 
+    The folder is locked for the whole call (a second campaign on it raises CampaignError
+    at once), and every check of the folder happens before anything is written into it:
+    a CampaignError leaves the folder as it was.
+    """
+    from ftcosim.campaign.executors import make_executor
+
+    _check_limit(limit)
     c = campaign if isinstance(campaign, Campaign) else load_campaign(campaign)
     folder = Path(out) if out is not None else _default_out(c)
-    scenario, defaults, files = _prepare(c, folder)
-    table = Table(folder / RESULTS, c.columns())
-    done = table.open()
+    lock, created = _open_folder(folder)
+    committed = False
+    ex: Any = None
     try:
+        table = Table(folder / RESULTS, c.columns())
+        with tempfile.TemporaryDirectory(prefix="ftcosim-campaign-") as work:
+            checked = _check(c, folder, Path(work))
+        done = table.rows()
         unknown = set(done) - {r.id for r in c.runs}
         if unknown:
             raise CampaignError(f"{table.path}: {len(unknown)} rows with ids this campaign "
                                 "does not produce (its axes changed?); use another --out folder")
+        ex = executor or make_executor(workers, scheduler)
+        scenario = _commit(c, folder, checked)
+        committed = True
+        summary = _execute(c, folder, table, ex, scenario, checked, retry_failed, limit,
+                           progress)
+    finally:
+        try:
+            if ex is not None:
+                ex.close()
+        finally:
+            lock.release()
+            if created and not committed:
+                _remove_if_empty(folder)
+    return summary
+
+
+def _execute(c: Campaign, folder: Path, table: Table, ex: Any, scenario: str,
+             checked: _Checked, retry_failed: bool, limit: int | None,
+             progress: bool) -> CampaignSummary:
+    """The runs of one call on ``ex``, each row appended to the table as it arrives."""
+    from ftcosim.campaign.executors import DaskExecutor
+
+    done = table.open()
+    try:
         if retry_failed:
             done = {k: r for k, r in done.items() if r["status"] != STATUS_FAILED}
-        todo = [r for r in c.runs if r.id not in done]
-        if limit is not None:
-            todo = todo[:limit]
+        remaining = [r for r in c.runs if r.id not in done]
+        todo = remaining[:limit] if limit is not None else remaining
         counts = {s: 0 for s in (STATUS_OK, STATUS_VIOLATED, STATUS_FAILED)}
         for r in done.values():
             counts[r["status"]] = counts.get(r["status"], 0) + 1
-        tasks = [RunTask(r.id, r.index, scenario, r.sets, c.metrics, defaults) for r in todo]
+        tasks = [RunTask(r.id, r.index, scenario, r.sets, c.metrics, checked.defaults)
+                 for r in todo]
         by_id = {r.id: r for r in c.runs}
-        ex = executor or make_executor(workers, scheduler)
-        bar = _Progress(len(c.runs), len(done)) if progress else None
+        partial = len(todo) < len(remaining)
+        # With runs left for later, count this call's runs: "0/225" would promise them all.
+        bar = None if not progress else (
+            _Progress(len(todo), 0, campaign=len(c.runs)) if partial
+            else _Progress(len(c.runs), len(done)))
+        offset = len(done) if partial else 0
         wall = time.perf_counter()
+        ran = 0
         timings = open(folder / TIMINGS, "a", encoding="utf-8")
         try:
             if isinstance(ex, DaskExecutor):
-                ex.check_workers(files)
-            finished = len(done)
+                ex.check_workers([scenario, str(c.scenario), *checked.fmus])
             for task, row in ex.run(execute_run, tasks, failed_row):
                 run = by_id[task.run_id]
                 wall_s, cpu_s = row.pop("_wall_s", math.nan), row.pop("_cpu_s", math.nan)
@@ -660,12 +882,11 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
                 timings.write(f"{run.id},{wall_s!r},{cpu_s!r}\n")
                 timings.flush()
                 counts[row["status"]] = counts.get(row["status"], 0) + 1
-                finished += 1
+                ran += 1
                 if bar:
-                    bar.update(finished, counts[STATUS_FAILED])
+                    bar.update(len(done) + ran - offset, counts[STATUS_FAILED])
         finally:
             timings.close()
-            ex.close()
             if bar:
                 bar.close()
         wall = time.perf_counter() - wall
@@ -674,7 +895,8 @@ def run_campaign(campaign: str | Path | Campaign, *, out: str | Path | None = No
     _columns, rows = read_results(folder)
     if len(rows) == len(c.runs):
         table.compact([r.id for r in c.runs])
-    return CampaignSummary(folder, len(c.runs), len(done), counts, wall, ex.name, ex.workers)
+    return CampaignSummary(folder, len(c.runs), len(done), counts, wall, ex.name, ex.workers,
+                           ran=ran, left=len(remaining) - ran)
 
 
 # -- reproducing one run -------------------------------------------------------------------

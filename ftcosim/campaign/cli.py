@@ -26,12 +26,14 @@ _EXAMPLES = """examples:
   ftcosim campaign campaigns/monte_carlo.toml --scheduler tcp://10.0.0.5:8786
   ftcosim campaign campaigns/fault_severity.toml --limit 3     # try the first 3 runs
 
-A rerun with the same --out resumes: runs already in results.csv are skipped. Progress
-goes to stderr: a bar on a terminal, else a line every 5 % of the runs and every 5 s.
+A rerun with the same --out resumes: runs already in results.csv are skipped. One campaign
+at a time writes a folder: a second one on it is refused at once. Progress goes to
+stderr: a bar on a terminal, else a line every 5 % of the runs and every 5 s.
 Afterwards, plots and worst cases: ftcosim campaign-report out/fault_severity
 exit codes: 0 every run recorded and none failed (constraint violations are results, not
-failures), 1 some run failed (recorded with its error), 2 bad campaign file or folder,
-130 interrupted (finished runs are kept; rerun to resume).
+failures), 1 some run failed (recorded with its error), 2 bad campaign file, folder or
+option (also: another campaign is writing the folder), 130 interrupted (finished runs
+are kept; rerun to resume).
 """
 
 _REPORT_EXAMPLES = """example:
@@ -43,16 +45,32 @@ exit codes: 0 written, 2 not a campaign folder or an unknown --x/--y/--by/--metr
 """
 
 
-def cmd_campaign(args: argparse.Namespace) -> int:
-    c = load_campaign(args.campaign)
-    out = Path(args.out) if args.out else _default_out(c)
+def _at_least_one(text: str) -> int:
     try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1 (the number of new runs to "
+                                         "do now; leave it out for all)")
+    return value
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    out: Path | None = None
+    try:
+        c = load_campaign(args.campaign)
+        out = Path(args.out) if args.out else _default_out(c)
         summary = run_campaign(c, out=out, workers=args.workers, scheduler=args.scheduler,
                                retry_failed=args.retry_failed, limit=args.limit,
                                progress=not args.quiet)
     except KeyboardInterrupt:
-        print(f"ftcosim: interrupted; the finished runs are in {out / RESULTS}; rerun the "
-              "same command to resume", file=sys.stderr)
+        if out is None:
+            print("ftcosim: interrupted while reading the campaign file; nothing was run",
+                  file=sys.stderr)
+        else:
+            print(f"ftcosim: interrupted; the finished runs are in {out / RESULTS}; rerun "
+                  "the same command to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     print(summary.line(c.label))
     return EXIT_FAILED if summary.failed else EXIT_OK
@@ -84,7 +102,8 @@ def add_campaign_parsers(subparsers: Any) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed "
                    "scheduler, e.g. tcp://host:8786 (needs ftcosim[cluster])")
     p.add_argument("--retry-failed", action="store_true", help="rerun runs recorded as failed")
-    p.add_argument("--limit", type=int, help="run at most this many new runs")
+    p.add_argument("--limit", type=_at_least_one, metavar="N", help="run at most N (>= 1) "
+                   "new runs; the summary says how many are left for a later call")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_campaign)
     p = subparsers.add_parser("campaign-report", help="plots and worst cases of a campaign",

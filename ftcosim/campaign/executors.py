@@ -62,6 +62,9 @@ def _ignore_sigint() -> None:
     # Ctrl-C goes to the whole foreground process group; only the parent should react
     # (it stops the pool), so workers do not print a traceback each.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from ftcosim.master import end_worker
+
+    end_worker()  # no pythonfmu crash at the worker's exit (ftcosim.master.process_exit)
 
 
 class ProcessPoolExecutorBackend(Executor):

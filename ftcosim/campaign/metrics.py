@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -177,16 +179,44 @@ def failed_row(task: RunTask, error: str, t_end: float = math.nan) -> dict[str, 
     return row
 
 
+@contextmanager
+def _noting_sigint() -> Iterator[list[int]]:
+    """A list that gets an entry when SIGINT arrives inside the block; the signal still
+    raises KeyboardInterrupt as usual.
+
+    Only where Python's own handler is in place in the main thread, i.e. a run in the
+    campaign's process (``--workers 0``): pool workers ignore SIGINT, Dask runs tasks in
+    other threads, and a handler of someone else's is left alone.
+    """
+    seen: list[int] = []
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield seen
+        return
+
+    def note(signum: int, frame: Any) -> None:
+        seen.append(signum)
+        signal.default_int_handler(signum, frame)
+
+    signal.signal(signal.SIGINT, note)
+    try:
+        yield seen
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def execute_run(task: RunTask) -> dict[str, Any]:
     """Run one task and return its row; never raises for a failing run (records it).
 
-    Runs of one process share its extracted FMUs and loaded libraries (the master keeps
-    them between runs); nothing is written to disk, the rows stay in memory for the metrics.
+    An interrupted run (KeyboardInterrupt) raises: it is no result, and the next start of
+    the campaign runs it again. Runs of one process share its extracted FMUs and loaded
+    libraries (the master keeps them between runs); nothing is written to disk, the rows
+    stay in memory for the metrics.
     """
     from ftcosim.master import ScenarioError, SimulationError, run
 
     log = logging.getLogger("ftcosim")
-    with _RUN_LOCK:
+    with _RUN_LOCK, _noting_sigint() as interrupted:
         # The parent checked the scenario and showed its warnings once; a warning per run
         # would bury the progress bar. Errors still show.
         level = log.level
@@ -215,6 +245,11 @@ def execute_run(task: RunTask) -> dict[str, Any]:
                 row["status"] = STATUS_VIOLATED
         finally:
             log.setLevel(level)
+        if interrupted:
+            # Ctrl-C reached the run but did not end it as an interruption: a pythonfmu FMU
+            # turns the KeyboardInterrupt raised in its code into fmi2Fatal (a "failed"
+            # row), and a ctypes callback swallows it. Either way the row is no result.
+            raise KeyboardInterrupt
         # Timings leave the row before it reaches the table (machine-dependent numbers).
         row["_wall_s"] = time.perf_counter() - wall
         row["_cpu_s"] = time.process_time() - cpu

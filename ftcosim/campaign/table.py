@@ -73,16 +73,35 @@ class Table:
         self.columns = columns
         self.fh: Any = None
 
+    def rows(self) -> dict[str, dict[str, str]]:
+        """The rows already in the table, by id (the last one wins), without touching it.
+
+        A half-written last line is left out here and cut off only by :meth:`open`, so that
+        a campaign that refuses the folder afterwards has changed nothing in it.
+        """
+        if not self.path.is_file():
+            return {}
+        data = self.path.read_bytes()
+        data = data[:data.rfind(b"\n") + 1]
+        if not data:
+            return {}
+        try:
+            reader = csv.DictReader(io.StringIO(data.decode("utf-8"), newline=""))
+            columns = list(reader.fieldnames or [])
+            rows = {r["id"]: r for r in reader if r.get("id")}
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise CampaignError(f"{self.path}: not a results table ({exc}); use another "
+                                "--out folder") from None
+        if columns != self.columns:
+            raise CampaignError(f"{self.path}: its columns differ from this campaign's; "
+                                "use another --out folder")
+        return rows
+
     def open(self) -> dict[str, dict[str, str]]:
         """Open for appending; returns the rows already there, by id."""
-        done: dict[str, dict[str, str]] = {}
-        if self.path.is_file() and self.path.stat().st_size:
+        done = self.rows()
+        if self.path.is_file():
             repair_tail(self.path)
-            columns, rows = read_results(self.path.parent)
-            if columns != self.columns:
-                raise CampaignError(f"{self.path}: its columns differ from this campaign's; "
-                                    "use another --out folder")
-            done = {r["id"]: r for r in rows}
         new = not self.path.is_file() or self.path.stat().st_size == 0
         self.fh = open(self.path, "a", newline="", encoding="utf-8")
         if new:

@@ -5,6 +5,7 @@ keeps it so). What other layers may use of it is exported here; its modules are 
 """
 from ftcosim.master.errors import FtcosimError, ScenarioError, SimulationError
 from ftcosim.master.interrupts import Interrupted
+from ftcosim.master.process_exit import end_worker, exit_code
 from ftcosim.master.recorder import Result, ResultWriteError, read_csv, read_result
 from ftcosim.master.runner import check_scenario, run
 from ftcosim.master.scenario import (
@@ -16,5 +17,6 @@ from ftcosim.master.scenario import (
 )
 
 __all__ = ["FtcosimError", "Interrupted", "Result", "ResultWriteError", "ScenarioError",
-           "SchemaChecker", "SimulationError", "check_scenario", "load_scenario", "parse_sets",
-           "parse_value", "read_csv", "read_result", "register_loader", "run"]
+           "SchemaChecker", "SimulationError", "check_scenario", "end_worker", "exit_code",
+           "load_scenario", "parse_sets", "parse_value", "read_csv", "read_result",
+           "register_loader", "run"]

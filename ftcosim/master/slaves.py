@@ -34,6 +34,8 @@ from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.model_description import ModelDescription
 
+from ftcosim.master.process_exit import mark_embedded_python
+
 __all__ = ["FmiCallFailed", "RawCall", "Reader", "Slave", "STATUS_NAMES", "array_arg",
            "double_view", "pointer_arg", "raw_function"]
 
@@ -312,6 +314,8 @@ def _unzipped(path: Path) -> str:
             shutil.rmtree(folder, ignore_errors=True)
             raise
         _UNZIPPED[key] = folder
+    if (Path(folder) / "resources" / "slavemodule.txt").is_file():  # pythonfmu's marker
+        mark_embedded_python(str(path))
     return folder
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from ftcosim.fmubuild.build import COMPONENTS_DIR
 from ftcosim.fmubuild.flavours import FLAVOURS, build_flavour
-from ftcosim.master import read_csv
+from ftcosim.master import end_worker, read_csv
 from ftcosim.paper.analysis import (
     CASES,
     FAULT_WINDOWS,
@@ -145,6 +145,7 @@ class _WorkerLogFormat(logging.Formatter):
 def _init_worker(progress_queue: Any) -> None:
     global _PROGRESS_QUEUE
     _PROGRESS_QUEUE = progress_queue
+    end_worker()  # no pythonfmu crash at the worker's exit (ftcosim.master.process_exit)
     # A spawned worker has no logging set-up: its FMU warnings would reach stderr bare,
     # through logging's last resort. Name their source, as the command line does.
     handler = logging.StreamHandler(sys.stderr)
