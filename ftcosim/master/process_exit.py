@@ -1,6 +1,7 @@
 """Ending a process that has loaded a pythonfmu library, without its crash at exit.
 
-pythonfmu 0.7.0 (and pythonfmu3 0.3.4, built the same way) keep their interpreter guard in
+pythonfmu 0.7.0 (and pythonfmu3 0.3.4, whose binaries have the same static and destructor by
+their symbols) keep their interpreter guard in
 a static ``std::shared_ptr``. ``exit()`` destroys it through the C++ runtime's exit
 handlers and then runs the library's ELF destructor, which releases it a second time: a
 use-after-free in every process that instantiated such an FMU (valgrind memcheck: one
