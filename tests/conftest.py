@@ -8,6 +8,7 @@ then. Once the script exists, a build failure is a test failure, not a skip.
 """
 from __future__ import annotations
 
+import atexit
 import itertools
 import logging
 import shutil
@@ -49,6 +50,13 @@ settings.register_profile("ftcosim", database=None, deadline=None, derandomize=T
 settings.load_profile("ftcosim")
 
 
+def _remove_emptied_temp_root(root: Path) -> None:
+    try:
+        root.rmdir()  # only when empty: a failed test's folder, or other runs', stay
+    except OSError:
+        pass
+
+
 @pytest.hookimpl(trylast=True)  # after the tmp_path plugin has set up its factory
 def pytest_configure(config: pytest.Config) -> None:
     # hypothesis also caches data (constants, unicode tables) in ./.hypothesis: keep it in
@@ -56,6 +64,11 @@ def pytest_configure(config: pytest.Config) -> None:
     from hypothesis.configuration import set_hypothesis_home_dir
 
     set_hypothesis_home_dir(config._tmp_path_factory.mktemp("hypothesis", numbered=False))
+    # pytest removes the passing tests' folders at exit (tmp_path_retention_policy): this
+    # handler, registered before that one, runs after it and removes pytest's emptied
+    # per-user folder (atexit is last-in first-out).
+    root = config._tmp_path_factory.getbasetemp().parent  # pytest-of-<user>
+    atexit.register(_remove_emptied_temp_root, root)
 
 STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 
