@@ -25,8 +25,8 @@ PROBE = textwrap.dedent("""
         code = main(sys.argv[1:])
     except SystemExit as exc:
         code = exc.code
-    print(json.dumps({"code": code, "loaded": [m for m in %r if m in sys.modules]}))
-""" % (HEAVY,))
+    print(json.dumps({"code": code, "loaded": [m for m in HEAVY if m in sys.modules]}))
+""").replace("HEAVY", repr(HEAVY))
 
 
 def probe(*argv: str) -> dict:
