@@ -128,13 +128,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from ftcosim.master.scenario import load_scenario
+    from ftcosim.master.runner import checked
     from ftcosim.master.system import step_order
-    from ftcosim.master.validate import check
 
-    wiring = check(load_scenario(args.scenario, fmus=args.fmus, swap=_swaps(args)))
+    wiring = checked(args.scenario, fmus=args.fmus, swap=_swaps(args))
     for warning in wiring.warnings:
-        print(f"ftcosim: warning: {warning}", file=sys.stderr)
+        print(f"ftcosim: warning: {one_line(warning)}", file=sys.stderr)
     n_in = sum(len(node) for node in [wiring.connections, wiring.signals])
     print(f"{Path(args.scenario).name}: OK: {len(wiring.models)} components, "
           f"{len(wiring.connections)} scalar connections, {len(wiring.signals)} signals, "
@@ -225,7 +224,7 @@ def result_units(csv_path: Path, names: list[str]) -> tuple[dict[str, str], str 
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
         fmus = {comp: Path(info["path"]) for comp, info in meta["fmus"].items()}
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):  # not our JSON
         return {}, f"no units: {meta_path.name} (written beside the CSV by ftcosim run) " \
                    "is missing or unreadable"
     models: dict[str, Any] = {}
@@ -246,6 +245,7 @@ def result_units(csv_path: Path, names: list[str]) -> tuple[dict[str, str], str 
 
 def cmd_plot(args: argparse.Namespace) -> int:
     import csv
+    import warnings
 
     import matplotlib
 
@@ -256,10 +256,25 @@ def cmd_plot(args: argparse.Namespace) -> int:
     path = Path(args.result)
     if not path.is_file():
         raise ScenarioError(f"{path}: result file not found")
-    with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.reader(fh)
-        header = next(reader)
-        data = np.array([[float(x) for x in row] for row in reader if row])
+    what = "not a result CSV of ftcosim run"
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            header = next(csv.reader(fh), [])
+        with warnings.catch_warnings():  # no rows: said below, in our words
+            warnings.filterwarnings("ignore", "loadtxt: input contained no data")
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path.name}: {what} (not UTF-8 text: byte "
+                            f"0x{exc.object[exc.start]:02x} at offset {exc.start})") from None
+    except (ValueError, csv.Error) as exc:  # numpy: a cell that is not a number, ragged rows
+        raise ScenarioError(f"{path.name}: {what}: {exc}") from None
+    if not header:
+        raise ScenarioError(f"{path.name}: {what}: the file is empty")
+    if data.size == 0:
+        raise ScenarioError(f"{path.name}: no rows to plot (a header only)")
+    if data.shape[1] != len(header):
+        raise ScenarioError(f"{path.name}: {what}: {len(header)} names in the header, "
+                            f"{data.shape[1]} values in a row")
     names = args.variables or header[1:]
     missing = [n for n in names if n not in header]
     if missing:
@@ -414,9 +429,16 @@ def tidy_times(text: str) -> str:
     return _LONG_TIME.sub(lambda m: f"{m[1]}{float(m[2]):.12g}", text)
 
 
+def one_line(text: str) -> str:
+    """``text`` on one line: a message with line breaks (an FMU's log, a schema validator's
+    report) must not continue on lines that lack the ``ftcosim: error:`` prefix."""
+    return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
+
+
 class _TidyFormatter(logging.Formatter):
-    def format(self, record: logging.LogRecord) -> str:
-        return tidy_times(super().format(record))
+    def formatMessage(self, record: logging.LogRecord) -> str:  # noqa: N802 - logging's name
+        # The message only: a traceback (exc_info, --debug) keeps its lines.
+        return tidy_times(one_line(super().formatMessage(record)))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -454,17 +476,19 @@ def _main(argv: list[str] | None) -> int:
         if args.debug:
             raise
         for problem in exc.problems:
-            print(f"ftcosim: error: {tidy_times(problem)}", file=sys.stderr)
+            print(f"ftcosim: error: {tidy_times(one_line(problem))}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except SimulationError as exc:
         if args.debug:
             raise
-        print(f"ftcosim: error: {tidy_times(str(exc))}", file=sys.stderr)
+        print(f"ftcosim: error: {tidy_times(one_line(str(exc)))}", file=sys.stderr)
+        if exc.refused_setup:  # the FMU refused the set-up: bad input, nothing was run
+            return EXIT_BAD_INPUT
         if exc.result is not None and exc.result.csv_path is not None:
             print(f"ftcosim: partial results in {exc.result.csv_path}", file=sys.stderr)
         return EXIT_FAILED
     except (OSError, ValueError) as exc:
         if args.debug:
             raise
-        print(f"ftcosim: error: {tidy_times(str(exc))}", file=sys.stderr)
+        print(f"ftcosim: error: {tidy_times(one_line(str(exc)))}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -45,7 +45,7 @@ CASES = {
     "FMU refuses a parameter": ("""
         [components.plant.parameters]
         m1 = 0.0  # within the declared min (0), refused by the model (m1 > 0)
-    """, [], 1),
+    """, [], 2),  # the FMU refused its set-up: bad input
     "FMU raises mid-run (Fatal)": ("""
         [components.fail]
         fmu = "{mocks}/Fail.fmu"
@@ -148,8 +148,7 @@ def test_error_case_repeated_never_crashes(loop, case, tmp_path, mocks):
     _crash_free(many)
     assert many.returncode == 0, many.stderr[-2000:]
     codes = json.loads(many.stdout.strip().splitlines()[-1])
-    want = codes[0] if code is None else code
-    assert want in (1, 2) or code is not None
+    want = code
     assert codes == [want] * REPEAT, many.stderr[-2000:]
     for done in singles:
         _crash_free(done)

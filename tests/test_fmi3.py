@@ -249,7 +249,7 @@ def test_fmi3_failure_is_reported_and_freed_safely(tmp_path: Path, fmus: FmuBuil
         step = 0.01
         [components.arm]
         fmu = "{fmus3('Plant')}"
-        parameters = {{ m1 = -1.0 }}
+        parameters = {{ m1 = 0.0 }}  # within the declared min 0; the model needs m1 > 0
     """)
     for _ in range(10):
         with pytest.raises(SimulationError) as info:
@@ -258,4 +258,4 @@ def test_fmi3_failure_is_reported_and_freed_safely(tmp_path: Path, fmus: FmuBuil
     err = info.value
     expected = "Error" if fmus.flavour == "native" else "Fatal"
     assert err.component == "arm" and err.status == expected
-    assert "m1 = -1.0" in str(err)
+    assert "m1 = 0.0" in str(err)

@@ -278,3 +278,20 @@ def test_ftcosim_signalled_while_importing(tmp_path, signum):
     assert (done.returncode, done.stdout) == (130, "")
     assert done.stderr == \
         "ftcosim: interrupted before the first step (while starting); nothing was run\n"
+
+
+def test_the_controlled_stepper_stops_at_its_next_accepted_step(tmp_path, mocks):
+    """Extrapolating (and adaptive) runs have their own loop: the same stop, same files."""
+    path = chain(tmp_path, mocks, stop=5.0)
+    text = path.read_text().replace("step = 0.01", 'step = 0.01\nalgorithm = "jacobi"\n'
+                                    "extrapolation = 1")
+    path.write_text(text)
+    wiring = check_scenario(path)
+    # this stepper reports progress every 100 accepted steps: the signal comes at t = 1
+    with pytest.raises(Interrupted) as stopped:
+        run_wiring(wiring, out=tmp_path / "o", progress=signal_at(1, signal.SIGINT))
+    assert stopped.value.time == pytest.approx(1.0)
+    meta = json.loads((tmp_path / "o" / "chain.json").read_text())
+    assert meta["status"] == "interrupted" and meta["stop_time_reached"] == pytest.approx(1.0)
+    data = read_result(tmp_path / "o" / "chain.csv")
+    assert len(data) == 101 and data["time"][-1] == pytest.approx(1.0)

@@ -155,15 +155,15 @@ def test_parameter_missing(tmp_path, mocks, capsys):
 def test_parameter_non_numeric(tmp_path, mocks, capsys):
     path = write(tmp_path, mocks, '[components.gain.parameters]\nk = "two"\n')
     assert errors_of(path, capsys) == [
-        "s.toml: component 'gain': parameters 'k' = 'two': Real value expected"]
+        "s.toml: component 'gain': parameter 'k' = 'two': Real value expected (Gain.fmu)"]
 
 
 def test_enumeration_item_unknown(tmp_path, mocks, capsys):
     path = write(tmp_path, mocks, '[components.f]\nfmu = "{m}/Fail.fmu"\n'
                  'parameters = { mode = "explode" }\n')
     assert errors_of(path, capsys) == [
-        "s.toml: component 'f': parameters 'mode' = 'explode': not an item of FailMode; "
-        "items: discard, raise, nan"]
+        "s.toml: component 'f': parameter 'mode' = 'explode': not an item of FailMode; "
+        "items: discard, raise, nan (Fail.fmu)"]
 
 
 def test_step_not_positive(tmp_path, mocks, capsys):
@@ -188,8 +188,9 @@ def test_unknown_key(tmp_path, mocks, capsys):
     path = write(tmp_path, mocks, BASE.replace("step = 0.1", "step = 0.1\nstpo = 2"),
                  base=False)
     assert errors_of(path, capsys) == [
-        "s.toml: unknown key 'stpo' in [experiment]; allowed: algorithm, fmus, order, start, "
-        "step, stop"]
+        "s.toml: unknown key 'stpo' in [experiment]; allowed: algorithm, atol, event_times, "
+        "extrapolation, fmus, max_step, min_step, order, rtol, start, step, step_control, "
+        "stop"]
 
 
 def test_algebraic_loop_is_named(tmp_path, mocks, capsys):
@@ -229,7 +230,7 @@ def test_every_problem_reported_at_once(tmp_path, mocks, capsys):
         k = true
         """)
     assert errors_of(path, capsys) == [
-        "s.toml: component 'gain': parameters 'k' = True: Real value expected",
+        "s.toml: component 'gain': parameter 'k' = True: Real value expected (Gain.fmu)",
         "s.toml: input 'int.u' is driven twice: by connection from 'src.y' and by "
         "connection from 'gain.y'",
         "s.toml: connection 'src.q' -> 'gain.u': variable 'q' not found in component 'src' "

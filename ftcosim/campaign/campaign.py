@@ -201,7 +201,7 @@ def _axis(p: SchemaChecker, spec: dict[str, Any], i: int) -> Variable | None:
 def _draw(p: SchemaChecker, spec: dict[str, Any], where: str, rng: np.random.Generator,
           n: int) -> list[Any]:
     dist = spec.get("dist")
-    if dist not in DISTRIBUTIONS:
+    if not isinstance(dist, str) or dist not in DISTRIBUTIONS:
         p.add(f"{where}: dist = {dist!r} unknown; allowed: {', '.join(DISTRIBUTIONS)}")
         return []
     needed = DISTRIBUTIONS[dist]
@@ -336,7 +336,8 @@ def _expand(p: SchemaChecker, variables: list[Variable], fixed: dict[str, Any],
                 p.add(f"{target} is set by both {owner[target]} and variable '{v.name}'")
             owner[target] = f"variable '{v.name}'"
     for v in variables:
-        if v.plus is not None and (v.plus not in by_name or v.plus == v.name):
+        if v.plus is not None and (not isinstance(v.plus, str) or v.plus not in by_name
+                                   or v.plus == v.name):
             p.add(f"variable '{v.name}': plus = {v.plus!r} must name another axis or random "
                   f"variable ({', '.join(by_name)})")
     if p.problems:
@@ -396,6 +397,9 @@ def load_campaign(path: str | Path) -> Campaign:
         raise CampaignError(f"{path}: campaign file not found")
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise CampaignError(f"{path.name}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} "
+                            f"at offset {exc.start}); campaign files are UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"{path.name}: invalid TOML: {exc}") from None
     p.keys(doc, _TOP_KEYS, "the top level")

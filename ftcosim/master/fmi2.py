@@ -30,6 +30,7 @@ class Fmi2Slave(Slave):
     """FMI 2.0 Co-Simulation through fmpy's ``FMU2Slave``."""
 
     SET_NAME, GET_NAME, STEP_NAME = "fmi2SetReal", "fmi2GetReal", "fmi2DoStep"
+    STATE_FUNCTIONS = ("fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate")
 
     def __init__(self, name: str, path: Path, md: ModelDescription):
         super().__init__(name, path, md)

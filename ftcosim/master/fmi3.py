@@ -63,6 +63,7 @@ class Fmi3Slave(Slave):
     """
 
     SET_NAME, GET_NAME, STEP_NAME = "fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep"
+    STATE_FUNCTIONS = ("fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState")
 
     def __init__(self, name: str, path: Path, md: ModelDescription):
         super().__init__(name, path, md)

@@ -20,10 +20,11 @@ from ftcosim.master.recorder import (
     open_sinks,
     read_result,
 )
-from ftcosim.master.scenario import Scenario, load_scenario, normalise_formats
+from ftcosim.master.scenario import Scenario, normalise_formats
 from ftcosim.master.slaves import FmiCallFailed
+from ftcosim.master.stepcontrol import ControlledStepper, check_step_control, needs_control
 from ftcosim.master.system import NonFinite, build_system
-from ftcosim.master.validate import Wiring, check
+from ftcosim.master.validate import Wiring, check_file
 
 __all__ = ["run", "check_scenario", "run_wiring"]
 
@@ -39,10 +40,17 @@ def _version(dist: str) -> str:
         return "unknown"
 
 
+def checked(path: str | Path, **overrides: Any) -> Wiring:
+    """Every check of a scenario before a run (``ftcosim check``), warnings not logged."""
+    wiring = check_file(path, **overrides)
+    if needs_control(wiring.scenario):
+        check_step_control(wiring)
+    return wiring
+
+
 def check_scenario(path: str | Path, **overrides: Any) -> Wiring:
     """Load and validate a scenario without running it; raises ScenarioError."""
-    scenario = load_scenario(path, **overrides)
-    wiring = check(scenario)
+    wiring = checked(path, **overrides)
     for w in wiring.warnings:
         log.warning("%s", w)
     return wiring
@@ -137,7 +145,9 @@ def _run_deferred(wiring: Wiring, flag: StopFlag, out: str | Path | None,
     formats = normalise_formats(scenario.record.format if result_format is None
                                 else result_format)
     system = build_system(wiring)
-    stepper = Stepper(system, Recorder(system, 0, 1), progress, compiled=compiled)
+    # Extrapolation, adaptive steps and rates run in their own stepper; all else as before.
+    kind = ControlledStepper if needs_control(scenario) else Stepper
+    stepper = kind(system, Recorder(system, 0, 1), progress, compiled=compiled)
     stepper.stop = flag
     meta = _meta(scenario, wiring, stepper)
     names = ["time"] + [p.name for p in wiring.record]
@@ -241,6 +251,8 @@ def _finish(stepper: Stepper, recorder: Recorder, status_file: StatusFile | None
     meta.update(wall_time_s=time.perf_counter() - wall, steps=stepper.k,
                 n_steps=stepper.n_steps,
                 stop_time_reached=stepper.time(stepper.k) if recorder.n else exp.start)
+    if isinstance(stepper, ControlledStepper):
+        meta["step_control"] = stepper.step_statistics()
     for attempt in range(2):
         if write_error is not None and status != "interrupted":
             status = "failed"
@@ -277,7 +289,8 @@ def _simulation_error(exc: Exception, stepper: Stepper) -> SimulationError:
         msg = (f"component '{exc.component}' failed at {when}: {exc.function} returned "
                f"{exc.status}; last log: {tail}")
         return SimulationError(msg, component=exc.component, time=t, status=exc.status,
-                               log=exc.log)
+                               log=exc.log, refused_setup=not initialised
+                               and exc.status in ("Error", "Fatal"))
     assert isinstance(exc, NonFinite)
     tail = list(exc.node.slave.log_tail)
     msg = (f"component '{exc.node.name}' failed at {when}: non-finite value in "

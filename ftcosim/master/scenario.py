@@ -19,6 +19,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from ftcosim.master import stepspec as _steps
 from ftcosim.master.errors import ScenarioError
 
 __all__ = [
@@ -42,11 +43,11 @@ ALGORITHMS = {"gauss-seidel": "gauss-seidel", "gs": "gauss-seidel", "jacobi": "j
 
 _TOP_KEYS = {"extends", "description", "experiment", "components", "connections", "signals",
              "events", "record"}
-_EXPERIMENT_KEYS = {"start", "stop", "step", "algorithm", "order", "fmus"}
+_EXPERIMENT_KEYS = {"start", "stop", "step", "algorithm", "order", "fmus"} | _steps.EXPERIMENT_KEYS
 #: ``[experiment] fmus`` / ``--fmus``: the FMUs as written (native), or the pythonfmu
 #: twin of each, found one folder down: ``<dir>/python/<Name>.fmu``.
 FMU_FLAVOURS = ("native", "python")
-_COMPONENT_KEYS = {"fmu", "parameters", "start", "description"}
+_COMPONENT_KEYS = {"fmu", "parameters", "start", "description"} | _steps.COMPONENT_KEYS
 #: ``drop = [...]`` in a component table of a scenario that ``extends`` another: inherited
 #: parameters and start values removed before the merge (popped, never in the document).
 _DROP_KEY = "drop"
@@ -82,6 +83,10 @@ class ComponentSpec:
     drops those the new FMU lacks, with one warning, instead of refusing them."""
     replaces: str | None = None
     """File name of the FMU that ``droppable`` was written for (for the warning)."""
+    period: float | None = None
+    """Own communication period (a multiple of the step); None: every step."""
+    extrapolation: dict[str, int] = field(default_factory=dict)
+    """Input name (vector shorthand allowed) -> extrapolation order, over the experiment's."""
 
 
 @dataclass(frozen=True)
@@ -125,6 +130,13 @@ class ExperimentSpec:
     algorithm: str = "gauss-seidel"
     order: list[str] | None = None
     fmus: str = "native"
+    extrapolation: int = 0
+    step_control: str = "fixed"
+    atol: float = 1e-4
+    rtol: float = 1e-3
+    min_step: float | None = None
+    max_step: float | None = None
+    event_times: tuple[float, ...] = ()
 
 
 @dataclass
@@ -138,6 +150,9 @@ class Scenario:
     record: RecordSpec
     resolved: dict[str, Any]
     """The merged TOML document (after ``extends`` and overrides), with absolute paths."""
+    unusable: frozenset[str] = frozenset()
+    """Components declared but left out for schema problems (only in the partial scenario
+    of a ScenarioError): the wiring check passes over references to them in silence."""
 
     @property
     def label(self) -> str:
@@ -155,11 +170,15 @@ def parse_value(text: str) -> Any:
 def parse_sets(items: list[str] | None) -> dict[str, Any]:
     """``["comp.var=value", ...]`` (the ``--set`` options) as ``{"comp.var": value}``."""
     out = {}
+    problems = []
     for item in items or []:
         key, eq, value = item.partition("=")
         if not eq or "." not in key:
-            raise ScenarioError(f"--set {item}: expected comp.var=value")
+            problems.append(f"--set {item}: expected comp.var=value")
+            continue
         out[key.strip()] = parse_value(value.strip())
+    if problems:
+        raise ScenarioError(problems)
     return out
 
 
@@ -305,34 +324,64 @@ def _load_document(path: Path, label: str, chain: list[Path]) -> dict[str, Any]:
     return loaded.doc
 
 
-def _load_tracked(path: Path, label: str, chain: list[Path]) -> _Document:
-    path = path.resolve()
-    if path in chain:
-        names = " -> ".join(p.name for p in [*chain, path])
-        raise ScenarioError(f"{label}: extends cycle: {names}")
-    if not path.is_file():
-        where = f"{chain[-1].name}: extends" if chain else label
-        raise ScenarioError(f"{where}: scenario file not found: {path}")
+def _is_file(path: Path) -> bool:
+    """``path.is_file()``, False also for a name the system refuses (too long, NUL)."""
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
+        return path.is_file()
+    except (OSError, ValueError):
+        return False
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path.name}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} "
+                            f"at offset {exc.start}); scenario files are UTF-8") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path.name}: cannot read: {exc.strerror or exc}") from None
+    try:
+        return tomllib.loads(text)
+    except ValueError as exc:  # TOMLDecodeError, or an integer past Python's digit limit
         raise ScenarioError(f"{path.name}: invalid TOML: {exc}") from None
-    _absolutise(doc, path.parent)
-    problems: list[str] = []
-    drops = _pop_drops(doc, path.name, problems)
-    parent = doc.pop("extends", None)
-    if parent is None:
-        for comp in drops:
-            problems.append(f"{path.name}: [components.{comp}] drop removes inherited "
-                            "settings, but this file extends no other scenario")
-        return _Document(doc, problems=problems)
-    if not isinstance(parent, str):
-        raise ScenarioError(f"{path.name}: extends must be a file name (string)")
-    base = _load_tracked(path.parent / parent, label, [*chain, path])
-    base.problems.extend(problems)
-    _apply_drops(base, drops, path.name)
-    _inherit(base, doc)
-    base.doc = _deep_merge(base.doc, doc)
+
+
+def _load_tracked(path: Path, label: str, chain: list[Path]) -> _Document:
+    # The chain is walked in a loop, not by recursion: a chain of a thousand files is no
+    # reason for a RecursionError. First up to the root, then merged from the root down.
+    files: list[tuple[Path, dict[str, Any], dict[str, list[str]], list[str]]] = []
+    seen = list(chain)
+    current = path
+    while True:
+        current = current.resolve()
+        if current in seen:
+            names = " -> ".join(p.name for p in [*seen, current])
+            raise ScenarioError(f"{label}: extends cycle: {names}")
+        if not _is_file(current):
+            where = f"{seen[-1].name}: extends" if seen else label
+            raise ScenarioError(f"{where}: scenario file not found: {current}")
+        doc = _read_toml(current)
+        _absolutise(doc, current.parent)
+        problems: list[str] = []
+        drops = _pop_drops(doc, current.name, problems)
+        parent = doc.pop("extends", None)
+        seen.append(current)
+        files.append((current, doc, drops, problems))
+        if parent is None:
+            break
+        if not isinstance(parent, str):
+            raise ScenarioError(f"{current.name}: extends must be a file name (string)")
+        current = current.parent / parent
+    root, doc, drops, problems = files.pop()
+    for comp in drops:
+        problems.append(f"{root.name}: [components.{comp}] drop removes inherited "
+                        "settings, but this file extends no other scenario")
+    base = _Document(doc, problems=problems)
+    for child, doc, drops, problems in reversed(files):
+        base.problems.extend(problems)
+        _apply_drops(base, drops, child.name)
+        _inherit(base, doc)
+        base.doc = _deep_merge(base.doc, doc)
     return base
 
 
@@ -346,6 +395,8 @@ class SchemaChecker:
     def __init__(self, label: str):
         self.label = label
         self.problems: list[str] = []
+        self.unusable: set[str] = set()
+        """Components left out for their problems (references to them are not checked)."""
 
     def add(self, message: str) -> None:
         self.problems.append(f"{self.label}: {message}")
@@ -377,7 +428,7 @@ def _experiment(c: SchemaChecker, doc: dict[str, Any]) -> ExperimentSpec:
     if stop <= start:
         c.add(f"[experiment] stop = {stop!r} must be > start = {start!r}")
     algo = table.get("algorithm", "gauss-seidel")
-    if algo not in ALGORITHMS:
+    if not isinstance(algo, str) or algo not in ALGORITHMS:
         c.add(f"[experiment] algorithm = {algo!r} unknown; allowed: gauss-seidel, gs, jacobi")
         algo = "gauss-seidel"
     order = table.get("order")
@@ -389,7 +440,8 @@ def _experiment(c: SchemaChecker, doc: dict[str, Any]) -> ExperimentSpec:
     if fmus not in FMU_FLAVOURS:
         c.add(f"[experiment] fmus = {fmus!r} unknown; allowed: {', '.join(FMU_FLAVOURS)}")
         fmus = "native"
-    return ExperimentSpec(start, stop, step, ALGORITHMS[algo], order, fmus)
+    return ExperimentSpec(start, stop, step, ALGORITHMS[algo], order, fmus,
+                          **_steps.experiment_keys(c, table, step))
 
 
 def flavour_path(fmu: Path, flavour: str) -> Path:
@@ -404,10 +456,11 @@ def _apply_flavour(c: SchemaChecker, components: dict[str, ComponentSpec],
         if name in keep:
             continue
         twin = flavour_path(spec.fmu, flavour)
-        if twin != spec.fmu and not twin.is_file():
+        if twin != spec.fmu and not _is_file(twin):
             c.add(f"[components.{name}]: fmus = {flavour!r}: no {flavour} twin of "
                   f"{spec.fmu.name} at {twin} (build it with: python build_fmus.py "
                   f"--flavour {flavour})")
+            c.unusable.add(name)
         components[name] = replace(spec, fmu=twin)
 
 
@@ -425,6 +478,7 @@ def _components(c: SchemaChecker, doc: dict[str, Any]) -> dict[str, ComponentSpe
         fmu = spec.get("fmu")
         if not isinstance(fmu, str):
             c.add(f"{where} fmu must be a path (string)")
+            c.unusable.add(name)
             continue
         params = spec.get("parameters", {})
         start = spec.get("start", {})
@@ -433,7 +487,8 @@ def _components(c: SchemaChecker, doc: dict[str, Any]) -> dict[str, ComponentSpe
                 c.add(f"{where} {key} must be a table of name = value")
         out[name] = ComponentSpec(name, Path(fmu),
                                   dict(params) if isinstance(params, dict) else {},
-                                  dict(start) if isinstance(start, dict) else {})
+                                  dict(start) if isinstance(start, dict) else {},
+                                  **_steps.component_keys(c, spec, where))
     return out
 
 
@@ -473,9 +528,10 @@ def _signals(c: SchemaChecker, doc: dict[str, Any]) -> list[SignalSpec]:
             c.add(f"{where} must be a table")
             continue
         kind = spec.get("type")
-        if kind not in SIGNAL_KEYS:
+        if not isinstance(kind, str) or kind not in SIGNAL_KEYS:
             c.add(f"{where} type = {kind!r} unknown; allowed: {', '.join(SIGNAL_KEYS)}")
             continue
+        before = len(c.problems)
         c.keys(spec, SIGNAL_KEYS[kind] | {"type"}, where)
         for key in sorted(_SIGNAL_REQUIRED[kind] - set(spec)):
             c.add(f"{where} a {kind} signal needs '{key}'")
@@ -486,7 +542,8 @@ def _signals(c: SchemaChecker, doc: dict[str, Any]) -> list[SignalSpec]:
             vals = val if isinstance(val, list) else [val]
             if not vals or not all(_is_number(v) and math.isfinite(v) for v in vals):
                 c.add(f"{where} {key} = {val!r} must be a finite number or a list of numbers")
-        out.append(SignalSpec(target, kind, params))
+        if len(c.problems) == before:  # a broken signal is not made: its problems are said
+            out.append(SignalSpec(target, kind, params))
     return out
 
 
@@ -504,8 +561,9 @@ def _events(c: SchemaChecker, doc: dict[str, Any]) -> list[EventSpec]:
         target, action = spec.get("target"), spec.get("action")
         if not isinstance(target, str):
             c.add(f"{where} target must be 'comp.var'")
-        if action not in _EVENT_ACTIONS:
+        if not isinstance(action, str) or action not in _EVENT_ACTIONS:
             c.add(f"{where} action = {action!r} unknown; allowed: bias, override, scale")
+            action = None
         if "value" not in spec:
             c.add(f"{where} needs 'value'")
         value = c.number(spec, "value", where, 0.0)
@@ -595,7 +653,10 @@ def _apply_overrides(doc: dict[str, Any], label: str, stop: float | None, step: 
             problems.append(f"{label}: --set {key}: unknown component '{comp}' "
                             f"(components: {known})")
             continue
-        comps[comp].setdefault("parameters", {})[var] = value
+        params = comps[comp].setdefault("parameters", {}) if isinstance(comps[comp], dict) \
+            else None
+        if isinstance(params, dict):  # else the schema check says what is wrong there
+            params[var] = value
     return problems
 
 
@@ -662,7 +723,7 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
         c = SchemaChecker(path.name)
         _apply_swaps(c, scenario, swap, sets)
         if c.problems:
-            raise ScenarioError(c.problems)
+            raise ScenarioError(c.problems, partial=scenario)
         return scenario
     label = path.name
     loaded = _load_tracked(path, label, [])
@@ -681,6 +742,7 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
         record=_record(c, doc),
         resolved=doc,
     )
+    _steps.cross_check(c, scenario.experiment, scenario.components, scenario.connections)
     set_by_hand = {(k.partition(".")[0], ("parameters", k.partition(".")[2]))
                    for k in sets or {}}
     for name, spec in scenario.components.items():
@@ -691,5 +753,10 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
     _apply_flavour(c, scenario.components, scenario.experiment.fmus, keep=swap or ())
     _apply_swaps(c, scenario, swap, sets)
     if c.problems:
-        raise ScenarioError(c.problems)
+        # The wiring check (ftcosim.master.validate.check_file) reports the problems of
+        # the parts that are sound in the same pass.
+        for name in c.unusable:
+            scenario.components.pop(name, None)
+        scenario.unusable = frozenset(c.unusable)
+        raise ScenarioError(c.problems, partial=scenario)
     return scenario

@@ -156,6 +156,27 @@ class Slave(ABC):
         except FMICallException as exc:
             raise self.failure(exc.function, exc.status) from None
 
+    #: fmpy's (get, set, free) FMU-state functions of this FMI version.
+    STATE_FUNCTIONS: tuple[str, str, str] = ("", "", "")
+
+    @property
+    def can_roll_back(self) -> bool:
+        """The FMU declares canGetAndSetFMUstate (FMI 2) / canGetAndSetFMUState (FMI 3)."""
+        cs = self.md.coSimulation
+        return bool(cs is not None and getattr(cs, "canGetAndSetFMUstate", False))
+
+    def save_state(self, state: ctypes.c_void_p) -> None:
+        """Get the FMU's state into ``state`` (a NULL one is allocated, others reused)."""
+        self._call(self.STATE_FUNCTIONS[0], self._fmu.component, ctypes.byref(state))
+
+    def restore_state(self, state: ctypes.c_void_p) -> None:
+        self._call(self.STATE_FUNCTIONS[1], self._fmu.component, state)
+
+    def free_state(self, state: ctypes.c_void_p) -> None:
+        """Free a state got by :meth:`save_state`; nothing after Fatal or once freed."""
+        if not self.fatal and self._fmu is not None and state.value:
+            self._call(self.STATE_FUNCTIONS[2], self._fmu.component, ctypes.byref(state))
+
     def _load(self, fmu_class: type) -> None:
         """Extract once per process; reuse an idle loaded fmpy object of this FMU or load one.
 

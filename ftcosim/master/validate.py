@@ -11,6 +11,8 @@ import difflib
 import math
 import re
 import zipfile
+import zlib
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,14 +23,17 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.events import Event, to_index
-from ftcosim.master.scenario import Scenario
+from ftcosim.master.scenario import Scenario, load_scenario
 from ftcosim.master.signals import make_sources
 
-__all__ = ["Port", "Wiring", "check", "resolve_names", "read_fmu", "feedthrough_map",
-           "unit_of"]
+__all__ = ["Port", "Wiring", "check", "check_file", "resolve_names", "read_fmu",
+           "feedthrough_map", "unit_of", "coerce", "range_problem"]
 
 _RECORDABLE = ("Real", "Integer", "Boolean", "Enumeration")
 _INDEXED = re.compile(r"^(.*)\[(\d+)\]$")
+#: FMI 2 Integer (and FMI 3 Int32, which the master calls Integer) is a C int: a value
+#: past it would be truncated silently by ctypes.
+INT32 = (-(2**31), 2**31 - 1)
 
 
 @dataclass(frozen=True)
@@ -57,20 +62,90 @@ class Wiring:
     """component -> settings of a replaced FMU that its new FMU lacks (left out, warned)."""
 
 
+#: Archives whose every member was read back with a good CRC, by (path, size, mtime): the
+#: check reads the whole FMU (a few ms), and a campaign checks the same FMUs for every run.
+_SOUND_ARCHIVES: set[tuple[str, int, int]] = set()
+#: What zipfile and zlib raise for a damaged archive or member (no common base class).
+_ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError,
+               OSError, ValueError, KeyError)
+
+
+def _check_archive(path: Path) -> None:
+    """Every member of the zip ``path`` reads back intact (CRC); ValueError otherwise.
+
+    Done before anything is instantiated: fmpy extracts the whole archive when the FMU
+    is loaded, so a damaged member anywhere would fail the run only then.
+    """
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    if key in _SOUND_ARCHIVES:
+        return
+    member = None
+    try:
+        with zipfile.ZipFile(path) as z:
+            for info in z.infolist():
+                member = info.filename
+                with z.open(info) as fh:
+                    while fh.read(1 << 20):
+                        pass
+    except _ZIP_ERRORS as exc:
+        text = str(exc) or type(exc).__name__
+        where = f" (member {member!r})" if member is not None and member not in text else ""
+        raise ValueError(f"{path.name} is a damaged zip archive{where}: {text}") from None
+    _SOUND_ARCHIVES.add(key)
+
+
+def _declared_version(path: Path) -> str:
+    """``fmiVersion`` of the model description's root element, read before fmpy parses it
+    (fmpy reads an FMI 2 layout that claims 1.0 as FMI 1 and fails with an unrelated
+    message)."""
+    from xml.etree import ElementTree as ET
+
+    try:
+        with zipfile.ZipFile(path) as z, z.open("modelDescription.xml") as fh:
+            root = next((el for _event, el in ET.iterparse(fh, events=("start",))), None)
+    except KeyError:
+        raise ValueError(f"{path.name} has no modelDescription.xml at the archive root") \
+            from None
+    except (ET.ParseError, LookupError) as exc:  # LookupError: an unknown encoding
+        raise ValueError(f"unreadable modelDescription.xml in {path.name}: not well-formed "
+                         f"XML: {exc}") from None
+    if root is None:
+        raise ValueError(f"unreadable modelDescription.xml in {path.name}: no element")
+    if root.tag != "fmiModelDescription":
+        raise ValueError(f"unreadable modelDescription.xml in {path.name}: root element "
+                         f"<{root.tag}>, expected <fmiModelDescription>")
+    version = root.get("fmiVersion")
+    if version is None:
+        raise ValueError(f"unreadable modelDescription.xml in {path.name}: no fmiVersion")
+    return version
+
+
 def read_fmu(path: Path) -> ModelDescription:
     """The model description of ``path``; ValueError with a one-line reason otherwise."""
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except OSError as exc:  # a name too long for the file system
+        raise ValueError(f"FMU file not found: {path} ({exc.strerror})") from None
+    if not found:
         raise ValueError(f"FMU file not found: {path}")
     if not zipfile.is_zipfile(path):
         raise ValueError(f"not an FMU (not a zip file): {path}")
+    _check_archive(path)
+    version = _declared_version(path)
+    if not version.startswith(("2.", "3.")):
+        raise ValueError(f"{path.name} is FMI {version}; FMI 2.0 and 3.0 are supported")
     try:
         md = read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises bare Exceptions for broken descriptions
-        raise ValueError(f"unreadable modelDescription.xml in {path.name}: {exc}") from None
-    if not md.fmiVersion.startswith(("2.", "3.")):
-        raise ValueError(f"{path.name} is FMI {md.fmiVersion}; FMI 2.0 and 3.0 are supported")
+        text = str(exc) if not isinstance(exc, KeyError) else f"missing {exc}"
+        raise ValueError(f"unreadable modelDescription.xml in {path.name}: {text}") from None
     if md.coSimulation is None:
         raise ValueError(f"{path.name} has no CoSimulation interface (FMI 2.0/3.0 CS required)")
+    twice = [name for name, n in Counter(v.name for v in md.modelVariables).items() if n > 1]
+    if twice:
+        raise ValueError(f"{path.name} declares the variable name "
+                         f"{', '.join(repr(n) for n in twice)} more than once")
     plat = fmpy.platform if md.fmiVersion.startswith("2.") else fmpy.platform_tuple
     lib = f"binaries/{plat}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
     with zipfile.ZipFile(path) as z:
@@ -133,41 +208,92 @@ def feedthrough_map(md: ModelDescription) -> dict[str, set[str]]:
     return out
 
 
+def _real(var: ScalarVariable, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError("Real value expected")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        number = math.inf
+    if not math.isfinite(number):
+        raise ValueError("finite value expected")
+    return number
+
+
+def _integer(var: ScalarVariable, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError("Integer value expected")
+    if not INT32[0] <= value <= INT32[1]:
+        raise ValueError(f"past the 32-bit Integer range {INT32[0]} .. {INT32[1]}")
+    return value
+
+
+def _boolean(var: ScalarVariable, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError("Boolean value (true/false) expected")
+    return value
+
+
+def _enumeration(var: ScalarVariable, value: Any) -> int:
+    items = list(var.declaredType.items) if var.declaredType is not None else []
+    names = {it.name: int(it.value) for it in items}
+    if isinstance(value, str):
+        if value not in names:
+            raise ValueError(f"not an item of {var.declaredType.name}; items: "
+                             f"{', '.join(names)}")
+        return names[value]
+    if isinstance(value, int) and not isinstance(value, bool):
+        if names and value not in names.values():
+            raise ValueError(f"no item of {var.declaredType.name} has value {value}")
+        if not INT32[0] <= value <= INT32[1]:
+            raise ValueError(f"past the 32-bit range {INT32[0]} .. {INT32[1]}")
+        return value
+    raise ValueError("Enumeration item name or integer expected")
+
+
+def _string(var: ScalarVariable, value: Any) -> str:
+    if not isinstance(value, str):
+        raise ValueError("String value expected")
+    return value
+
+
+_COERCE = {"Real": _real, "Integer": _integer, "Boolean": _boolean,
+           "Enumeration": _enumeration, "String": _string}
+
+
 def coerce(var: ScalarVariable, value: Any) -> Any:
     """``value`` converted for ``var``'s type; ValueError naming the rule otherwise."""
-    t = var.type
-    if t == "Real":
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError("Real value expected")
-        if not math.isfinite(value):
-            raise ValueError("finite value expected")
-        return float(value)
-    if t == "Integer":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError("Integer value expected")
-        return value
-    if t == "Boolean":
-        if not isinstance(value, bool):
-            raise ValueError("Boolean value (true/false) expected")
-        return value
-    if t == "Enumeration":
-        items = list(var.declaredType.items) if var.declaredType is not None else []
-        names = {it.name: int(it.value) for it in items}
-        if isinstance(value, str):
-            if value not in names:
-                raise ValueError(f"not an item of {var.declaredType.name}; items: "
-                                 f"{', '.join(names)}")
-            return names[value]
-        if isinstance(value, int) and not isinstance(value, bool):
-            if names and value not in names.values():
-                raise ValueError(f"no item of {var.declaredType.name} has value {value}")
-            return value
-        raise ValueError("Enumeration item name or integer expected")
-    if t == "String":
-        if not isinstance(value, str):
-            raise ValueError("String value expected")
-        return value
-    raise ValueError(f"variables of type {t} cannot be set")
+    convert = _COERCE.get(var.type)
+    if convert is None:
+        raise ValueError(f"variables of type {var.type} cannot be set")
+    return convert(var, value)
+
+
+def _bound(var: ScalarVariable, key: str) -> str | None:
+    """The variable's declared ``min`` or ``max``, else its declared type's, as written."""
+    own = getattr(var, key, None)
+    declared = getattr(var, "declaredType", None)
+    if own is None and declared is not None:
+        own = getattr(declared, key, None)
+    return None if own is None else str(own)
+
+
+def range_problem(var: ScalarVariable, value: Any) -> str | None:
+    """How the coerced ``value`` breaks ``var``'s declared ``min``/``max``
+    ("is below its min 0.0"), or None when it keeps them (or none is declared)."""
+    if var.type not in ("Real", "Integer", "Enumeration"):
+        return None
+    for key, word in (("min", "below"), ("max", "above")):
+        text = _bound(var, key)
+        if text is None:
+            continue
+        try:
+            bound = float(text)
+        except ValueError:
+            return f"cannot be checked: the FMU declares {key} = {text!r}, not a number"
+        if value < bound if key == "min" else value > bound:
+            return f"is {word} its {key} {text}"
+    return None
 
 
 class _Ctx:
@@ -185,6 +311,8 @@ class _Ctx:
         if not dot or not var:
             self.add(f"{where}: '{ref}' must be 'component.variable'")
             return None
+        if comp in self.s.unusable:
+            return None  # its own problem is reported; nothing to check against
         if comp not in self.s.components:
             close = difflib.get_close_matches(comp, list(self.s.components), n=1)
             hint = f"; did you mean '{close[0]}'?" if close else ""
@@ -234,10 +362,19 @@ def _check_settings(c: _Ctx, wiring: Wiring) -> None:
                         c.add(f"component '{name}': start '{var.name}': variable has no "
                               f"start value to set (causality {var.causality})")
                         continue
+                    what = "parameter" if table == "parameters" else "start value"
                     try:
-                        out.append((var, coerce(var, val)))
+                        coerced = coerce(var, val)
                     except ValueError as exc:
-                        c.add(f"component '{name}': {table} '{var.name}' = {val!r}: {exc}")
+                        c.add(f"component '{name}': {what} '{var.name}' = {val!r}: {exc} "
+                              f"({spec.fmu.name})")
+                        continue
+                    rule = range_problem(var, coerced)
+                    if rule is not None:
+                        c.add(f"component '{name}': {what} '{var.name}' = {val!r} {rule} "
+                              f"({spec.fmu.name})")
+                        continue
+                    out.append((var, coerced))
         wiring.settings[name] = out
         if dropped:
             _warn_dropped(c, wiring, name, dropped)
@@ -323,24 +460,60 @@ def _check_signals(c: _Ctx, wiring: Wiring, drivers: dict[str, str]) -> None:
             wiring.signals.append((Port(comp, var), source))
 
 
+def _steps(exp: Any) -> int | None:
+    """The number of steps of the grid; None when the schema refused step, start or stop
+    (said there; the partial scenario of a ScenarioError still gets its wiring checked)."""
+    if not (exp.step > 0.0 and exp.stop > exp.start):
+        return None
+    n = (exp.stop - exp.start) / exp.step + 1e-9
+    return math.floor(n) if math.isfinite(n) else None
+
+
 def _check_events(c: _Ctx, wiring: Wiring) -> None:
     exp = c.s.experiment
+    n = _steps(exp)
+    grid = n is not None
     for i, ev in enumerate(c.s.events):
         where = f"event #{i + 1} on '{ev.target}'"
         found = c.lookup(ev.target, where)
         if found is None:
             continue
         comp, vars_ = found
+        made: list[Event] = []
         for var in vars_:
             tunable = var.causality == "parameter" and var.variability == "tunable"
             if var.type != "Real" or not (var.causality in ("input", "output") or tunable):
                 c.add(f"{where}: '{comp}.{var.name}' must be a Real input, output or tunable "
                       f"parameter (is {var.type} {var.causality}, {var.variability})")
                 continue
+            j0, j1 = ((to_index(ev.start, exp.start, exp.step),
+                       to_index(ev.stop, exp.start, exp.step)) if grid else (0, 0))
             e = Event(comp, var.name, -1, var.causality == "input", ev.action, ev.value,
-                      to_index(ev.start, exp.start, exp.step),
-                      to_index(ev.stop, exp.start, exp.step), is_parameter=tunable)
+                      j0, j1, is_parameter=tunable)
             wiring.events.append((Port(comp, var), e))
+            made.append(e)
+        if grid and made:
+            _warn_idle_event(c, wiring, where, ev.start, ev.stop, made[0], vars_[0], n or 0)
+
+
+def _warn_idle_event(c: _Ctx, wiring: Wiring, where: str, start: float, stop: float,
+                     e: Event, var: ScalarVariable, n: int) -> None:
+    """A warning when the event's window holds no point at which it could act."""
+    exp = c.s.experiment
+    # Inputs and parameters act before the steps k = 0..n-1, outputs on the values read
+    # at the points j = 0..n (the last one included).
+    output = var.causality == "output"
+    last = n if output else n - 1
+    if e.j_stop <= 0:
+        why = (f"its window ends at t = {stop:.9g} s, at or before start = "
+               f"{exp.start:.9g} s")
+    elif e.j_start > last:
+        end = exp.start + n * exp.step
+        why = (f"its window starts at t = {start:.9g} s, {'' if output else 'at or '}after "
+               f"the end of the run at t = {end:.9g} s")
+    else:
+        return
+    wiring.warnings.append(f"{c.label}: {where} can never act: {why}")
 
 
 def _check_record(c: _Ctx, wiring: Wiring) -> None:
@@ -424,9 +597,10 @@ def check(scenario: Scenario) -> Wiring:
     _check_events(c, wiring)
     _check_record(c, wiring)
     order = scenario.experiment.order
-    if order is not None and sorted(order) != sorted(scenario.components):
+    declared = [*scenario.components, *sorted(scenario.unusable)]
+    if order is not None and sorted(order) != sorted(declared):
         c.add(f"[experiment] order {order} must list every component exactly once: "
-              f"{', '.join(scenario.components)}")
+              f"{', '.join(declared)}")
     if not c.problems:
         loop = find_algebraic_loop(wiring)
         if loop:
@@ -434,8 +608,8 @@ def check(scenario: Scenario) -> Wiring:
     if c.problems:
         raise ScenarioError(c.problems)
     exp = scenario.experiment
-    n = math.floor((exp.stop - exp.start) / exp.step + 1e-9)
-    if abs(exp.start + n * exp.step - exp.stop) > 1e-9 * exp.step:
+    n = _steps(exp)
+    if n is not None and abs(exp.start + n * exp.step - exp.stop) > 1e-9 * exp.step:
         wiring.warnings.append(f"{c.label}: stop - start is not a multiple of step: the grid "
                                f"ends at t = {exp.start + n * exp.step:.9g} s, before stop = "
                                f"{exp.stop:g} s")
@@ -446,3 +620,26 @@ def check(scenario: Scenario) -> Wiring:
                 wiring.warnings.append(f"{c.label}: input '{full}' is not connected; it keeps "
                                        f"its start value {v.start}")
     return wiring
+
+
+def check_file(path: str | Path, **overrides: Any) -> Wiring:
+    """Load the scenario ``path`` (``overrides`` as :func:`load_scenario` takes them) and
+    check it against its FMUs, reporting the problems of every stage in one pass.
+
+    Schema problems do not hide the wiring: when the file could be read, the parts of it
+    that are sound are checked too (settings, connections, signals, events, record), and
+    one :class:`ScenarioError` lists everything. Only what the other stages need (a file
+    that is missing, not TOML, or an ``extends`` cycle) stops at once.
+    """
+    try:
+        scenario = load_scenario(path, **overrides)
+    except ScenarioError as exc:
+        if exc.partial is None:
+            raise
+        try:
+            check(exc.partial)
+        except ScenarioError as more:
+            problems = list(dict.fromkeys([*exc.problems, *more.problems]))
+            raise ScenarioError(problems) from None
+        raise
+    return check(scenario)

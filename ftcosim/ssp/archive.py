@@ -31,4 +31,9 @@ def validate_archive(path: Path) -> None:
     try:
         read_ssd(str(path), validate=True)
     except Exception as exc:  # fmpy raises bare Exception with the schema messages
-        raise ScenarioError(f"{path.name}: {exc}") from None
+        # "Failed to validate X:" then one "ERROR (line n, column m): ..." line each: one
+        # problem per schema error, so that each is one line of its own.
+        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+        head, *details = lines or [type(exc).__name__]
+        raise ScenarioError([f"{path.name}: {head.rstrip(':')}: {d}" for d in details]
+                            or f"{path.name}: {head}") from None
