@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fixtures.figures import capture_figures
+from fixtures.scenarios import paper_loop
 
 from ftcosim.campaign.campaign import (
     RESULTS,
@@ -68,10 +69,7 @@ y = "m2"
 def loop(fmus, tmp_path_factory) -> Path:
     """Folder with loop.toml (scenarios/paper.toml on this session's FMUs) and eight.toml."""
     folder = tmp_path_factory.mktemp("campaign")
-    lines = [f'extends = "{ROOT / "scenarios" / "paper.toml"}"']
-    for name in LOOP:
-        lines += [f"[components.{name.lower()}]", f'fmu = "{fmus.path(name)}"']
-    (folder / "loop.toml").write_text("\n".join(lines) + "\n")
+    paper_loop(folder, fmus)
     (folder / "eight.toml").write_text(CAMPAIGN)
     return folder
 

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from fixtures.scenarios import paper_loop
 
 import ftcosim.campaign.campaign as campaign_module
 import ftcosim.master
@@ -60,10 +61,7 @@ settle_time = 0.05
 def loop(native_fmus, tmp_path_factory) -> Path:
     """Folder with loop.toml (scenarios/paper.toml on the native FMUs) and four.toml."""
     folder = tmp_path_factory.mktemp("campaign_folder")
-    lines = [f'extends = "{ROOT / "scenarios" / "paper.toml"}"']
-    for name in LOOP:
-        lines += [f"[components.{name.lower()}]", f'fmu = "{native_fmus.path(name)}"']
-    (folder / "loop.toml").write_text("\n".join(lines) + "\n")
+    paper_loop(folder, native_fmus)
     (folder / "four.toml").write_text(CAMPAIGN)
     return folder
 

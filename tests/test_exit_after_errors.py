@@ -24,9 +24,9 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from fixtures.scenarios import paper_loop
 
 ROOT = Path(__file__).resolve().parents[1]
-LOOP = ("Reference", "Controller", "Actuator", "Plant")
 REPEAT = 50
 FRESH = 3
 CRASH_SIGNS = ("corrupted", "double free", "Segmentation", "Fatal Python error", "Traceback",
@@ -96,11 +96,7 @@ DRIVER = textwrap.dedent(r"""
 def loop(request, tmp_path_factory) -> tuple[str, Path]:
     fmus = request.getfixturevalue(f"{request.param}_fmus")
     folder = tmp_path_factory.mktemp(f"exitloop_{request.param}")
-    lines = [f'extends = "{ROOT / "scenarios" / "paper_ffdsc.toml"}"', "[experiment]",
-             "stop = 0.3"]
-    for name in LOOP:
-        lines += [f"[components.{name.lower()}]", f'fmu = "{fmus.path(name)}"']
-    (folder / "loop.toml").write_text("\n".join(lines) + "\n")
+    paper_loop(folder, fmus, "paper_ffdsc.toml", ["[experiment]", "stop = 0.3"])
     return request.param, folder
 
 

@@ -18,37 +18,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fixtures.scenarios import paper_loop, write_chain
 
 from ftcosim.master.interrupts import Interrupted, StopFlag, deferred_signals
 from ftcosim.master.recorder import read_result
 from ftcosim.master.runner import check_scenario, run_wiring
 
 ROOT = Path(__file__).resolve().parents[1]
-LOOP = ("Reference", "Controller", "Actuator", "Plant")
-
-CHAIN = """
-[experiment]
-stop = {stop}
-step = 0.01
-
-[components.src]
-fmu = "{m}/Source.fmu"
-[components.int]
-fmu = "{m}/Integrator.fmu"
-[components.gain]
-fmu = "{m}/Gain.fmu"
-parameters = {{ k = 3.0 }}
-
-[connections]
-"src.y" = "int.u"
-"int.x" = "gain.u"
-"""
-
 
 def chain(tmp_path: Path, mocks: Path, stop: float = 1.0) -> Path:
-    path = tmp_path / "chain.toml"
-    path.write_text(CHAIN.format(m=mocks, stop=stop))
-    return path
+    return write_chain(tmp_path, mocks, f"stop = {stop}\nstep = 0.01")
 
 
 def signal_at(k_signal: int, signum: int):
@@ -205,14 +184,9 @@ def long_loop(request, tmp_path_factory) -> Path:
     """The paper loop, long enough to be signalled mid-run: 2000 s on the native FMUs
     (~30 s of wall), 60 s on the pythonfmu twins (~12 s), whose Python runs in the FMU."""
     fmus = request.getfixturevalue(f"{request.param}_fmus")
-    folder = tmp_path_factory.mktemp("sigloop")
     stop = 2000.0 if request.param == "native" else 60.0
-    lines = [f'extends = "{ROOT / "scenarios" / "paper.toml"}"', "[experiment]",
-             f"stop = {stop}"]
-    for name in LOOP:
-        lines += [f"[components.{name.lower()}]", f'fmu = "{fmus.path(name)}"']
-    (folder / "loop.toml").write_text("\n".join(lines) + "\n")
-    return folder / "loop.toml"
+    return paper_loop(tmp_path_factory.mktemp("sigloop"), fmus,
+                      lines=["[experiment]", f"stop = {stop}"])
 
 
 def _rows(csv: Path) -> int:

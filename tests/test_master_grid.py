@@ -13,40 +13,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fixtures.scenarios import write_chain
 
 import ftcosim
 from ftcosim.master import check_scenario
 from ftcosim.master.events import to_index
 
-CHAIN = """
-[experiment]
-stop = {stop!r}
-step = {step!r}
-algorithm = "{algorithm}"
-{order}
-
-[components.src]
-fmu = "{m}/Source.fmu"
-[components.int]
-fmu = "{m}/Integrator.fmu"
-[components.gain]
-fmu = "{m}/Gain.fmu"
-parameters = {{ k = 3.0 }}
-
-[connections]
-"src.y" = "int.u"
-"int.x" = "gain.u"
-"""
-
 
 def chain(tmp_path: Path, mocks: Path, extra: str = "", *, stop: float = 1.0,
           step: float = 0.1, algorithm: str = "gauss-seidel", order: list[str] | None = None,
           name: str = "chain.toml") -> Path:
-    text = CHAIN.format(m=mocks, stop=stop, step=step, algorithm=algorithm,
-                        order=f"order = {order!r}".replace("'", '"') if order else "")
-    path = tmp_path / name
-    path.write_text(text + textwrap.dedent(extra))
-    return path
+    order_line = f"order = {order!r}".replace("'", '"') if order else ""
+    return write_chain(tmp_path, mocks, f'stop = {stop!r}\nstep = {step!r}\n'
+                       f'algorithm = "{algorithm}"\n{order_line}', extra, name)
 
 
 def event(target: str, action: str, value: float, start: float | None = None,

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fixtures.figures import capture_figures, colour_pixels
+from fixtures.scenarios import write_chain
 from fmpy import read_model_description
 
 import ftcosim
@@ -18,32 +19,11 @@ from ftcosim.cli import main
 from ftcosim.master.recorder import read_csv
 
 H = 0.1
-CHAIN = """
-[experiment]
-stop = 1.0
-step = 0.1
-{experiment}
-
-[components.src]
-fmu = "{m}/Source.fmu"
-[components.int]
-fmu = "{m}/Integrator.fmu"
-[components.gain]
-fmu = "{m}/Gain.fmu"
-parameters = {{ k = 3.0 }}
-
-[connections]
-"src.y" = "int.u"
-"int.x" = "gain.u"
-"""
 
 
 def scenario(tmp_path: Path, mocks: Path, extra: str = "", experiment: str = "",
              name: str = "chain.toml") -> Path:
-    text = CHAIN.format(m=mocks, experiment=experiment) + textwrap.dedent(extra)
-    path = tmp_path / name
-    path.write_text(text)
-    return path
+    return write_chain(tmp_path, mocks, f"stop = 1.0\nstep = 0.1\n{experiment}", extra, name)
 
 
 def steps(n: int) -> np.ndarray:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from fixtures.scenarios import write_chain
 
 from ftcosim.master import slaves as slaves_module
 from ftcosim.master.errors import SimulationError
@@ -30,24 +31,7 @@ from ftcosim.master.slaves import Slave
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
 
-CHAIN = """
-[experiment]
-stop = {stop}
-step = 0.1
-{experiment}
 
-[components.src]
-fmu = "{m}/Source.fmu"
-[components.int]
-fmu = "{m}/Integrator.fmu"
-[components.gain]
-fmu = "{m}/Gain.fmu"
-parameters = {{ k = 3.0 }}
-
-[connections]
-"src.y" = "int.u"
-"int.x" = "gain.u"
-"""
 
 CASES = {
     "plain": ("", ""),
@@ -243,9 +227,8 @@ def test_compiled_loop_makes_the_reference_calls_on_mocks(tmp_path, mocks, case)
     experiment, extra = CASES[case]
     table = tmp_path / "w2.csv"
     table.write_text("time,w\n0,0\n0.35,1.5\n1,2\n")
-    path = tmp_path / f"{case}.toml"
-    path.write_text(CHAIN.format(m=mocks, experiment=experiment, stop=1.0)
-                    + textwrap.dedent(extra).replace("{table}", table.name))
+    path = write_chain(tmp_path, mocks, f"stop = 1.0\nstep = 0.1\n{experiment}",
+                       textwrap.dedent(extra).replace("{table}", table.name), f"{case}.toml")
     compiled, reference = run_both(path)
     assert compiled[0], "nothing traced"
     assert_same(compiled, reference)

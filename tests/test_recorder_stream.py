@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fixtures.scenarios import write_chain
 
 import ftcosim
 from ftcosim.master.errors import SimulationError
@@ -32,23 +33,7 @@ from ftcosim.master.runner import check_scenario, run_wiring
 from ftcosim.master.slaves import Slave
 from ftcosim.master.system import build_system
 
-CHAIN = """
-[experiment]
-stop = {stop}
-step = 0.01
-
-[components.src]
-fmu = "{m}/Source.fmu"
-[components.int]
-fmu = "{m}/Integrator.fmu"
-[components.gain]
-fmu = "{m}/Gain.fmu"
-parameters = {{ k = 3.0 }}
-
-[connections]
-"src.y" = "int.u"
-"int.x" = "gain.u"
-
+SINE = """
 [signals."int.w[1]"]
 type = "sine"
 amplitude = 0.5
@@ -74,9 +59,8 @@ every = 10
 
 
 def chain(tmp_path: Path, mocks: Path, stop: float = 1.0, extra: str = "") -> Path:
-    path = tmp_path / "chain.toml"
-    path.write_text(CHAIN.format(m=mocks, stop=stop) + textwrap.dedent(extra))
-    return path
+    return write_chain(tmp_path, mocks, f"stop = {stop}\nstep = 0.01",
+                       SINE + textwrap.dedent(extra))
 
 
 def test_csv_is_what_savetxt_writes(tmp_path):

@@ -13,9 +13,9 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from fixtures.scenarios import paper_loop
 
 ROOT = Path(__file__).resolve().parents[1]
-LOOP = ("Reference", "Controller", "Actuator", "Plant")
 HEAVY = ("matplotlib", "scipy", "pandas")
 
 PROBE = textwrap.dedent("""
@@ -39,10 +39,7 @@ def probe(*argv: str) -> dict:
 @pytest.fixture(scope="module")
 def loop(native_fmus, tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("startup")
-    lines = [f'extends = "{ROOT / "scenarios" / "paper.toml"}"']
-    for name in LOOP:
-        lines += [f"[components.{name.lower()}]", f'fmu = "{native_fmus.path(name)}"']
-    (folder / "loop.toml").write_text("\n".join(lines) + "\n")
+    paper_loop(folder, native_fmus)
     (folder / "two.toml").write_text(textwrap.dedent("""
         scenario = "loop.toml"
         [experiment]
