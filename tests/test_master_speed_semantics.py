@@ -56,6 +56,25 @@ CASES = {
         before = [-1.0, 0.0]
         after = [1.0, 2.0]
         """),
+    "events_jacobi": ('algorithm = "jacobi"', """
+        [[events]]
+        target = "int.w[1]"
+        action = "override"
+        value = 2.0
+        start = 0.3
+        stop = 0.6
+        [[events]]
+        target = "int.z[2]"
+        action = "bias"
+        value = 5.0
+        start = 0.4
+        stop = 0.7
+        [[events]]
+        target = "gain.y"
+        action = "scale"
+        value = -2.0
+        start = 0.5
+        """),
     "events_every2": ("", """
         [[events]]
         target = "int.w[1]"
