@@ -236,3 +236,21 @@ def test_an_ssp_archive_gets_one_pass_too(tmp_path, native_fmus, capsys) -> None
         "bad.ssp: connection 'plant.q[1]' -> 'controller.qq[1]': variable 'qq[1]' not found "
         "in component 'controller' (Controller.fmu); did you mean 'q[1]' or 'dq[1]' or "
         "'v[1]'?"]
+
+
+def test_a_rule_only_the_fmu_knows_is_bad_input_too(tmp_path, native_fmus, capsys) -> None:
+    """``ft_p`` must be odd and > ``ft_q``: no modelDescription attribute says so, the
+    controller refuses it at initialisation (NaN outputs and a warning naming the rule),
+    and ``ftcosim run`` exits 2 (bad input), not 1, without a partial-results line."""
+    from fixtures.scenarios import paper_loop
+
+    from ftcosim.cli import main
+
+    path = paper_loop(tmp_path, native_fmus, "paper_ffdsc.toml")
+    code = main(["run", str(path), "--set", "controller.ft_p=4", "--stop", "0.01",
+                 "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "component 'controller' failed at initialisation" in err
+    assert "parameter p = 4.0 must be an odd integer" in err
+    assert "partial results" not in err

@@ -295,7 +295,10 @@ def _simulation_error(exc: Exception, stepper: Stepper) -> SimulationError:
     tail = list(exc.node.slave.log_tail)
     msg = (f"component '{exc.node.name}' failed at {when}: non-finite value in "
            f"{', '.join(exc.names)}" + (f"; last log: {_one_line(tail[-3:])}" if tail else ""))
-    return SimulationError(msg, component=exc.node.name, time=t, status="NaN/Inf", log=tail)
+    # NaN/Inf before the first step: the FMU could not start from this set-up (the native
+    # controller, for one, outputs NaN with a warning naming parameters it refuses).
+    return SimulationError(msg, component=exc.node.name, time=t, status="NaN/Inf", log=tail,
+                           refused_setup=not initialised)
 
 
 def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | None = None,
