@@ -12,6 +12,7 @@ import atexit
 import itertools
 import logging
 import shutil
+import signal
 from collections.abc import Callable, Iterator
 from ctypes import byref
 from dataclasses import dataclass, field
@@ -59,6 +60,11 @@ def _remove_emptied_temp_root(root: Path) -> None:
 
 @pytest.hookimpl(trylast=True)  # after the tmp_path plugin has set up its factory
 def pytest_configure(config: pytest.Config) -> None:
+    # Started as a background job of a script, the test process inherits SIGINT ignored
+    # (and Python then installs no handler); the Ctrl-C tests, and every ftcosim child
+    # they start, need the usual KeyboardInterrupt handler.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     # hypothesis also caches data (constants, unicode tables) in ./.hypothesis: keep it in
     # this run's temporary folder, never in the work tree.
     from hypothesis.configuration import set_hypothesis_home_dir

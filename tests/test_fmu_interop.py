@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -128,3 +129,7 @@ if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     result = libcosim_run(json.loads(sys.argv[1]), int(sys.argv[2]))
     print(json.dumps(result))
+    # libcosim may have loaded pythonfmu libraries, whose exit-time use-after-free aborts
+    # the process now and then (ftcosim/master/process_exit.py): end without C exit handlers.
+    sys.stdout.flush()
+    os._exit(0)

@@ -22,6 +22,7 @@ C++ host fails this test instead of killing pytest.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -193,3 +194,7 @@ def test_integer_enums_let_libcosim_set_the_mode(paper_toml: Path, libcosim_rows
 if __name__ == "__main__":
     result = libcosim_run(sys.argv[1], json.loads(sys.argv[2]), int(sys.argv[3]))
     print(json.dumps(result))
+    # libcosim may have loaded pythonfmu libraries, whose exit-time use-after-free aborts
+    # the process now and then (ftcosim/master/process_exit.py): end without C exit handlers.
+    sys.stdout.flush()
+    os._exit(0)
