@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -86,8 +87,12 @@ def test_bad_tables_are_refused_with_the_reason(tmp_path, text, message) -> None
 
 
 def test_ragged_table_row_is_named_as_such(tmp_path) -> None:
-    with pytest.raises(ValueError, match="table t.csv: every row must have 2 columns"):
+    with pytest.raises(ValueError, match=re.escape(
+            "table t.csv: every row must have 2 columns (data row 2 has 3)")):
         read_table(write(tmp_path, "time,a\n0,1\n1,2,3\n"))
+    with pytest.raises(ValueError, match=re.escape(
+            "table t.csv: every row must have 2 columns (data row 1 has 1)")):
+        read_table(write(tmp_path, "time,a\n0\n1,2\n"))
 
 
 def test_table_with_one_row_and_blank_lines(tmp_path) -> None:

@@ -32,8 +32,9 @@ class SimulationError(FtcosimError, RuntimeError):
     ``result`` holds the results up to the last good communication point (may be ``None``
     if the failure happened before the first point was recorded). ``refused_setup``: an
     FMU returned Error or Fatal, or non-finite outputs, before the first step
-    (instantiation, parameters, initialisation): it refused the scenario's set-up, e.g. a parameter value its rules
-    forbid that no modelDescription attribute can express; ``ftcosim`` exits 2 for it.
+    (instantiation, parameters, initialisation): it refused the scenario's set-up, e.g. a
+    parameter value its rules forbid that no modelDescription attribute can express;
+    ``ftcosim`` exits 2 for it.
     """
 
     def __init__(self, message: str, *, component: str | None = None,

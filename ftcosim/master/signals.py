@@ -84,16 +84,14 @@ def read_table(path: Path) -> tuple[list[str], np.ndarray]:
     if len(rows) < 2:
         raise ValueError(f"table {path.name}: needs a header row and at least one data row")
     header = [h.strip() for h in rows[0]]
-    for line, row in enumerate(rows[1:], start=2):
+    for number, row in enumerate(rows[1:], start=1):
         if len(row) != len(header):
             raise ValueError(f"table {path.name}: every row must have {len(header)} columns "
-                             f"(data row {line - 1} has {len(row)})")
+                             f"(data row {number} has {len(row)})")
     try:
         data = np.array([[float(x) for x in r] for r in rows[1:]], dtype=float)
     except ValueError as exc:
         raise ValueError(f"table {path.name}: non-numeric cell ({exc})") from None
-    if data.ndim != 2 or data.shape[1] != len(header):
-        raise ValueError(f"table {path.name}: every row must have {len(header)} columns")
     if not np.all(np.isfinite(data)):
         raise ValueError(f"table {path.name}: contains NaN or Inf")
     if np.any(np.diff(data[:, 0]) <= 0):
