@@ -35,25 +35,6 @@ SCENARIOS = ROOT / "scenarios"
 PAPER_STEMS = ["paper", "paper_base", "paper_ffdsc", "paper_fdsc", "paper_mb", "paper_pd",
                "paper_uncompensated", "fault_free"]
 
-CHAIN = """
-[experiment]
-stop = {stop}
-step = 0.1
-{experiment}
-
-[components.src]
-fmu = "{m}/Source.fmu"
-[components.int]
-fmu = "{m}/Integrator.fmu"
-[components.gain]
-fmu = "{m}/Gain.fmu"
-parameters = {{ k = 3.0 }}
-
-[connections]
-"src.y" = "int.u"
-"int.x" = "gain.u"
-"""
-
 MOCK_EXTRAS = {
     "plain": ("", ""),
     "jacobi": ('algorithm = "jacobi"', ""),
@@ -225,6 +206,7 @@ def paper_cases(stop: float, tmp: Path) -> list[dict]:
 def mock_cases(tmp: Path) -> list[dict]:
     sys.path.insert(0, str(ROOT / "tests"))
     from fixtures.mock_fmus import mock_dir
+    from fixtures.scenarios import write_chain
 
     mocks = mock_dir()
     table = tmp / "w2.csv"
@@ -232,10 +214,9 @@ def mock_cases(tmp: Path) -> list[dict]:
     cases = []
     for name, (experiment, extra) in MOCK_EXTRAS.items():
         stop = 1.05 if name == "stop_off_grid" else 1.0
-        text = CHAIN.format(m=mocks, experiment=experiment, stop=stop) + \
-            textwrap.dedent(extra).replace("{table}", table.name)
-        path = tmp / f"mock_{name}.toml"
-        path.write_text(text)
+        path = write_chain(tmp, mocks, f"stop = {stop}\nstep = 0.1\n{experiment}",
+                           textwrap.dedent(extra).replace("{table}", table.name),
+                           f"mock_{name}.toml")
         cases.append({"name": f"mock_{name}", "scenario": str(path)})
     for mode in (1, 2, 3):
         for every in (1, 3):
