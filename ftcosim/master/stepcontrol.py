@@ -434,9 +434,7 @@ class ControlledStepper(Stepper):
 
     def after_step(self) -> None:
         """Once per accepted step, after it is recorded: the place for per-step checks."""
-        stop = getattr(self, "stop", None)
-        if stop is not None and stop.signum:
-            self.check_stop()
+        self.check_stop()
 
     def step_statistics(self) -> dict[str, Any]:
         """What the run's JSON reports under ``step_control``."""
