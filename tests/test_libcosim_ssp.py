@@ -97,8 +97,8 @@ class LibcosimLikeJacobi(Stepper):
 def run_libcosim_like(ssp: Path) -> np.ndarray:
     wiring = check_scenario(ssp)
     system = build_system(wiring)
-    stepper = LibcosimLikeJacobi(system, Recorder(system, 0, 1))
-    stepper.recorder = Recorder(system, stepper.n_steps, 1)
+    stepper = LibcosimLikeJacobi(system)
+    stepper.attach(Recorder(system, stepper.n_steps, 1))
     try:
         stepper.initialise()
         stepper.advance()

@@ -27,7 +27,7 @@ def n_steps(start: float, stop: float, step: float) -> int:
     """The number of steps the master takes (its Stepper, on a stand-in system)."""
     exp = SimpleNamespace(start=start, stop=stop, step=step, algorithm="jacobi")
     system = SimpleNamespace(wiring=SimpleNamespace(scenario=SimpleNamespace(experiment=exp)))
-    return Stepper(system, SimpleNamespace(sync=None)).n_steps  # type: ignore[arg-type]
+    return Stepper(system).n_steps  # type: ignore[arg-type]
 
 
 # ---- time grid ----------------------------------------------------------------------

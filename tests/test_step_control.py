@@ -47,10 +47,9 @@ def _run_stepper(path: Path, cls: type[ControlledStepper]) -> tuple[np.ndarray,
     serialised state at the end."""
     wiring = ftcosim.check_scenario(path)
     system = build_system(wiring)
-    stepper = cls(system, Recorder(system, 0, 1))
+    stepper = cls(system)
     rec = Recorder(system, 0, 1, keep=True)
-    stepper.recorder = rec
-    rec.sync = stepper.sync_inputs
+    stepper.attach(rec)
     states: dict[str, bytes] = {}
     try:
         stepper.initialise()

@@ -47,11 +47,10 @@ _STEP_METHODS = ("step_gauss_seidel", "step_jacobi", "set_inputs", "get_outputs"
 class Stepper:
     """Runs one system: ``initialise()`` then ``advance()`` to the stop time."""
 
-    def __init__(self, system: System, recorder: Recorder,
+    def __init__(self, system: System, recorder: Recorder | None = None,
                  progress: Callable[[int, int], None] | None = None, *,
-                 compiled: bool = True):
+                 compiled: bool = True, stop: StopFlag | None = None):
         self.system = system
-        self.recorder = recorder
         exp = system.wiring.scenario.experiment
         self.t0, self.h = exp.start, exp.step
         # The tolerance lets a stop time on the grid be reached despite binary fractions.
@@ -61,13 +60,19 @@ class Stepper:
         self.compiled = compiled
         self.k = 0
         """Index of the last communication point every FMU has reached consistently."""
-        self.current: Node | None = None
         self.clock = (ctypes.c_double(), ctypes.c_double())
         """(t_k, h) as passed to every doStep: one pair of C doubles, updated in place."""
         self.loop_source = ""
         """The compiled loop's Python source (after :meth:`advance` compiled it)."""
-        self.stop = StopFlag()
+        self.stop = StopFlag() if stop is None else stop
         """Set on SIGINT/SIGTERM (:mod:`ftcosim.master.interrupts`); read after each step."""
+        self.recorder: Recorder = None  # type: ignore[assignment] - attach() before running
+        if recorder is not None:
+            self.attach(recorder)
+
+    def attach(self, recorder: Recorder) -> None:
+        """Record into ``recorder`` (before :meth:`initialise`); it syncs inputs through us."""
+        self.recorder = recorder
         recorder.sync = self.sync_inputs
 
     def sync_inputs(self, node: Node, j: int) -> None:
@@ -87,12 +92,9 @@ class Stepper:
             t = self.t0 + j * self.h
             for i, source in node.signals:
                 raw[i] = float(source(t))
-        slave = node.slave
-        if node.in_events:
+        if node.in_events:  # else raw is the slave's input buffer (System.bind)
             _apply_in_events(node, j)
-        elif raw is not slave.in_mv:  # bound without System.bind: copy the values over
-            slave.in_buf[:] = raw
-        slave.set_inputs()
+        node.slave.set_inputs()
 
     def get_outputs(self, node: Node, j: int) -> None:
         if not node.out_names:
@@ -138,26 +140,20 @@ class Stepper:
 
     def initialise(self) -> None:
         exp = self.system.wiring.scenario.experiment
-        self.current = None
         for node in self.system.nodes:
-            self.current = node
             node.slave.instantiate(exp.start, exp.stop)
             self._apply_settings(node)
-        self.current = None
         self.system.bind()
         for node in self.system.nodes:
             node.slave.use_clock(*self.clock)
         self.recorder.bind()
         for node in self.system.nodes:
-            self.current = node
             node.slave.enter_initialization()
         self.settle(0)
         for node in self.system.nodes:
-            self.current = node
             node.slave.exit_initialization()
         # Some FMUs only compute their outputs on leaving initialisation: exchange again.
         self.settle(0)
-        self.current = None
         self.recorder.sample(0, self.t0)
 
     def _apply_settings(self, node: Node) -> None:
@@ -178,7 +174,6 @@ class Stepper:
         set_inputs, get_outputs, propagate = self.set_inputs, self.get_outputs, self.propagate
         j = k + 1
         for node in nodes:
-            self.current = node
             if node.in_dirty or node.always_set:  # the test set_inputs makes, without a call
                 set_inputs(node, k)
             node.slave.do_step(t, h)
@@ -196,22 +191,18 @@ class Stepper:
         t, h = self.t0 + k * self.h, self.h
         nodes = self.system.order
         for node in nodes:
-            self.current = node
             self.set_inputs(node, k)
         for node in nodes:
-            self.current = node
             node.slave.do_step(t, h)
         for node in nodes:
             node.stepped = False
         for node in nodes:
-            self.current = node
             if node.ft_signals:
                 self.set_inputs(node, k + 1)
             self.get_outputs(node, k + 1)
         for node in nodes:
             node.stepped = True
         for node in nodes:
-            self.current = node
             self.propagate(node, k + 1)
 
     def tune(self, k: int) -> None:
@@ -219,7 +210,6 @@ class Stepper:
         for pe in self.system.param_events:
             value = pe.value(k)
             if value != pe.current:
-                self.current = pe.node
                 pe.node.slave.set_typed("Real", [pe.vr], [value])
                 pe.current = value
 
@@ -232,10 +222,7 @@ class Stepper:
     def advance(self) -> None:
         if self.uses_compiled_loop():
             loop, self.loop_source = compile_loop(self)
-            try:
-                loop(self.k, self.n_steps)
-            finally:
-                self.current = None
+            loop(self.k, self.n_steps)
             return
         step = self.step_gauss_seidel if self.algorithm == "gauss-seidel" else self.step_jacobi
         n, rec, progress = self.n_steps, self.recorder, self.progress
@@ -251,7 +238,6 @@ class Stepper:
                 progress(k + 1, n)
             if self.stop.signum:
                 raise Interrupted(self.stop.signum, self.t0 + (k + 1) * self.h)
-        self.current = None
 
     def check_stop(self) -> None:
         """Raise :class:`Interrupted` if a signal arrived (between stages of a run)."""

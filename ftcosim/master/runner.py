@@ -147,8 +147,7 @@ def _run_deferred(wiring: Wiring, flag: StopFlag, out: str | Path | None,
     system = build_system(wiring)
     # Extrapolation, adaptive steps and rates run in their own stepper; all else as before.
     kind = ControlledStepper if needs_control(scenario) else Stepper
-    stepper = kind(system, Recorder(system, 0, 1), progress, compiled=compiled)
-    stepper.stop = flag
+    stepper = kind(system, None, progress, compiled=compiled, stop=flag)
     meta = _meta(scenario, wiring, stepper)
     names = ["time"] + [p.name for p in wiring.record]
     rows = stepper.n_steps // max(1, scenario.record.every) + 2
@@ -174,8 +173,7 @@ def _run_deferred(wiring: Wiring, flag: StopFlag, out: str | Path | None,
     keep = keep_data or out is None
     recorder = Recorder(system, stepper.n_steps, scenario.record.every, sinks=sinks,
                         keep=keep, chunk_rows=chunk_rows)
-    stepper.recorder = recorder
-    recorder.sync = stepper.sync_inputs
+    stepper.attach(recorder)
     wall = time.perf_counter()
     error: SimulationError | None = None
     write_error: ResultWriteError | None = None
@@ -186,7 +184,6 @@ def _run_deferred(wiring: Wiring, flag: StopFlag, out: str | Path | None,
         stepper.check_stop()
         stepper.advance()
         for node in system.nodes:
-            stepper.current = node
             node.slave.terminate()
     except (FmiCallFailed, NonFinite) as exc:
         error = _simulation_error(exc, stepper)

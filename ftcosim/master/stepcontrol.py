@@ -27,6 +27,7 @@ from ftcosim.master.algorithms import Stepper
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.events import to_index
 from ftcosim.master.extrapolation import History
+from ftcosim.master.interrupts import StopFlag
 from ftcosim.master.rates import Rates
 from ftcosim.master.recorder import Recorder
 from ftcosim.master.rollback import Snapshot, can_roll_back
@@ -95,10 +96,10 @@ class _Link:
 class ControlledStepper(Stepper):
     """Fixed or adaptive macro steps on the integer grid, with extrapolated inputs."""
 
-    def __init__(self, system: System, recorder: Recorder,
+    def __init__(self, system: System, recorder: Recorder | None = None,
                  progress: Callable[[int, int], None] | None = None, *,
-                 compiled: bool = True):
-        super().__init__(system, recorder, progress, compiled=compiled)
+                 compiled: bool = True, stop: StopFlag | None = None):
+        super().__init__(system, recorder, progress, compiled=compiled, stop=stop)
         check_step_control(system.wiring)
         exp = system.wiring.scenario.experiment
         self.mode = exp.step_control
@@ -245,7 +246,6 @@ class ControlledStepper(Stepper):
         for node in nodes:
             node.stepped = False
         for node in nodes:
-            self.current = node
             name = node.name
             if self.at[name] == n:
                 length = self.rates.length(node, m)
@@ -277,17 +277,14 @@ class ControlledStepper(Stepper):
         nodes = self.system.order
         due = [node for node in nodes if self.at[node.name] == n]
         for node in due:
-            self.current = node
             self._extrapolate(node, n, self.rates.length(node, m))
             self.set_inputs(node, n)
         for node in due:
-            self.current = node
             self._do_step(node, n, self.rates.length(node, m))
         for node in nodes:
             node.stepped = False
         fresh = []
         for node in nodes:
-            self.current = node
             end = self.at[node.name]
             if node in due and end == j:
                 if node.ft_signals:
@@ -303,7 +300,6 @@ class ControlledStepper(Stepper):
         for node in fresh:
             node.stepped = True
         for node in fresh:
-            self.current = node
             self._publish(node, j)
             self.propagate(node, j)
 
@@ -373,7 +369,6 @@ class ControlledStepper(Stepper):
         try:
             self._loop()
         finally:
-            self.current = None
             if self.snapshot is not None:
                 self.snapshot.free()
 

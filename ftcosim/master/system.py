@@ -65,10 +65,6 @@ class Node:
     out_offset: int = 0
     """Where this node's outputs start in :attr:`System.stage`."""
 
-    @property
-    def has_io(self) -> bool:
-        return bool(self.in_names or self.out_names)
-
 
 @dataclass
 class ParamEvents:
