@@ -13,20 +13,16 @@ import os
 import subprocess
 import sys
 import textwrap
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 from fixtures.scenarios import write_chain
+from fixtures.traces import assert_same, run_both, traced
 
 from ftcosim.master import slaves as slaves_module
-from ftcosim.master.errors import SimulationError
 from ftcosim.master.runner import check_scenario, run_wiring
 from ftcosim.master.signals import Constant, Ramp, Sine, Step, Table, on_grid
-from ftcosim.master.slaves import Slave
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
@@ -148,97 +144,6 @@ CASES = {
         "gain.y" = "int.w[1]"
         """),
 }
-
-
-@contextmanager
-def traced() -> Iterator[list[tuple[Any, ...]]]:
-    """Trace every FMI call of every slave made while the context is open."""
-    trace: list[tuple[Any, ...]] = []
-    patches: list[tuple[Any, str, Any]] = []
-
-    def patch(cls: Any, name: str, new: Any) -> None:
-        patches.append((cls, name, cls.__dict__[name]))
-        setattr(cls, name, new)
-
-    def wrap(slave: Slave, call: Any, what: str) -> Any:
-        fn, args, name = call
-
-        def traced_call(*a: Any) -> int:
-            if what == "set":
-                trace.append((slave.name, name, tuple(slave.in_buf)))
-            status = fn(*a)
-            if what == "get":
-                trace.append((slave.name, name, status, tuple(slave.out_buf)))
-            elif what == "step":
-                trace.append((slave.name, name, status, slave.t_arg.value,
-                              slave.h_arg.value))
-            return status
-        return (traced_call, args, name)
-
-    for cls in (slaves_module.Slave,):
-        orig_clock = cls.use_clock
-
-        def use_clock(self: Slave, t_arg: Any, h_arg: Any, _orig: Any = orig_clock) -> None:
-            _orig(self, t_arg, h_arg)
-            self.set_call = wrap(self, self.set_call, "set")
-            self.get_call = wrap(self, self.get_call, "get")
-            self.step_call = wrap(self, self.step_call, "step")
-        patch(cls, "use_clock", use_clock)
-        orig_call = cls._call
-
-        def _call(self: Slave, function: str, *args: Any, _orig: Any = orig_call) -> Any:
-            trace.append((self.name, function, repr(args)))
-            return _orig(self, function, *args)
-        patch(cls, "_call", _call)
-    from ftcosim.master.fmi2 import Fmi2Slave
-    from ftcosim.master.fmi3 import Fmi3Slave
-
-    for cls in (Fmi2Slave, Fmi3Slave):
-        orig_readers = cls.typed_readers
-
-        def typed_readers(self: Slave, kind: str, vrs: list[int],
-                          _orig: Any = orig_readers) -> list[Any]:
-            out = []
-            for fn, args, name, buf, positions in _orig(self, kind, vrs):
-                def read(*a: Any, _fn: Any = fn, _name: str = name, _buf: Any = buf,
-                         _slave: Slave = self) -> int:
-                    status = _fn(*a)
-                    trace.append((_slave.name, _name, status, tuple(_buf)))
-                    return status
-                out.append((read, args, name, buf, positions))
-            return out
-        patch(cls, "typed_readers", typed_readers)
-    try:
-        yield trace
-    finally:
-        for cls, name, old in reversed(patches):
-            setattr(cls, name, old)
-
-
-def run_both(path: Path, **kw: Any) -> tuple[Any, Any]:
-    """(trace, data, error) of the compiled loop and of the reference methods."""
-    out = []
-    for compiled in (True, False):
-        wiring = check_scenario(path, **kw)
-        with traced() as trace:
-            try:
-                res = run_wiring(wiring, compiled=compiled)
-                error = None
-            except SimulationError as exc:
-                res, error = exc.result, str(exc)
-        out.append((trace, res.data.tobytes(), res.data.dtype.names, error))
-    return out[0], out[1]
-
-
-def assert_same(compiled: Any, reference: Any) -> None:
-    t1, d1, n1, e1 = compiled
-    t2, d2, n2, e2 = reference
-    assert len(t1) == len(t2)
-    for i, (a, b) in enumerate(zip(t1, t2)):
-        # repr: NaN equals NaN, and -0.0 differs from 0.0
-        assert repr(a) == repr(b), f"FMI call {i} differs: compiled {a} vs reference {b}"
-    assert (n1, e1) == (n2, e2)
-    assert d1 == d2
 
 
 @pytest.mark.parametrize("case", sorted(CASES))

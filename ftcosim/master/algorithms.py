@@ -150,6 +150,12 @@ class Stepper:
         for node in self.system.nodes:
             node.slave.enter_initialization()
         self.settle(0)
+        # Values passed on after their consumer was handled (no feedthrough, so no refresh)
+        # are set now: every FMU leaves initialisation with its connected inputs' values,
+        # whatever the order (an FMU may compute initial values from them).
+        for node in self.system.init:
+            if node.in_dirty:
+                self.set_inputs(node, 0)
         for node in self.system.nodes:
             node.slave.exit_initialization()
         # Some FMUs only compute their outputs on leaving initialisation: exchange again.
@@ -518,12 +524,8 @@ def compile_loop(stepper: Stepper) -> tuple[Callable[[int, int], None], str]:
     lines += ["            " + line for line in tail]
     lines += ["    finally:",
               "        SELF.k = done"]
-    for node in system.nodes:
-        i = src.index[id(node)]
-        if f"N{i}" in ns:
-            lines.append(f"        N{i}.stepped = True")
     text = "\n".join(lines) + "\n"
+    # Every name the loop uses is bound to a local first (faster than a global lookup).
     glob = {f"_G_{k}": v for k, v in ns.items()}
-    glob.update({k: v for k, v in ns.items()})
     exec(compile(text, f"<ftcosim loop {system.wiring.scenario.path.name}>", "exec"), glob)
     return glob["loop"], text
