@@ -21,11 +21,7 @@ from ftcosim.master.slaves import (
     RawCall,
     Reader,
     Slave,
-    _size,
-    array_arg,
-    double_view,
     pointer_arg,
-    raw_function,
 )
 
 __all__ = ["Fmi3Slave", "normalise_types", "is_fmi3", "FMI3_TO_FMI2"]
@@ -63,18 +59,20 @@ class Fmi3Slave(Slave):
     """
 
     SET_NAME, GET_NAME, STEP_NAME = "fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep"
+    N_VALUES_ARG = True
     STATE_FUNCTIONS = ("fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState")
 
     def __init__(self, name: str, path: Path, md: ModelDescription):
         super().__init__(name, path, md)
-        self._instantiated = False
         self._start = 0.0
         self._stop: float | None = None
-        self._n_in = self._n_out = 0
         self._enum_vrs = {v.valueReference for v in md.modelVariables
                           if v.type == "Enumeration"}
-        self._raw: dict[str, Any] = {}
-        self._c: Any = None
+        # doStep's outputs (eventHandlingNeeded, terminateSimulation, earlyReturn,
+        # lastSuccessfulTime) and its noSetFMUStatePriorToCurrentPoint argument
+        self._flags = (ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double())
+        self._true = ctypes.c_bool(True)
+        self.step_flags = (self._flags[1], self._flags[2])
 
     def _log(self, env: Any, status: int, category: bytes, message: bytes) -> None:
         self.record_log(status, (category or b"").decode("utf-8", "replace"),
@@ -96,13 +94,6 @@ class Fmi3Slave(Slave):
         self._start = start
         self._stop = stop if math.isfinite(stop) else None
 
-    def _fn(self, name: str) -> Any:
-        fn = self._raw.get(name)
-        if fn is None:
-            fn = self._raw[name] = raw_function(getattr(self._fmu.dll, name),
-                                                hold_gil="DoStep" not in name)
-        return fn
-
     def set_typed(self, kind: str, vrs: list[int], values: list[Any]) -> None:
         if not vrs:
             return
@@ -117,7 +108,7 @@ class Fmi3Slave(Slave):
                     "String": "setString"}[kind], vrs, values)
 
     def typed_readers(self, kind: str, vrs: list[int]) -> list[Reader]:
-        from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3Int32, fmi3Int64, fmi3ValueReference
+        from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3Int32, fmi3Int64
 
         if kind == "Integer":
             # One batch may mix Int32 variables and Enumerations (Int64 in FMI 3.0): each
@@ -129,16 +120,8 @@ class Fmi3Slave(Slave):
             name, ctype = {"Real": ("fmi3GetFloat64", fmi3Float64),
                            "Boolean": ("fmi3GetBoolean", fmi3Boolean)}[kind]
             groups = [(name, ctype, list(range(len(vrs))))]
-        readers: list[Reader] = []
-        for name, ctype, positions in groups:
-            if not positions:
-                continue
-            n = len(positions)
-            buf = (ctype * n)()
-            refs = (fmi3ValueReference * n)(*(vrs[p] for p in positions))
-            args = (self._c, array_arg(refs), _size(n), array_arg(buf), _size(n))
-            readers.append((self._fn(name), args, name, buf, positions))
-        return readers
+        return [self._reader(name, ctype, vrs, positions)
+                for name, ctype, positions in groups if positions]
 
     def enter_initialization(self) -> None:
         self._call("enterInitializationMode", None, self._start, self._stop)
@@ -147,31 +130,9 @@ class Fmi3Slave(Slave):
         # A Co-Simulation FMU instantiated with eventModeUsed=False is in Step Mode now.
         self._call("exitInitializationMode")
 
-    def bind_io(self, in_vrs: list[int], out_vrs: list[int], out_buf: Any = None) -> None:
-        from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3ValueReference
-
-        self._n_in, self._n_out = len(in_vrs), len(out_vrs)
-        self._in_vr = (fmi3ValueReference * len(in_vrs))(*in_vrs)
-        self._out_vr = (fmi3ValueReference * len(out_vrs))(*out_vrs)
-        self.in_buf = (fmi3Float64 * len(in_vrs))()
-        self.out_buf = (fmi3Float64 * len(out_vrs))() if out_buf is None else out_buf
-        self.in_mv, self.out_mv = double_view(self.in_buf), double_view(self.out_buf)
-        n_in, n_out = _size(self._n_in), _size(self._n_out)
-        # Raw C calls, status checked by the caller (> fmi3Warning fails, as fmpy checks).
-        self.set_call = (self._fn("fmi3SetFloat64"),
-                         (self._c, array_arg(self._in_vr), n_in, array_arg(self.in_buf), n_in),
-                         self.SET_NAME)
-        self.get_call = (self._fn("fmi3GetFloat64"),
-                         (self._c, array_arg(self._out_vr), n_out, array_arg(self.out_buf),
-                          n_out), self.GET_NAME)
-        self._flags = (fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64())
-        self._true = fmi3Boolean(True)
-        self.step_flags = (self._flags[1], self._flags[2])
-        self.step_call = self._step_call()
-
     def _step_call(self) -> RawCall:
         refs = tuple(ctypes.byref(f) for f in self._flags)
-        return (self._fn("fmi3DoStep"), (self._c, self.t_arg, self.h_arg, self._true, *refs),
+        return (self._fn(self.STEP_NAME), (self._c, self.t_arg, self.h_arg, self._true, *refs),
                 self.STEP_NAME)
 
     def check_step_flags(self) -> None:

@@ -112,8 +112,10 @@ class Slave(ABC):
     :meth:`do_step` are the same calls with the status checked.
     """
 
-    #: FMI function names of the hot path (for error messages).
+    #: FMI function names of the hot path (also in error messages).
     SET_NAME = GET_NAME = STEP_NAME = ""
+    #: The get/set functions take the number of values after the buffer (FMI 3: nValues).
+    N_VALUES_ARG = False
 
     def __init__(self, name: str, path: Path, md: ModelDescription):
         self.name = name
@@ -137,6 +139,10 @@ class Slave(ABC):
         self._fmu: Any = None
         self._dir: str | None = None
         self._pool_key: tuple[Any, ...] | None = None
+        self._instantiated = False
+        self._c: Any = None
+        """The instance pointer as a prebuilt argument (:func:`pointer_arg`)."""
+        self._raw: dict[str, Any] = {}
 
     def record_log(self, status: int, category: str, message: str) -> None:
         label = STATUS_NAMES[status] if 0 <= status < 6 else str(status)
@@ -223,6 +229,47 @@ class Slave(ABC):
     @abstractmethod
     def _step_call(self) -> RawCall: ...
 
+    # ---- raw calls ---------------------------------------------------------------------
+    def _fn(self, name: str) -> Any:
+        """The library's function ``name`` as a :func:`raw_function` (resolved once)."""
+        fn = self._raw.get(name)
+        if fn is None:
+            fn = self._raw[name] = raw_function(getattr(self._fmu.dll, name),
+                                                hold_gil="DoStep" not in name)
+        return fn
+
+    def _array_call(self, name: str, vrs: Any, buf: Any) -> RawCall:
+        """A get or set of the value references ``vrs`` (a ctypes array) into or from
+        ``buf``, arguments prebuilt: ``(instance, vr, nvr, values[, nValues])``."""
+        n = _size(len(vrs))
+        args = (self._c, array_arg(vrs), n, array_arg(buf)) + ((n,) if self.N_VALUES_ARG else ())
+        return (self._fn(name), args, name)
+
+    def _reader(self, name: str, ctype: Any, vrs: list[int], positions: list[int]) -> Reader:
+        buf = (ctype * len(positions))()
+        refs = (ctypes.c_uint32 * len(positions))(*(vrs[p] for p in positions))
+        fn, args, _ = self._array_call(name, refs, buf)
+        return (fn, args, name, buf, positions)
+
+    def bind_io(self, in_vrs: list[int], out_vrs: list[int], out_buf: Any = None) -> None:
+        """Fix the Real inputs and outputs of the hot path; ``out_buf`` (a ctypes double
+        array of ``len(out_vrs)``) lets the caller place the outputs (e.g. in one block).
+
+        The hot path calls the library's functions without fmpy's per-call Python wrapper
+        and without ctypes argument conversion (:func:`raw_function`); the status is
+        checked by the caller (above Warning fails, as fmpy checks).
+        """
+        # fmi2ValueReference and fmi3ValueReference are 32-bit unsigned, fmi2Real and
+        # fmi3Float64 doubles
+        self._in_vr = (ctypes.c_uint32 * len(in_vrs))(*in_vrs)
+        self._out_vr = (ctypes.c_uint32 * len(out_vrs))(*out_vrs)
+        self.in_buf = (ctypes.c_double * len(in_vrs))()
+        self.out_buf = (ctypes.c_double * len(out_vrs))() if out_buf is None else out_buf
+        self.in_mv, self.out_mv = double_view(self.in_buf), double_view(self.out_buf)
+        self.set_call = self._array_call(self.SET_NAME, self._in_vr, self.in_buf)
+        self.get_call = self._array_call(self.GET_NAME, self._out_vr, self.out_buf)
+        self.step_call = self._step_call()
+
     # ---- the hot path, status checked --------------------------------------------------
     def set_inputs(self, values: Any = None) -> None:
         fn, args, name = self.set_call
@@ -288,11 +335,6 @@ class Slave(ABC):
 
     @abstractmethod
     def exit_initialization(self) -> None: ...
-
-    @abstractmethod
-    def bind_io(self, in_vrs: list[int], out_vrs: list[int], out_buf: Any = None) -> None:
-        """Fix the Real inputs and outputs of the hot path; ``out_buf`` (a ctypes double
-        array of ``len(out_vrs)``) lets the caller place the outputs (e.g. in one block)."""
 
     @abstractmethod
     def terminate(self) -> None: ...
