@@ -20,12 +20,18 @@ import pytest
 from fixtures.scenarios import write_chain
 
 import ftcosim
+from ftcosim.master import recorder as recorder_module
 from ftcosim.master.errors import SimulationError
 from ftcosim.master.recorder import (
+    AUTO_PROCESS_VALUES,
     CsvSink,
     NpySink,
+    ProcessCsvSink,
     Recorder,
     ResultWriteError,
+    ThreadedSink,
+    choose_writer,
+    open_sinks,
     read_result,
     write_csv,
 )
@@ -315,3 +321,51 @@ def test_npy_sink_after_a_failed_write_is_loadable(tmp_path):
     sink.abort()
     back = np.load(tmp_path / "x.npy")
     assert len(back) == 4 and back["a"][-1] == 7.0
+
+
+# ---- which writer formats the CSV ------------------------------------------------------
+@pytest.mark.parametrize("writer,values,idle,want", [
+    (True, 0, 0.0, "thread"), (None, 10**9, 2.0, "inline"), (False, 10**9, 2.0, "inline"),
+    ("inline", 10**9, 2.0, "inline"), ("thread", 0, 0.0, "thread"),
+    ("process", 0, 0.0, "process"),
+    ("auto", AUTO_PROCESS_VALUES - 1, 2.0, "inline"), ("auto", AUTO_PROCESS_VALUES, 1.0, "process"),
+    ("auto", AUTO_PROCESS_VALUES, 0.99, "inline"), ("auto", 10**9, 0.5, "inline")])
+def test_the_writer_is_chosen_by_the_csv_size_and_idle_cpus(monkeypatch, writer, values, idle,
+                                                            want):
+    monkeypatch.setattr(recorder_module, "_idle_cpus", lambda: idle)
+    assert choose_writer(writer, values) == want
+
+
+def test_an_unknown_writer_is_refused():
+    with pytest.raises(ValueError, match="^writer 'fast' unknown; allowed: inline, thread, "
+                                         "process, auto$"):
+        choose_writer("fast", 0)
+
+
+def test_idle_cpus_are_the_usable_cpus_minus_the_load(monkeypatch):
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 5})
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.75, 9.0, 9.0))
+    assert recorder_module._idle_cpus() == 2.25
+    monkeypatch.delattr(os, "getloadavg")  # no load average (e.g. Windows): assume busy
+    assert recorder_module._idle_cpus() == 0.0
+
+
+@pytest.mark.parametrize("mode,kinds", [
+    (False, [CsvSink, NpySink]), ("inline", [CsvSink, NpySink]),
+    ("auto", [CsvSink, NpySink]),  # open_sinks is given the choice already made
+    ("thread", [ThreadedSink, ThreadedSink]), (True, [ThreadedSink, ThreadedSink]),
+    ("process", [ProcessCsvSink, NpySink])])
+def test_open_sinks_makes_the_sinks_of_the_writer(tmp_path, mode, kinds):
+    sinks = open_sinks(tmp_path, "r", ["time", "x"], ["csv", "npy"], threaded=mode)
+    try:
+        assert [type(s) for s in sinks] == kinds
+        assert [s.format for s in sinks] == ["csv", "npy"]
+        for s in sinks:
+            if isinstance(s, ThreadedSink):
+                assert type(s.sink) is {"csv": CsvSink, "npy": NpySink}[s.format]
+            s.write(np.array([[0.0, 1.5], [0.1, 2.5]]))
+    finally:
+        for s in sinks:
+            s.close()
+    assert read_result(tmp_path / "r.csv").tobytes() == read_result(tmp_path / "r.npy").tobytes()
+    assert list(read_result(tmp_path / "r.csv")["x"]) == [1.5, 2.5]

@@ -53,9 +53,12 @@ DEFAULT_MODULES = ("ftcosim/master/events.py", "ftcosim/master/algorithms.py",
                    "ftcosim/master/system.py", "ftcosim/master/recorder.py",
                    "ftcosim/master/signals.py", "ftcosim/master/validate.py")
 #: Test files run against the mutants: the master's own tests on mock FMUs (the paper
-#: loop tests need the real FMUs built, which would cost a minute per child).
+#: loop tests need the real FMUs built, which would cost a minute per child), and the
+#: tests of streamed results, parameter values, bad input and interrupts.
 DEFAULT_TESTS = "tests/test_master_*.py"
 EXCLUDE_TESTS = ("tests/test_master_paper.py",)
+EXTRA_TESTS = ("tests/test_recorder_stream.py", "tests/test_parameter_values.py",
+               "tests/test_bad_inputs.py", "tests/test_interrupts.py")
 COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "__pycache__",
                                      "*.pyc", ".pytest_cache", ".hypothesis", "*.fmu",
                                      ".ruff_cache", "*.egg-info")
@@ -481,7 +484,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repo", type=Path, default=REPO, help="checkout to test (default: this one)")
     ap.add_argument("--modules", nargs="+", default=list(DEFAULT_MODULES))
     ap.add_argument("--tests", nargs="+", default=None,
-                    help=f"test files (default: {DEFAULT_TESTS} without {EXCLUDE_TESTS})")
+                    help=f"test files (default: {DEFAULT_TESTS} without {EXCLUDE_TESTS}, "
+                         f"and {', '.join(EXTRA_TESTS)})")
     ap.add_argument("--out", type=Path, default=REPO / "out" / "mutation")
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
     ap.add_argument("--only", nargs="*", default=None,
@@ -505,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     tests = args.tests or sorted(
         str(p.relative_to(repo)) for p in repo.glob(DEFAULT_TESTS)
-        if str(p.relative_to(repo)) not in EXCLUDE_TESTS)
+        if str(p.relative_to(repo)) not in EXCLUDE_TESTS) + list(EXTRA_TESTS)
 
     tmp = Path(tempfile.mkdtemp(prefix="ftcosim-mutation-"))
     try:
