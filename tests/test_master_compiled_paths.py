@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from fixtures.scenarios import write_chain
 from fixtures.traces import assert_same, run_both
 
 from ftcosim.master.algorithms import INLINE_DEPTH, Stepper
@@ -146,22 +147,11 @@ def failing(component: str, what: str, at_call: int,
         Slave.use_clock = original
 
 
-CHAIN = """
-[experiment]
-stop = 1.0
-step = 0.1
-algorithm = "{algorithm}"
-[components.src]
-fmu = "{m}/Source.fmu"
-[components.int]
-fmu = "{m}/Integrator.fmu"
-[components.gain]
-fmu = "{m}/Gain.fmu"
-[connections]
-"src.y" = "int.u"
-"int.x" = "gain.u"
-"gain.y" = "int.w[1]"
-"""
+def cycle_chain(folder: Path, mocks: Path, algorithm: str, stop: float = 1.0,
+                step: float = 0.1) -> Path:
+    """The mock chain src -> int -> gain, with gain.y fed back into int.w[1]."""
+    return write_chain(folder, mocks, f'stop = {stop}\nstep = {step}\nalgorithm = "{algorithm}"',
+                       '"gain.y" = "int.w[1]"\n')  # (before any table: in [connections])
 
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
@@ -171,8 +161,7 @@ fmu = "{m}/Gain.fmu"
     ("gain", "step", "fmi2DoStep")])
 def test_a_failing_call_is_named_and_fails_where_the_reference_fails(
         tmp_path, mocks, algorithm, component, what, function):
-    path = tmp_path / "chain.toml"
-    path.write_text(CHAIN.format(m=mocks, algorithm=algorithm))
+    path = cycle_chain(tmp_path, mocks, algorithm)
     with failing(component, what, at_call=9) as fired:
         compiled, reference = run_both(path)
     assert fired == [9, 9], "the failure was not injected in both runs"
@@ -232,8 +221,7 @@ def run_stepper(path: Path, cls: type[Stepper] = Stepper, **kw: Any) -> tuple[St
 
 
 def test_the_compiled_loop_runs_by_default_and_only_then(tmp_path, mocks):
-    path = tmp_path / "chain.toml"
-    path.write_text(CHAIN.format(m=mocks, algorithm="jacobi"))
+    path = cycle_chain(tmp_path, mocks, "jacobi")
     default, data = run_stepper(path)
     assert default.uses_compiled_loop()
     assert default.loop_source.startswith("def loop(k0, k1):")
@@ -247,9 +235,7 @@ def test_the_compiled_loop_runs_by_default_and_only_then(tmp_path, mocks):
 @pytest.mark.parametrize("n", [1000, 1030, 150])
 @pytest.mark.parametrize("compiled", [True, False])
 def test_progress_is_called_every_n_over_200_steps(tmp_path, mocks, n, compiled):
-    path = tmp_path / "chain.toml"
-    path.write_text(CHAIN.format(m=mocks, algorithm="gauss-seidel")
-                    .replace("stop = 1.0\nstep = 0.1", f"stop = {n / 1000}\nstep = 0.001"))
+    path = cycle_chain(tmp_path, mocks, "gauss-seidel", stop=n / 1000, step=0.001)
     calls: list[tuple[int, int]] = []
     stepper, _ = run_stepper(path, progress=lambda k, total: calls.append((k, total)),
                              compiled=compiled)
