@@ -484,8 +484,10 @@ def _main(argv: list[str] | None) -> int:
         print(f"ftcosim: error: {tidy_times(one_line(str(exc)))}", file=sys.stderr)
         if exc.refused_setup:  # the FMU refused the set-up: bad input, nothing was run
             return EXIT_BAD_INPUT
-        if exc.result is not None and exc.result.csv_path is not None:
-            print(f"ftcosim: partial results in {exc.result.csv_path}", file=sys.stderr)
+        files = ", ".join(str(p) for p in exc.result.paths.values()) \
+            if exc.result is not None else ""
+        if files:
+            print(f"ftcosim: partial results in {files}", file=sys.stderr)
         return EXIT_FAILED
     except (OSError, ValueError) as exc:
         if args.debug:

@@ -244,6 +244,7 @@ def test_failure_stops_writes_partial_results(tmp_path, mocks, capsys, mode, sta
     err = capsys.readouterr().err
     assert code == 1
     assert "Traceback" not in err
+    assert err.splitlines()[1:] == [f"ftcosim: partial results in {tmp_path / 'fail.csv'}"]
     first = err.splitlines()[0]
     assert first.startswith(f"ftcosim: error: component 'f' failed at t = 0.5 s: {status}")
     assert detail in first
@@ -253,6 +254,16 @@ def test_failure_stops_writes_partial_results(tmp_path, mocks, capsys, mode, sta
     meta = json.loads((tmp_path / "fail.json").read_text())
     assert meta["status"] == "failed"
     assert meta["steps"] == 5
+
+
+def test_partial_results_name_every_result_file(tmp_path, mocks, capsys):
+    path = tmp_path / "fail.toml"
+    path.write_text(FAIL.format(m=mocks, mode="discard"))
+    assert main(["run", str(path), "--out", str(tmp_path), "--format", "npz,csv"]) == 1
+    last = capsys.readouterr().err.splitlines()[-1]
+    assert last == (f"ftcosim: partial results in {tmp_path / 'fail.npz'}, "
+                    f"{tmp_path / 'fail.csv'}")
+    assert len(np.load(tmp_path / "fail.npz")["time"]) == 6
 
 
 def test_failure_api_raises_with_partial_result(tmp_path, mocks):
