@@ -57,8 +57,9 @@ DEFAULT_MODULES = ("ftcosim/master/events.py", "ftcosim/master/algorithms.py",
 #: tests of streamed results, parameter values, bad input and interrupts.
 DEFAULT_TESTS = "tests/test_master_*.py"
 EXCLUDE_TESTS = ("tests/test_master_paper.py",)
-EXTRA_TESTS = ("tests/test_recorder_stream.py", "tests/test_parameter_values.py",
-               "tests/test_bad_inputs.py", "tests/test_interrupts.py")
+EXTRA_TESTS = ("tests/test_recorder_stream.py", "tests/test_result_sinks.py",
+               "tests/test_parameter_values.py", "tests/test_bad_inputs.py",
+               "tests/test_interrupts.py")
 COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "__pycache__",
                                      "*.pyc", ".pytest_cache", ".hypothesis", "*.fmu",
                                      ".ruff_cache", "*.egg-info")

@@ -56,6 +56,10 @@ JSON_RESERVE = 8192
 class ResultWriteError(OSError):
     """A result file could not be written; the message names the file."""
 
+    def __str__(self) -> str:
+        # "<file>: <reason>", not OSError's "[Errno n] <file>: <reason>: '<file>'"
+        return self.strerror if isinstance(self.strerror, str) else super().__str__()
+
 
 def _write_error(path: Path, exc: OSError) -> ResultWriteError:
     text = exc.strerror or str(exc)
@@ -280,7 +284,7 @@ class NpzSink(NpySink):
 
     def close(self) -> None:
         super().close()
-        data = np.load(self.path, mmap_mode="r") if self.rows else \
+        data = _load_npy(self.path, mmap_mode="r") if self.rows else \
             np.empty(0, dtype=self.dtype)
         part = self.npz_path.with_name(self.npz_path.name + ".part")
         try:
@@ -831,12 +835,21 @@ def read_csv(path: str | Path) -> np.ndarray:
     return np.ascontiguousarray(plain).view(np.dtype([(n, "f8") for n in names])).reshape(-1)
 
 
+#: numpy refuses ``.npy`` headers above 10 000 bytes unless told (a guard against untrusted
+#: files); a result with some 400 columns or more has a longer one.
+NPY_HEADER_LIMIT = 1 << 24
+
+
+def _load_npy(path: Path, mmap_mode: str | None = None) -> np.ndarray:
+    return np.load(path, mmap_mode=mmap_mode, max_header_size=NPY_HEADER_LIMIT)
+
+
 def read_result(path: str | Path) -> np.ndarray:
     """A result file (``.csv``, ``.npy`` or ``.npz``) as a structured array, time first."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".npy":
-        return np.load(path)
+        return _load_npy(path)
     if suffix == ".npz":
         with np.load(path) as npz:
             names = list(npz.files)

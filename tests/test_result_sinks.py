@@ -1,0 +1,263 @@
+"""The result files one sink at a time: the ``.npy`` header that is rewritten in place as
+rows arrive, a write that fails part-way (complete records kept, the rest cut off, the
+file named), the sinks' abort and close (no file descriptor left open), the writer thread
+handing its error to the main thread, and :class:`Result` on its own."""
+from __future__ import annotations
+
+import ast
+import errno
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ftcosim.master import recorder as recorder_module
+from ftcosim.master.recorder import (
+    CsvSink,
+    NpySink,
+    NpzSink,
+    Result,
+    ResultWriteError,
+    ThreadedSink,
+    _npy_header,
+    _RawFile,
+    read_result,
+)
+
+
+def read_header(raw: bytes) -> tuple[tuple[int, int], dict]:
+    """The format version and the header dict of an ``.npy`` header (as numpy reads it)."""
+    assert raw[:6] == b"\x93NUMPY"
+    major, minor = raw[6], raw[7]
+    width = 2 if major == 1 else 4
+    assert 8 + width + int.from_bytes(raw[8:8 + width], "little") == len(raw), \
+        "the header's length field disagrees with its size"
+    text = raw[8 + width:].decode("utf-8" if major >= 3 else "latin1")
+    assert text.endswith("\n")
+    header = ast.literal_eval(text)
+    header["dtype"] = np.lib.format.descr_to_dtype(header.pop("descr"))
+    return (major, minor), header
+
+
+@pytest.mark.parametrize("names,version", [
+    (["time", "q[1]"], (1, 0)),
+    (["time", "τ_sd[1]"], (3, 0)),  # not latin-1: a UTF-8 header (format 3.0)
+    (["time"] + [f"component_{i:05d}.variable" for i in range(2500)], (2, 0)),  # > 64 KiB
+])
+def test_npy_header_holds_any_row_count_in_the_size_written_first(names, version):
+    dtype = np.dtype([(n, "<f8") for n in names])
+    first = _npy_header(dtype, 0)
+    assert len(first) % 64 == 0
+    for rows in (0, 1, 99, 10**6, 10**19 - 1, 10**19):  # up to 20 digits
+        raw = _npy_header(dtype, rows, len(first))
+        assert len(raw) == len(first)
+        got_version, header = read_header(raw)
+        assert got_version == version
+        assert header == {"shape": (rows,), "fortran_order": False, "dtype": dtype}
+        if rows < 100:  # and numpy reads such a file
+            back = np.load(io.BytesIO(raw + bytes(rows * dtype.itemsize)),
+                           max_header_size=recorder_module.NPY_HEADER_LIMIT)
+            assert back.dtype == dtype and back.shape == (rows,)
+    with pytest.raises(ValueError, match="^npy header does not fit$"):
+        _npy_header(dtype, 10**40, len(first))
+
+
+def test_npy_file_is_valid_after_every_block_and_holds_only_complete_rows(tmp_path):
+    sink = NpySink(tmp_path / "r.npy", ["time", "a"])
+    header = len(_npy_header(sink.dtype, 0))
+    assert (tmp_path / "r.npy").stat().st_size == header
+    assert len(np.load(tmp_path / "r.npy")) == 0
+    for n in (3, 0, 2):
+        sink.write(np.arange(2.0 * n).reshape(n, 2))
+    back = np.load(tmp_path / "r.npy")
+    assert list(back["a"]) == [1.0, 3.0, 5.0, 1.0, 3.0]
+    sink._file.good -= 4  # as if the last row had been cut short
+    sink.abort()
+    back = np.load(tmp_path / "r.npy")
+    assert list(back["a"]) == [1.0, 3.0, 5.0, 1.0]
+    assert (tmp_path / "r.npy").stat().st_size == header + 4 * 16  # the broken row is cut
+
+
+@pytest.mark.parametrize("fmt", ["npy", "npz"])
+def test_a_result_of_thousands_of_columns_is_written_and_read_back(tmp_path, fmt):
+    """Above some 400 columns the .npy header is longer than numpy loads by default."""
+    names = ["time"] + [f"component_{i:04d}.variable[1]" for i in range(3000)]
+    sink = {"npy": NpySink, "npz": NpzSink}[fmt](tmp_path / f"r.{fmt}", names)
+    sink.write(np.arange(2.0 * len(names)).reshape(2, len(names)))
+    sink.close()
+    back = read_result(tmp_path / f"r.{fmt}")
+    assert list(back.dtype.names) == names and back[names[-1]][1] == 2 * len(names) - 1
+
+
+def test_npz_packs_one_array_per_column_and_removes_the_npy(tmp_path):
+    sink = NpzSink(tmp_path / "r.npz", ["time", "a"])
+    assert sink.path == tmp_path / "r.npy"
+    sink.write(np.array([[0.0, 1.5], [0.1, 2.5]]))
+    sink.close()
+    with np.load(tmp_path / "r.npz") as z:
+        assert sorted(z.files) == ["a", "time"]
+        assert list(z["a"]) == [1.5, 2.5] and list(z["time"]) == [0.0, 0.1]
+    assert not (tmp_path / "r.npy").exists()
+    empty = NpzSink(tmp_path / "e.npz", ["time"])
+    empty.close()
+    with np.load(tmp_path / "e.npz") as z:
+        assert z["time"].shape == (0,)
+
+
+def fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc")
+@pytest.mark.parametrize("kind", [CsvSink, NpySink, NpzSink,
+                                  lambda p, n: ThreadedSink(CsvSink(p, n))])
+@pytest.mark.parametrize("end", ["close", "abort"])
+def test_closing_or_aborting_a_sink_releases_its_file(tmp_path, kind, end):
+    before = fds()
+    sinks = [kind(tmp_path / f"r{i}.{fmt}", ["time", "x"])
+             for i, fmt in enumerate(["csv", "npy", "npz"] * 2)]
+    assert fds() >= before + len(sinks)
+    for s in sinks:
+        s.write(np.array([[0.0, 1.0]]))
+        getattr(s, end)()
+    assert fds() == before
+
+
+_write = os.write
+
+
+class Failing:
+    """``os.write`` that writes ``limit`` bytes in all, then fails with ENOSPC."""
+
+    def __init__(self, limit: int):
+        self.left = limit
+
+    def __call__(self, fd: int, data: bytes | memoryview) -> int:
+        if self.left <= 0:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        n = min(len(data), self.left, 7)  # short writes: the loop must go on
+        self.left -= n
+        return _write(fd, bytes(data[:n]))
+
+
+@pytest.mark.parametrize("record,data,limit,kept", [
+    (16, bytes(range(80)), 40, 32),        # 2 complete records of 16 bytes
+    (b"\n", b"a\nbb\nccc\n", 6, 5),        # up to the last separator written
+    (0, b"abcdef", 4, 0),                  # no records: nothing of this write is kept
+    (16, bytes(range(32)), 32, 32),        # everything written: nothing cut
+])
+def test_a_failed_write_keeps_complete_records_and_names_the_file(tmp_path, monkeypatch,
+                                                                  record, data, limit, kept):
+    path = tmp_path / "out.bin"
+    f = _RawFile(path)
+    f.append(b"HEAD")
+    monkeypatch.setattr(recorder_module.os, "write", Failing(limit))
+    if limit >= len(data):
+        f.append(data, record)
+        assert f.good == 4 + len(data)
+    else:
+        with pytest.raises(ResultWriteError) as info:
+            f.append(data, record)
+        assert str(info.value) == f"{path}: No space left on device"
+        assert info.value.errno == errno.ENOSPC and info.value.filename == str(path)
+        assert f.good == 4 + kept
+    monkeypatch.undo()
+    f.close()
+    assert f.fd is None
+    f.close()  # closing twice is harmless
+    assert path.read_bytes() == b"HEAD" + data[:kept if limit < len(data) else len(data)]
+
+
+def test_an_error_without_a_message_is_named_by_its_text(tmp_path):
+    err = recorder_module._write_error(tmp_path / "x.csv", OSError("disk gone"))
+    assert str(err) == f"{tmp_path / 'x.csv'}: disk gone" and err.filename == str(
+        tmp_path / "x.csv")
+
+
+def test_raw_file_refuses_a_path_it_cannot_create(tmp_path):
+    with pytest.raises(ResultWriteError, match="Is a directory"):
+        _RawFile(tmp_path)
+    f = _RawFile(tmp_path / "new.bin")
+    assert oct(os.stat(f.path).st_mode & 0o777) == oct(0o666 & ~_umask())
+    f.close()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_csv_after_a_failed_write_ends_on_its_last_complete_row(tmp_path, monkeypatch):
+    sink = CsvSink(tmp_path / "r.csv", ["time", "x"])
+    monkeypatch.setattr(recorder_module.os, "write", Failing(6))  # '0,1\n0.' of 2 rows
+    with pytest.raises(ResultWriteError):
+        sink.write(np.array([[0.0, 1.0], [0.5, 2.0]]))
+    monkeypatch.undo()
+    sink.abort()
+    assert (tmp_path / "r.csv").read_text() == '"time","x"\n0,1\n'
+
+
+class Broken:
+    format = "csv"
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.blocks = 0
+        self.closed = self.aborted = False
+
+    def write(self, block: np.ndarray) -> None:
+        self.blocks += 1
+        if self.blocks == 2:
+            raise ResultWriteError(errno.ENOSPC, f"{self.path}: No space left on device")
+
+    def close(self) -> None:
+        self.closed = True
+
+    def abort(self) -> None:
+        self.aborted = True
+
+
+def test_the_writer_thread_hands_its_error_to_the_main_thread(tmp_path):
+    inner = Broken(tmp_path / "r.csv")
+    sink = ThreadedSink(inner)
+    assert (sink.path, sink.format) == (inner.path, "csv")
+    for _ in range(3):
+        sink.write(np.zeros((1, 2)))  # the error may come at a later write or at close
+    with pytest.raises(ResultWriteError, match="No space left on device"):
+        for _ in range(100):
+            sink.write(np.zeros((1, 2)))
+            sink._stop()
+            sink._raise()
+    assert inner.blocks == 2, "blocks after the failure were written"
+    sink.abort()
+    assert inner.aborted and not inner.closed
+    ok = ThreadedSink(Broken(tmp_path / "s.csv"))
+    ok.write(np.zeros((1, 2)))
+    ok.close()
+    assert ok.sink.closed and ok.sink.blocks == 1
+
+
+def test_the_writer_thread_error_is_raised_at_close(tmp_path):
+    sink = ThreadedSink(Broken(tmp_path / "r.csv"))
+    sink.write(np.zeros((1, 2)))
+    sink.write(np.zeros((1, 2)))
+    with pytest.raises(ResultWriteError):
+        sink.close()
+    assert not sink.sink.closed  # not closed as if all was well
+
+
+def test_result_on_its_own(tmp_path):
+    data = np.zeros(3, dtype=[("time", "f8"), ("x", "f8")])
+    res = Result(data, "completed", csv_path=tmp_path / "r.csv", json_path=tmp_path / "r.json")
+    assert (res.csv_path, res.json_path) == (tmp_path / "r.csv", tmp_path / "r.json")
+    assert res.names == ["time", "x"] and res.meta == {} and res.paths == {}
+    assert repr(res) == f"Result(status='completed', rows=3, csv_path={tmp_path / 'r.csv'!r})"
+    with pytest.raises(ValueError, match="^this result holds no data$"):
+        _ = Result(None, "failed").data
+    calls = []
+    lazy = Result(None, "completed", loader=lambda: calls.append(1) or data)
+    assert repr(lazy) == "Result(status='completed', rows=?, csv_path=None)"
+    assert lazy["x"].shape == (3,) and lazy.data is data and calls == [1]  # loaded once
