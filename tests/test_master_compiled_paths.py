@@ -232,6 +232,14 @@ def test_the_compiled_loop_runs_by_default_and_only_then(tmp_path, mocks):
     assert not OwnJacobi(build_system(check_scenario(path))).uses_compiled_loop()
 
 
+def test_a_recorder_given_to_the_constructor_is_attached(tmp_path, mocks):
+    system = build_system(check_scenario(cycle_chain(tmp_path, mocks, "jacobi")))
+    rec = Recorder(system, 10, 1)
+    stepper = Stepper(system, rec)
+    assert stepper.recorder is rec and rec.sync == stepper.sync_inputs
+    assert Stepper(system).recorder is None  # attach() comes later
+
+
 @pytest.mark.parametrize("n", [1000, 1030, 150])
 @pytest.mark.parametrize("compiled", [True, False])
 def test_progress_is_called_every_n_over_200_steps(tmp_path, mocks, n, compiled):
