@@ -493,6 +493,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="run only mutants with these ids (module:index)")
     ap.add_argument("--timeout-factor", type=float, default=5.0)
     ap.add_argument("--jobs", type=int, default=1, help="mutants tested at once (default 1)")
+    ap.add_argument("--check-equivalent", action="store_true",
+                    help="also run the mutants listed in equivalent.txt (a listed one that "
+                         "a test kills counts as killed)")
     args = ap.parse_args(argv)
     # Started in the background, a shell leaves SIGINT ignored: let INT and TERM end the
     # run through the cleanup below (the scratch copies are removed).
@@ -575,7 +578,21 @@ def main(argv: list[str] | None = None) -> int:
 
         selected = mutants if args.only is None else [
             m for m in mutants if f"{m.module}:{m.index}" in set(args.only)]
-        _run_mutants(selected, trees, scratch, tmp, tests, cov, cover, lines_of, args.jobs,
+        if not args.check_equivalent:
+            # Reviewed equivalents are not run again (each would run every test reaching it).
+            reviewed = load_equivalent()
+            seen: dict = {}
+            for m in sorted(mutants, key=lambda x: (x.module, x.index)):
+                reason = reviewed.get(mutant_key(m, seen))
+                if reason is not None:
+                    m.status, m.note = "equivalent", reason + " (reviewed; not rerun)"
+            skipped = sum(m.status == "equivalent" for m in selected)
+            print(f"{skipped} mutants reviewed as equivalent are not run "
+                  "(--check-equivalent runs them)", flush=True)
+            selected_run = [m for m in selected if m.status != "equivalent"]
+        else:
+            selected_run = selected
+        _run_mutants(selected_run, trees, scratch, tmp, tests, cov, cover, lines_of, args.jobs,
                      args.timeout_factor, lambda: _write(out, selected, repo, tests, base))
         _write(out, selected, repo, tests, base)
     finally:
