@@ -81,19 +81,21 @@ fmu = "{m}/Integrator.fmu"
 fmu = "{m}/Integrator.fmu"
 [connections]
 "src.y" = "a.{driven}"
-"a.x" = "b.u"
-"a.z[1]" = "b.w[1]"
+{pairs}
 [record]
 variables = ["src.y", "a.x", "a.z[1]", "b.x", "b.z[1]"]
 """
 
 
+@pytest.mark.parametrize("x_first", [True, False])
 @pytest.mark.parametrize("driven", ["u", "w[1]"])
-def test_a_route_with_one_feedthrough_input_of_two(tmp_path, mocks, driven):
+def test_a_route_with_one_feedthrough_input_of_two(tmp_path, mocks, driven, x_first):
     """b.w[1] -> b.z[1] is feedthrough, b.u is not: b (stepped first) is refreshed when
-    a.z[1] changes, never when only a.x does."""
+    a.z[1] changes, never when only a.x does (whichever of the two comes last)."""
+    pairs = ['"a.x" = "b.u"', '"a.z[1]" = "b.w[1]"']
     path = tmp_path / "two.toml"
-    path.write_text(TWO_PAIRS.format(m=mocks, driven=driven))
+    path.write_text(TWO_PAIRS.format(m=mocks, driven=driven,
+                                     pairs="\n".join(pairs if x_first else pairs[::-1])))
     compiled, reference = run_both(path)
     assert_same(compiled, reference)
     res = run_wiring(check_scenario(path))

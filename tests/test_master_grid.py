@@ -336,20 +336,24 @@ def test_inputs_are_set_in_initialisation_mode_with_point_0_values(tmp_path, moc
     np.testing.assert_array_equal(res["latch.y"], [2.0, 2.0, 2.0, 2.0])
 
 
+@pytest.mark.parametrize("bias", [None, 0.5])
 @pytest.mark.parametrize("latch_first", [True, False])
 def test_connected_inputs_reach_the_fmu_before_it_leaves_initialisation(tmp_path, mocks,
-                                                                         latch_first):
+                                                                         latch_first, bias):
     # latch.y does not depend on latch.u as an output, so latch may be handled before src
     # in initialisation; src's value must still be set before exitInitializationMode
-    # (before the fix: y kept the start value 2.5 when latch was declared first).
+    # (before the fix: y kept the start value 2.5 when latch was declared first), with
+    # the input events of point 0 applied (a bias active at t0 only).
     latch = f'[components.latch]\nfmu = "{mocks}/Latch.fmu"\nstart = {{ u = 2.5 }}\n'
     src = f'[components.src]\nfmu = "{mocks}/Source.fmu"\nparameters = {{ offset = 7.0 }}\n'
+    event = "" if bias is None else (f'[[events]]\ntarget = "latch.u"\naction = "bias"\n'
+                                     f"value = {bias}\nstart = 0.0\nstop = 0.05\n")
     path = tmp_path / "latch.toml"
     path.write_text("[experiment]\nstop = 0.3\nstep = 0.1\n"
                     + (latch + src if latch_first else src + latch)
-                    + '[connections]\n"src.y" = "latch.u"\n')
+                    + '[connections]\n"src.y" = "latch.u"\n' + event)
     res = ftcosim.run(path)
-    np.testing.assert_array_equal(res["latch.y"], [7.0] * 4)
+    np.testing.assert_array_equal(res["latch.y"], [7.0 + (bias or 0.0)] * 4)
 
 
 def test_every_fmu_is_freed_even_when_one_free_fails(tmp_path, mocks, monkeypatch, caplog):

@@ -283,7 +283,6 @@ class _Source:
     """The lines of the compiled loop, and the objects its names stand for."""
 
     def __init__(self, stepper: Stepper):
-        self.stepper = stepper
         self.system = stepper.system
         self.index = {id(n): i for i, n in enumerate(self.system.nodes)}
         self.ns: dict[str, Any] = {}
