@@ -356,6 +356,31 @@ def test_connected_inputs_reach_the_fmu_before_it_leaves_initialisation(tmp_path
     np.testing.assert_array_equal(res["latch.y"], [7.0 + (bias or 0.0)] * 4)
 
 
+def test_an_input_holds_its_start_value_until_its_producer_delivers(tmp_path, mocks):
+    """The first values set in initialisation are the start values (scenario's included),
+    not zeros: an FMU may compute from them before the connected value arrives."""
+    from fixtures.traces import traced
+
+    path = tmp_path / "start.toml"
+    path.write_text(textwrap.dedent(f"""
+        [experiment]
+        stop = 0.1
+        step = 0.1
+        [components.latch]
+        fmu = "{mocks}/Latch.fmu"
+        start = {{ u = 2.5 }}
+        [components.src]
+        fmu = "{mocks}/Source.fmu"
+        parameters = {{ offset = 7.0 }}
+        [connections]
+        "src.y" = "latch.u"
+        """))
+    with traced() as trace:
+        ftcosim.run(path)
+    sets = [entry[2] for entry in trace if entry[:2] == ("latch", "fmi2SetReal")]
+    assert sets[:2] == [(2.5,), (7.0,)]
+
+
 def test_every_fmu_is_freed_even_when_one_free_fails(tmp_path, mocks, monkeypatch, caplog):
     import logging
 
