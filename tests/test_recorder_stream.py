@@ -217,7 +217,7 @@ def test_background_writers_write_the_same_files(tmp_path, mocks, writer):
 def test_memory_does_not_grow_with_the_stop_time(tmp_path, mocks):
     system = build_system(check_scenario(chain(tmp_path, mocks)))
     rec = Recorder(system, 10**15, 1)
-    assert rec.cap * len(rec.names) * 8 <= 2 * 2**20
+    assert rec.cap * len(rec.names) * 8 <= 2**20  # one chunk of 1 MiB (CHUNK_BYTES)
     system.free()
 
 

@@ -64,6 +64,14 @@ def test_npy_header_holds_any_row_count_in_the_size_written_first(names, version
         _npy_header(dtype, 10**40, len(first))
 
 
+def test_npy_header_room_whatever_the_slack_of_its_64_byte_rounding():
+    """Every remainder modulo 64 of the 0-row header's text: 20 digits always fit."""
+    for k in range(1, 65):
+        dtype = np.dtype([("time", "<f8"), ("x" * k, "<f8")])
+        first = _npy_header(dtype, 0)
+        assert len(_npy_header(dtype, 10**20 - 1, len(first))) == len(first)
+
+
 def test_npy_file_is_valid_after_every_block_and_holds_only_complete_rows(tmp_path):
     sink = NpySink(tmp_path / "r.npy", ["time", "a"])
     header = len(_npy_header(sink.dtype, 0))
@@ -146,6 +154,7 @@ class Failing:
     (16, bytes(range(80)), 40, 32),        # 2 complete records of 16 bytes
     (b"\n", b"a\nbb\nccc\n", 6, 5),        # up to the last separator written
     (0, b"abcdef", 4, 0),                  # no records: nothing of this write is kept
+    (None, b"abcdef", 4, 0),               # (the default: no records)
     (16, bytes(range(32)), 32, 32),        # everything written: nothing cut
 ])
 def test_a_failed_write_keeps_complete_records_and_names_the_file(tmp_path, monkeypatch,
@@ -154,12 +163,13 @@ def test_a_failed_write_keeps_complete_records_and_names_the_file(tmp_path, monk
     f = _RawFile(path)
     f.append(b"HEAD")
     monkeypatch.setattr(recorder_module.os, "write", Failing(limit))
+    args = (data,) if record is None else (data, record)
     if limit >= len(data):
-        f.append(data, record)
+        f.append(*args)
         assert f.good == 4 + len(data)
     else:
         with pytest.raises(ResultWriteError) as info:
-            f.append(data, record)
+            f.append(*args)
         assert str(info.value) == f"{path}: No space left on device"
         assert info.value.errno == errno.ENOSPC and info.value.filename == str(path)
         assert f.good == 4 + kept
@@ -198,6 +208,38 @@ def test_csv_after_a_failed_write_ends_on_its_last_complete_row(tmp_path, monkey
     monkeypatch.undo()
     sink.abort()
     assert (tmp_path / "r.csv").read_text() == '"time","x"\n0,1\n'
+
+
+class Interrupting(Failing):
+    """``os.write`` interrupted part-way by Ctrl-C (not an OSError: append cannot cut)."""
+
+    def __call__(self, fd: int, data: bytes | memoryview) -> int:
+        if self.left <= 0:
+            raise KeyboardInterrupt
+        return super().__call__(fd, data)
+
+
+@pytest.mark.parametrize("kind,rows,good_bytes", [
+    (CsvSink, np.array([[0.0, 1.0], [0.5, 2.0]]), len('"time","x"\n0,1\n')),
+    (NpySink, np.array([[0.0, 1.0], [0.5, 2.0]]), None)])
+def test_abort_after_an_interrupted_write_ends_on_the_last_complete_row(tmp_path, monkeypatch,
+                                                                         kind, rows,
+                                                                         good_bytes):
+    path = tmp_path / f"r.{kind.format}"
+    sink = kind(path, ["time", "x"])
+    sink.write(rows[:1])
+    monkeypatch.setattr(recorder_module.os, "write", Interrupting(3))
+    with pytest.raises(KeyboardInterrupt):
+        sink.write(rows[1:])
+    monkeypatch.undo()
+    assert path.stat().st_size > sink._file.good  # a partial row is in the file
+    sink.abort()
+    if kind is CsvSink:
+        assert path.stat().st_size == good_bytes
+        assert path.read_text() == '"time","x"\n0,1\n'
+    else:
+        assert list(np.load(path)["x"]) == [1.0]
+        assert path.stat().st_size == len(_npy_header(sink.dtype, 0)) + 16
 
 
 class Broken:
