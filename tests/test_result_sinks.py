@@ -18,6 +18,7 @@ from ftcosim.master.recorder import (
     CsvSink,
     NpySink,
     NpzSink,
+    ProcessCsvSink,
     Result,
     ResultWriteError,
     ThreadedSink,
@@ -119,7 +120,7 @@ def fds() -> int:
 
 
 @pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc")
-@pytest.mark.parametrize("kind", [CsvSink, NpySink, NpzSink,
+@pytest.mark.parametrize("kind", [CsvSink, NpySink, NpzSink, ProcessCsvSink,
                                   lambda p, n: ThreadedSink(CsvSink(p, n))])
 @pytest.mark.parametrize("end", ["close", "abort"])
 def test_closing_or_aborting_a_sink_releases_its_file(tmp_path, kind, end):
@@ -303,3 +304,43 @@ def test_result_on_its_own(tmp_path):
     lazy = Result(None, "completed", loader=lambda: calls.append(1) or data)
     assert repr(lazy) == "Result(status='completed', rows=?, csv_path=None)"
     assert lazy["x"].shape == (3,) and lazy.data is data and calls == [1]  # loaded once
+
+
+def test_the_writer_process_gets_each_block_as_it_is_written(tmp_path):
+    """The CSV grows during the run: a block is handed to the writer process at once (not
+    left in the pipe's buffer until close). The writer runs on its own, so the test waits
+    for the row (bounded at 60 s against a hang, far above the milliseconds it takes)."""
+    import time
+
+    sink = ProcessCsvSink(tmp_path / "r.csv", ["time", "x"])
+    try:
+        sink.write(np.array([[0.0, 1.5]]))
+        deadline = time.monotonic() + 60
+        while (tmp_path / "r.csv").read_text() != '"time","x"\n0,1.5\n':
+            assert time.monotonic() < deadline, "the row never reached the file"
+            time.sleep(0.01)
+    finally:
+        sink.close()
+
+
+def test_a_writer_process_that_died_is_named_with_the_file(tmp_path):
+    sink = ProcessCsvSink(tmp_path / "r.csv", ["time", "x"])
+    sink._proc.kill()
+    sink._proc.wait()
+    with pytest.raises(ResultWriteError) as info:
+        for _ in range(1000):  # the pipe takes a few blocks before it breaks
+            sink.write(np.zeros((1000, 2)))
+        sink.close()
+    assert str(info.value).startswith(f"{tmp_path / 'r.csv'}: the writer process failed "
+                                      "(exit -9)")
+    assert info.value.filename == str(tmp_path / "r.csv")
+
+
+def test_abort_lets_the_writer_process_write_what_it_was_sent(tmp_path):
+    sink = ProcessCsvSink(tmp_path / "r.csv", ["time", "x"])
+    rows = np.column_stack([np.arange(5000) * 0.001, np.arange(5000.0)])
+    sink.write(rows)
+    sink.abort()
+    assert sink._proc.returncode == 0
+    assert read_result(tmp_path / "r.csv").tobytes() == \
+        np.ascontiguousarray(rows).view([("time", "f8"), ("x", "f8")]).reshape(-1).tobytes()

@@ -378,12 +378,23 @@ class ProcessCsvSink:
             [sys.executable, "-I", "-S", "-c", _CSV_WRITER, str(self.path), str(self._ncols)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
-    def _failure(self) -> ResultWriteError:
+    def _end(self, timeout: float | None = None) -> tuple[bytes, bytes]:
+        """Close the pipe, let the writer write what it was sent and exit; its output."""
+        import subprocess
+
+        proc = self._proc
         try:
-            self._proc.stdin.close()
-        except OSError:
+            proc.stdin.close()
+        except OSError:  # a broken pipe: the writer has ended already
             pass
-        out, err = self._proc.communicate()
+        proc.stdin = None  # closed: communicate() must not flush it (ValueError)
+        try:
+            return proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            return proc.communicate()
+
+    def _failure(self, out: bytes, err: bytes) -> ResultWriteError:
         text = out.decode("utf-8", "replace").strip()
         if "\t" in text:
             code, message = text.split("\t", 1)
@@ -404,27 +415,16 @@ class ProcessCsvSink:
             self._proc.stdin.write(data)
             self._proc.stdin.flush()
         except OSError:
-            raise self._failure() from None
+            raise self._failure(*self._end()) from None
 
     def close(self) -> None:
-        try:
-            self._proc.stdin.close()
-        except OSError:
-            raise self._failure() from None
-        if self._proc.wait() != 0:
-            raise self._failure()
-        self._proc.stdout.close()
-        self._proc.stderr.close()
+        out, err = self._end()
+        if self._proc.returncode != 0:
+            raise self._failure(out, err)
 
     def abort(self) -> None:
-        try:
-            self._proc.stdin.close()
-        except OSError:
-            pass
-        try:
-            self._proc.communicate(timeout=60)
-        except Exception:  # noqa: BLE001 - best effort after a failure
-            self._proc.kill()
+        """After a failure elsewhere: the writer still writes the rows it was sent."""
+        self._end(timeout=60)
 
 
 class ThreadedSink:
