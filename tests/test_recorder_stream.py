@@ -343,7 +343,7 @@ def test_an_unknown_writer_is_refused():
 
 
 def test_idle_cpus_are_the_usable_cpus_minus_the_load(monkeypatch):
-    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 5})
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 5} if pid == 0 else {0})
     monkeypatch.setattr(os, "getloadavg", lambda: (0.75, 9.0, 9.0))
     assert recorder_module._idle_cpus() == 2.25
     monkeypatch.delattr(os, "getloadavg")  # no load average (e.g. Windows): assume busy
@@ -356,6 +356,10 @@ def test_idle_cpus_are_the_usable_cpus_minus_the_load(monkeypatch):
     ("thread", [ThreadedSink, ThreadedSink]), (True, [ThreadedSink, ThreadedSink]),
     ("process", [ProcessCsvSink, NpySink])])
 def test_open_sinks_makes_the_sinks_of_the_writer(tmp_path, mode, kinds):
+    default = open_sinks(tmp_path, "d", ["time", "x"], ["csv", "npy"])
+    assert [type(s) for s in default] == [CsvSink, NpySink]  # inline unless asked
+    for s in default:
+        s.close()
     sinks = open_sinks(tmp_path, "r", ["time", "x"], ["csv", "npy"], threaded=mode)
     try:
         assert [type(s) for s in sinks] == kinds

@@ -247,13 +247,17 @@ class Broken:
     format = "csv"
 
     def __init__(self, path: Path):
+        import threading
+
         self.path = path
         self.blocks = 0
         self.closed = self.aborted = False
+        self.failed = threading.Event()
 
     def write(self, block: np.ndarray) -> None:
         self.blocks += 1
         if self.blocks == 2:
+            self.failed.set()
             raise ResultWriteError(errno.ENOSPC, f"{self.path}: No space left on device")
 
     def close(self) -> None:
@@ -267,16 +271,22 @@ def test_the_writer_thread_hands_its_error_to_the_main_thread(tmp_path):
     inner = Broken(tmp_path / "r.csv")
     sink = ThreadedSink(inner)
     assert (sink.path, sink.format) == (inner.path, "csv")
-    for _ in range(3):
-        sink.write(np.zeros((1, 2)))  # the error may come at a later write or at close
+    sink.write(np.zeros((1, 2)))
+    sink.write(np.zeros((1, 2)))
+    # the thread runs on its own: wait until it has failed and stored its error (bounded
+    # at 60 s against a hang)
+    import time
+
+    assert inner.failed.wait(60)
+    deadline = time.monotonic() + 60
+    while sink._error is None and time.monotonic() < deadline:
+        time.sleep(0.001)
     with pytest.raises(ResultWriteError, match="No space left on device"):
-        for _ in range(100):
-            sink.write(np.zeros((1, 2)))
-            sink._stop()
-            sink._raise()
-    assert inner.blocks == 2, "blocks after the failure were written"
+        sink.write(np.zeros((1, 2)))  # the next write raises it
+    assert inner.blocks == 2
     sink.abort()
     assert inner.aborted and not inner.closed
+    assert not sink._thread.is_alive(), "abort left the writer thread running"
     ok = ThreadedSink(Broken(tmp_path / "s.csv"))
     ok.write(np.zeros((1, 2)))
     ok.close()

@@ -477,8 +477,7 @@ class ThreadedSink:
         self.sink.close()
 
     def abort(self) -> None:
-        self._stop()
-        self._error = None
+        self._stop()  # an error of the writer is dropped: abort follows another failure
         self.sink.abort()
 
 
