@@ -252,3 +252,47 @@ def test_progress_is_called_every_n_over_200_steps(tmp_path, mocks, n, compiled)
     assert stepper.n_steps == n
     tick = max(1, n // 200)
     assert calls == [(k + 1, n) for k in range(n) if k % tick == 0]
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("every", [1, 3])
+def test_a_failing_read_of_a_recorded_variable_is_named(tmp_path, mocks, monkeypatch,
+                                                        algorithm, every):
+    """Recorded variables that are not exchanged outputs (an input, a parameter) are read
+    by the recorder's own typed readers: their failure ends the run like any call."""
+    from ftcosim.master.fmi2 import Fmi2Slave
+
+    original = Fmi2Slave.typed_readers
+    fired: list[int] = []
+
+    def typed_readers(self: Slave, kind: str, vrs: list[int]) -> list[Any]:
+        readers = original(self, kind, vrs)
+        if self.name != "gain":
+            return readers
+        count = [0]
+        out = []
+        for fn, args, name, buf, positions in readers:
+            def read(*a: Any, _fn: Any = fn) -> int:
+                count[0] += 1
+                if count[0] == 6:
+                    fired.append(6)
+                    return 3
+                return _fn(*a)
+            out.append((read, args, name, buf, positions))
+        return out
+
+    monkeypatch.setattr(Fmi2Slave, "typed_readers", typed_readers)
+    path = write_chain(tmp_path, mocks, f'stop = 1.0\nstep = 0.1\nalgorithm = "{algorithm}"',
+                       f'[record]\nevery = {every}\nvariables = ["gain.y", "gain.k", "gain.u"]\n')
+    compiled, reference = run_both(path)
+    assert fired == [6, 6]
+    assert_same(compiled, reference)
+    assert compiled[3].startswith("component 'gain' failed at t = 0.5")
+    assert "fmi2GetReal returned Error" in compiled[3]
+
+
+def test_the_recorder_needs_the_slaves_bound(tmp_path, mocks):
+    system = build_system(check_scenario(cycle_chain(tmp_path, mocks, "jacobi")))
+    with pytest.raises(RuntimeError, match="^Recorder.bind: the system's slaves are not "
+                                           "bound$"):
+        Recorder(system, 10, 1).bind()

@@ -174,13 +174,18 @@ every = {every}
 """
 
 
-@pytest.mark.parametrize("mode,every", [(1, 1), (1, 4), (3, 1), (3, 4)])
+@pytest.mark.parametrize("mode,every", [(1, 1), (1, 4), (3, 1), (3, 4), (1, 3), (3, 3)])
 def test_compiled_loop_fails_like_the_reference(tmp_path, mocks, mode, every):
     path = tmp_path / "fail.toml"
     path.write_text(FAIL.format(m=mocks, mode=mode, every=every))
     compiled, reference = run_both(path)
     assert compiled[3] is not None
     assert_same(compiled, reference)
+    # the step from 0.8 fails (mode 1; mode 3: its output is NaN, so 0.8 is the last good
+    # point): 0.8 ends the results whatever every is (with every = 3 it was held pending)
+    times = np.frombuffer(compiled[1], dtype=[(n, "f8") for n in compiled[2]])["time"]
+    assert times[-1] == pytest.approx(0.8, abs=1e-12)
+    assert list(times[:-1]) == pytest.approx([0.1 * j for j in range(0, 8, every)], abs=1e-12)
 
 
 def _paper_variant(tmp_path: Path, fmus: dict[str, Path] | None = None, extra: str = "",
