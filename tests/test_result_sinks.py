@@ -354,3 +354,135 @@ def test_abort_lets_the_writer_process_write_what_it_was_sent(tmp_path):
     assert sink._proc.returncode == 0
     assert read_result(tmp_path / "r.csv").tobytes() == \
         np.ascontiguousarray(rows).view([("time", "f8"), ("x", "f8")]).reshape(-1).tobytes()
+
+
+# ---- the recorder on a stand-in system (outputs only: no FMU is called) -----------------
+class Collect:
+    """A sink that keeps what it is given."""
+
+    format = "csv"
+
+    def __init__(self, fail_close: bool = False):
+        self.path = Path("collect.csv")
+        self.blocks: list[np.ndarray] = []
+        self.closes = self.aborts = 0
+        self.fail_close = fail_close
+
+    def write(self, block: np.ndarray) -> None:
+        self.blocks.append(block.copy())
+
+    def close(self) -> None:
+        self.closes += 1
+        if self.fail_close:
+            raise ResultWriteError(errno.EIO, "collect.csv: Input/output error")
+
+    def abort(self) -> None:
+        self.aborts += 1
+
+
+def stand_in(every: int = 1, chunk_rows: int = 3, sinks: tuple = (), keep: bool = True):
+    import ctypes
+    from types import SimpleNamespace
+
+    from ftcosim.master.recorder import Recorder
+    from ftcosim.master.validate import Port
+
+    node = SimpleNamespace(name="n", out_names=["a", "b"], out_offset=0)
+    record = [Port("n", SimpleNamespace(name=v, type="Real", valueReference=i))
+              for i, v in enumerate(("b", "a"))]
+    system = SimpleNamespace(nodes=[node], wiring=SimpleNamespace(record=record),
+                             stage=(ctypes.c_double * 2)())
+    rec = Recorder(system, 10, every, sinks=list(sinks), keep=keep, chunk_rows=chunk_rows)
+    rec.bind()
+    return rec, system.stage
+
+
+def feed(rec, stage, points) -> None:
+    for k in points:
+        stage[0], stage[1] = k, 10.0 * k
+        rec.sample(k, 0.1 * k, final=k == 10)
+
+
+def rows(rec) -> list[tuple[float, ...]]:
+    return [tuple(r) for r in rec.array().tolist()]
+
+
+def test_recorder_chunks_rows_to_the_sinks_and_keeps_them():
+    sink = Collect()
+    rec, stage = stand_in(sinks=(sink,))
+    assert rec.names == ["time", "n.b", "n.a"]
+    feed(rec, stage, range(11))
+    assert rows(rec) == [(0.1 * k, 10.0 * k, k) for k in range(11)]  # open chunk included
+    assert [len(b) for b in sink.blocks] == [3, 3, 3]
+    rec.close()
+    rec.close()  # closing twice neither flushes nor closes the files again
+    assert [len(b) for b in sink.blocks] == [3, 3, 3, 2] and sink.closes == 1
+    assert np.concatenate(sink.blocks).tolist() == [list(r) for r in rows(rec)]
+    assert rec.n == 11
+
+
+def test_recorder_every_third_point_and_the_held_point_of_a_failure():
+    rec, stage = stand_in(every=3)
+    feed(rec, stage, range(5))  # 0 and 3 are due; 4 is held
+    assert [r[0] for r in rows(rec)] == pytest.approx([0.0, 0.3])
+    assert rec.commit_pending() is True
+    assert [r[2] for r in rows(rec)] == [0.0, 3.0, 4.0]
+    assert rec.commit_pending() is False  # held once, recorded once
+    feed(rec, stage, [5, 6])
+    assert rec.commit_pending() is False  # 6 was due: nothing held
+    assert [r[2] for r in rows(rec)] == [0.0, 3.0, 4.0, 6.0] and rec.n == 4
+
+
+def test_recorder_close_closes_every_file_then_raises_the_first_error():
+    bad, good = Collect(fail_close=True), Collect()
+    rec, stage = stand_in(sinks=(bad, good))
+    feed(rec, stage, range(2))
+    with pytest.raises(ResultWriteError, match="Input/output error"):
+        rec.close()
+    assert bad.closes == good.closes == 1
+
+
+def test_recorder_abort_keeps_only_what_reached_the_files():
+    sink = Collect()
+    rec, stage = stand_in(sinks=(sink,))
+    feed(rec, stage, range(5))  # one chunk of 3 written, 2 rows open
+    rec.abort()
+    assert sink.aborts == 1 and sink.closes == 0
+    assert [r[2] for r in rows(rec)] == [0.0, 1.0, 2.0]
+    rec.close()  # after abort: nothing more is written or closed
+    assert [len(b) for b in sink.blocks] == [3] and sink.closes == 0
+
+
+def test_recorder_without_keep_holds_only_the_open_chunk():
+    rec, stage = stand_in(keep=False)
+    feed(rec, stage, range(5))
+    assert [r[2] for r in rows(rec)] == [3.0, 4.0]
+
+
+def test_read_back_results_without_rows_or_columns(tmp_path):
+    (tmp_path / "h.csv").write_text('"time","a","b"\n')
+    empty = read_result(tmp_path / "h.csv")
+    assert empty.shape == (0,) and empty.dtype.names == ("time", "a", "b")
+    np.savez(tmp_path / "t.npz", time=np.array([0.0, 0.5]))
+    assert read_result(tmp_path / "t.npz").tolist() == [(0.0,), (0.5,)]
+    np.savez(tmp_path / "none.npz")
+    assert read_result(tmp_path / "none.npz").shape == (0,)
+
+
+def test_status_file_is_cut_to_the_final_json(tmp_path):
+    import json
+
+    from ftcosim.master.recorder import StatusFile
+
+    before = fds()
+    sf = StatusFile(tmp_path / "r.json", {"status": "running", "note": "x" * 500})
+    assert (tmp_path / "r.json").stat().st_mode & 0o777 == 0o666 & ~_umask()
+    sf.finalise({"status": "completed", "value": float("nan")})
+    text = (tmp_path / "r.json").read_text()
+    assert json.loads(text) == {"status": "completed", "value": "nan"}
+    assert text == json.dumps({"status": "completed", "value": "nan"}, indent=2) + "\n"
+    write_csv_fds = fds()
+    from ftcosim.master.recorder import write_csv
+
+    write_csv(tmp_path / "w.csv", np.zeros(2, dtype=[("time", "f8")]))
+    assert fds() == write_csv_fds == before  # no descriptor left open

@@ -826,9 +826,13 @@ def read_csv(path: str | Path) -> np.ndarray:
     """A result CSV read back as the structured array :func:`write_csv` wrote."""
     import csv
 
+    import warnings
+
     with open(path, newline="", encoding="utf-8") as fh:
         names = next(csv.reader(fh))
-    plain = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
+    with warnings.catch_warnings():  # a result of no rows is one, not a problem to warn of
+        warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
+        plain = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
     if plain.size == 0:
         plain = np.empty((0, len(names)))
     return np.ascontiguousarray(plain).view(np.dtype([(n, "f8") for n in names])).reshape(-1)
