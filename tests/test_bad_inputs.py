@@ -84,6 +84,38 @@ def test_fmu_with_a_bad_crc(tmp_path, mocks, bad_crc, capsys) -> None:
                                  "Bad CRC-32 for file 'binaries/linux64/FtmGain.so'"])
 
 
+def test_a_damaged_member_is_named_when_the_zip_error_does_not(tmp_path, mocks,
+                                                               capsys) -> None:
+    """Corrupt deflated data: zlib's message names no file, so the member is added."""
+    with zipfile.ZipFile(mocks / "Gain.fmu") as z:
+        info = next(i for i in z.infolist() if i.filename.endswith(".so"))
+        assert info.compress_type == zipfile.ZIP_DEFLATED
+    data = bytearray((mocks / "Gain.fmu").read_bytes())
+    name_len, extra_len = struct.unpack("<HH", data[info.header_offset + 26:
+                                                    info.header_offset + 30])
+    start = info.header_offset + 30 + name_len + extra_len
+    data[start:start + 64] = bytes(range(64))  # not a deflate stream any more
+    bad = tmp_path / "Bad.fmu"
+    bad.write_bytes(bytes(data))
+    code, lines = outcome(["info", str(bad)], capsys)
+    assert code == 2 and len(lines) == 1
+    assert lines[0].startswith("ftcosim: error: Bad.fmu: Bad.fmu is a damaged zip archive "
+                               "(member 'binaries/linux64/FtmGain.so'): ")
+
+
+@pytest.mark.parametrize(("xml", "reason"), [
+    (b'<?xml version="1.0"?>\n<fmu fmiVersion="2.0"/>',
+     "root element <fmu>, expected <fmiModelDescription>"),
+    (b'<?xml version="1.0"?>\n<fmiModelDescription modelName="m"/>', "no fmiVersion"),
+    (b'<?xml version="1.0"?>\n', "not well-formed XML: no element found: line 2, column 0"),
+])
+def test_a_model_description_that_is_not_one(tmp_path, mocks, capsys, xml, reason) -> None:
+    fmu = rewrite_member(mocks / "Gain.fmu", tmp_path / "Odd.fmu", "modelDescription.xml",
+                         lambda _data: xml)
+    assert outcome(["info", str(fmu)], capsys) == (2, [
+        f"ftcosim: error: Odd.fmu: unreadable modelDescription.xml in Odd.fmu: {reason}"])
+
+
 def test_fmi_version_edited_to_1_0(tmp_path, mocks, capsys) -> None:
     old = rewrite_member(mocks / "Gain.fmu", tmp_path / "Old.fmu", "modelDescription.xml",
                          lambda d: d.replace(b'fmiVersion="2.0"', b'fmiVersion="1.0"'))
