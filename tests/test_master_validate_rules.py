@@ -58,6 +58,16 @@ def test_unit_from_the_variable_or_its_declared_type() -> None:
     assert _unit(SimpleNamespace(unit=None, declaredType=None)) is None
 
 
+def test_unit_of_a_variable_by_name() -> None:
+    from ftcosim.master.validate import unit_of
+
+    md = SimpleNamespace(modelVariables=[
+        SimpleNamespace(name="q", unit=None, declaredType=SimpleNamespace(unit="rad")),
+        SimpleNamespace(name="tau", unit="N.m", declaredType=None),
+        SimpleNamespace(name="k", unit=None, declaredType=None)])
+    assert [unit_of(md, n) for n in ("tau", "q", "k", "nope")] == ["N.m", "rad", None, None]
+
+
 def model(variables: list[tuple[str, str]], outputs: dict[str, list[str] | None]):
     vs = {n: SimpleNamespace(name=n, causality=c) for n, c in variables}
     return SimpleNamespace(
