@@ -347,3 +347,38 @@ def test_table_with_only_a_time_column_is_refused(tmp_path) -> None:
     (tmp_path / "t.csv").write_text("time\n0\n1\n")
     with pytest.raises(ValueError, match=r"^table column None not in \[\]$"):
         make_sources("table", {"file": str(tmp_path / "t.csv")}, 1)
+
+
+def test_integer_and_enumeration_values_end_at_the_32_bit_range() -> None:
+    lo, hi = -2**31, 2**31 - 1
+    for type_ in ("Integer", "Enumeration"):
+        v = var(type_, {} if type_ == "Enumeration" else None)
+        assert coerce(v, lo) == lo and coerce(v, hi) == hi
+        for bad in (lo - 1, hi + 1):
+            with pytest.raises(ValueError, match=r"past the 32-bit .*range -2147483648 .. "
+                                                 r"2147483647$"):
+                coerce(v, bad)
+
+
+def test_a_max_is_checked_without_a_min() -> None:
+    from ftcosim.master.validate import range_problem
+
+    v = SimpleNamespace(type="Real", min=None, max="2.5", declaredType=None)
+    assert range_problem(v, 3.0) == "is above its max 2.5"
+    assert range_problem(v, 2.5) is None
+
+
+def test_settings_a_swapped_fmu_lacks_are_dropped_with_one_warning(tmp_path, mocks) -> None:
+    from ftcosim.master.validate import check_file
+
+    path = write(tmp_path, f"""
+        [components.int]
+        fmu = "{mocks}/Integrator.fmu"
+        parameters = {{ x0 = 1.0, trace = true }}
+        """)
+    wiring = check_file(path, swap={"int": mocks / "Gain.fmu"})
+    assert wiring.warnings == ["s.toml: component 'int': Gain.fmu (replacing Integrator.fmu) "
+                               "has no 'x0': left out of the run",
+                               "s.toml: input 'int.u' is not connected; it keeps its start "
+                               "value 0"]
+    assert [(v.name, value) for v, value in wiring.settings["int"]] == [("trace", True)]

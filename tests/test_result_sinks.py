@@ -65,10 +65,12 @@ def test_npy_header_holds_any_row_count_in_the_size_written_first(names, version
         _npy_header(dtype, 10**40, len(first))
 
 
-def test_npy_header_room_whatever_the_slack_of_its_64_byte_rounding():
-    """Every remainder modulo 64 of the 0-row header's text: 20 digits always fit."""
+@pytest.mark.parametrize("base", [["time"], ["τ"], [f"c{i:05d}" for i in range(6000)]])
+def test_npy_header_room_whatever_the_slack_of_its_64_byte_rounding(base):
+    """Every remainder modulo 64 of the 0-row header's text, for each header format
+    (1.0, UTF-8 3.0, and 2.0 above 64 KiB): 20 digits always fit."""
     for k in range(1, 65):
-        dtype = np.dtype([("time", "<f8"), ("x" * k, "<f8")])
+        dtype = np.dtype([(n, "<f8") for n in base] + [("x" * k, "<f8")])
         first = _npy_header(dtype, 0)
         assert len(_npy_header(dtype, 10**20 - 1, len(first))) == len(first)
 
