@@ -254,3 +254,17 @@ def test_a_rule_only_the_fmu_knows_is_bad_input_too(tmp_path, native_fmus, capsy
     assert "component 'controller' failed at initialisation" in err
     assert "parameter p = 4.0 must be an odd integer" in err
     assert "partial results" not in err
+
+
+def test_every_bad_element_of_a_vector_is_named(tmp_path, loop, capsys) -> None:
+    path = scenario(tmp_path, loop, controller='parameters = { K1 = [-1.0, -2.0], '
+                                               'Kd = ["x", "y"] }')
+    assert errors(["check", str(path)], capsys) == [
+        "s.toml: component 'controller': parameter 'K1[1]' = -1.0 is below its min 0.0 "
+        "(Controller.fmu)",
+        "s.toml: component 'controller': parameter 'K1[2]' = -2.0 is below its min 0.0 "
+        "(Controller.fmu)",
+        "s.toml: component 'controller': parameter 'Kd[1]' = 'x': Real value expected "
+        "(Controller.fmu)",
+        "s.toml: component 'controller': parameter 'Kd[2]' = 'y': Real value expected "
+        "(Controller.fmu)"]
