@@ -116,6 +116,21 @@ def test_a_model_description_that_is_not_one(tmp_path, mocks, capsys, xml, reaso
         f"ftcosim: error: Odd.fmu: unreadable modelDescription.xml in Odd.fmu: {reason}"])
 
 
+def test_a_model_structure_naming_an_unknown_value_reference(tmp_path, capsys) -> None:
+    """fmpy raises a bare KeyError for it (FMI 3.0): still one line naming the FMU."""
+    import re
+
+    from ftcosim.fmubuild.native import build_native
+
+    ref = build_native("Reference", tmp_path, fmi=3, platforms=["linux64"])
+    fmu = rewrite_member(ref, tmp_path / "Odd3.fmu", "modelDescription.xml",
+                         lambda d: re.sub(rb'<Output valueReference="\d+"',
+                                          b'<Output valueReference="9999"', d, count=1))
+    assert outcome(["info", str(fmu)], capsys) == (2, [
+        "ftcosim: error: Odd3.fmu: unreadable modelDescription.xml in Odd3.fmu: refers to "
+        "9999, which it does not define"])
+
+
 def test_fmi_version_edited_to_1_0(tmp_path, mocks, capsys) -> None:
     old = rewrite_member(mocks / "Gain.fmu", tmp_path / "Old.fmu", "modelDescription.xml",
                          lambda d: d.replace(b'fmiVersion="2.0"', b'fmiVersion="1.0"'))

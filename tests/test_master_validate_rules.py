@@ -375,10 +375,13 @@ def test_settings_a_swapped_fmu_lacks_are_dropped_with_one_warning(tmp_path, moc
         [components.int]
         fmu = "{mocks}/Integrator.fmu"
         parameters = {{ x0 = 1.0, trace = true }}
+        start = {{ "w[1]" = 2.0, u = 0.5 }}
         """)
     wiring = check_file(path, swap={"int": mocks / "Gain.fmu"})
     assert wiring.warnings == ["s.toml: component 'int': Gain.fmu (replacing Integrator.fmu) "
-                               "has no 'x0': left out of the run",
+                               "has no 'x0', 'w[1]' (start value): left out of the run",
                                "s.toml: input 'int.u' is not connected; it keeps its start "
-                               "value 0"]
-    assert [(v.name, value) for v, value in wiring.settings["int"]] == [("trace", True)]
+                               "value 0.5"]
+    assert [(v.name, value) for v, value in wiring.settings["int"]] == [("trace", True),
+                                                                         ("u", 0.5)]
+    assert wiring.dropped == {"int": ["x0", "w[1]"]}

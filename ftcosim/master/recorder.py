@@ -825,7 +825,6 @@ def write_csv(path: Path, data: np.ndarray) -> None:
 def read_csv(path: str | Path) -> np.ndarray:
     """A result CSV read back as the structured array :func:`write_csv` wrote."""
     import csv
-
     import warnings
 
     with open(path, newline="", encoding="utf-8") as fh:

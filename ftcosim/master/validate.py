@@ -138,7 +138,10 @@ def read_fmu(path: Path) -> ModelDescription:
     try:
         md = read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises bare Exceptions for broken descriptions
-        text = str(exc) if not isinstance(exc, KeyError) else f"missing {exc}"
+        # fmpy's KeyError: a reference (e.g. a value reference in ModelStructure) to
+        # something the description does not define
+        text = str(exc) if not isinstance(exc, KeyError) else \
+            f"refers to {exc.args[0]!r}, which it does not define"
         raise ValueError(f"unreadable modelDescription.xml in {path.name}: {text}") from None
     if md.coSimulation is None:
         raise ValueError(f"{path.name} has no CoSimulation interface (FMI 2.0/3.0 CS required)")
@@ -614,11 +617,13 @@ def check(scenario: Scenario) -> Wiring:
                                f"ends at t = {exp.start + n * exp.step:.9g} s, before stop = "
                                f"{exp.stop:g} s")
     for name, md in c.models.items():
+        set_here = {var.name: value for var, value in wiring.settings.get(name, [])}
         for v in md.modelVariables:
             full = f"{name}.{v.name}"
             if v.causality == "input" and full not in drivers:
+                start = set_here.get(v.name, v.start)  # the scenario's start, else the FMU's
                 wiring.warnings.append(f"{c.label}: input '{full}' is not connected; it keeps "
-                                       f"its start value {v.start}")
+                                       f"its start value {start}")
     return wiring
 
 
