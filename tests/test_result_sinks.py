@@ -316,6 +316,9 @@ def test_result_on_its_own(tmp_path):
     lazy = Result(None, "completed", loader=lambda: calls.append(1) or data)
     assert repr(lazy) == "Result(status='completed', rows=?, csv_path=None)"
     assert lazy["x"].shape == (3,) and lazy.data is data and calls == [1]  # loaded once
+    other = np.ones(2, dtype=[("time", "f8")])
+    lazy.data = other
+    assert lazy.data is other and lazy.names == ["time"] and calls == [1]
 
 
 def test_the_writer_process_gets_each_block_as_it_is_written(tmp_path):
