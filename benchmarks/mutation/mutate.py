@@ -493,6 +493,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="run only mutants with these ids (module:index)")
     ap.add_argument("--timeout-factor", type=float, default=5.0)
     ap.add_argument("--jobs", type=int, default=1, help="mutants tested at once (default 1)")
+    ap.add_argument("--rescore", nargs="+", type=Path, metavar="MUTANTS_JSON", default=None,
+                    help="write the report again from earlier runs' mutants.json (a later "
+                         "file's results replace an earlier one's for the mutants it ran), "
+                         "with equivalent.txt as it is now; runs nothing")
     ap.add_argument("--check-equivalent", action="store_true",
                     help="also run the mutants listed in equivalent.txt (a listed one that "
                          "a test kills counts as killed)")
@@ -511,6 +515,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
+    if args.rescore:
+        return rescore(args.rescore, out, repo)
     tests = args.tests or sorted(
         str(p.relative_to(repo)) for p in repo.glob(DEFAULT_TESTS)
         if str(p.relative_to(repo)) not in EXCLUDE_TESTS) + list(EXTRA_TESTS)
@@ -670,13 +676,29 @@ def _share_mocks(scratch: Path, cache: Path) -> None:
     mocks.mock_dir = lambda: cache
 
 
-def _write(out: Path, mutants: list[Mutant], repo: Path, tests: list[str], base: float) -> None:
+def rescore(sources: list[Path], out: Path, repo: Path) -> int:
+    """The report again from earlier runs' results, with equivalent.txt as it is now."""
+    merged: dict[tuple[str, int], Mutant] = {}
+    for path in sources:
+        for item in json.loads(path.read_text()):
+            m = Mutant(**item)
+            if m.status != "pending" or (m.module, m.index) not in merged:
+                merged[(m.module, m.index)] = m
+    _write(out, sorted(merged.values(), key=lambda m: (m.module, m.index)), repo, [], None,
+           sources=sources)
+    print(f"report: {out / 'report.md'}")
+    return 0
+
+
+def _write(out: Path, mutants: list[Mutant], repo: Path, tests: list[str], base: float | None,
+           sources: list[Path] | None = None) -> None:
     mark_equivalent(mutants, load_equivalent())
     (out / "mutants.json").write_text(json.dumps([asdict(m) for m in mutants], indent=1))
     done = [m for m in mutants if m.status != "pending"]
-    lines = ["# Mutation testing of the master core", "",
-             f"Checkout: `{repo}`; tests: {', '.join(f'`{t}`' for t in tests)}; "
-             f"baseline run {base:.0f} s.", "",
+    origin = (f"Checkout: `{repo}`; tests: {', '.join(f'`{t}`' for t in tests)}; "
+              f"baseline run {base:.0f} s.") if base is not None else \
+        f"Rescored from {', '.join(f'`{p}`' for p in sources or [])}."
+    lines = ["# Mutation testing of the master core", "", origin, "",
              "| module | mutants | killed | timeout | survived | not covered | equivalent | "
              "score | score without equivalent |",
              "|---|---|---|---|---|---|---|---|---|"]
