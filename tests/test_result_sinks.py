@@ -348,7 +348,7 @@ def test_a_writer_process_that_died_is_named_with_the_file(tmp_path):
         sink.close()
     assert str(info.value).startswith(f"{tmp_path / 'r.csv'}: the writer process failed "
                                       "(exit -9)")
-    assert info.value.filename == str(tmp_path / "r.csv")
+    assert info.value.filename == str(tmp_path / "r.csv") and info.value.errno == errno.EIO
 
 
 def test_abort_lets_the_writer_process_write_what_it_was_sent(tmp_path):
@@ -491,3 +491,14 @@ def test_status_file_is_cut_to_the_final_json(tmp_path):
 
     write_csv(tmp_path / "w.csv", np.zeros(2, dtype=[("time", "f8")]))
     assert fds() == write_csv_fds == before  # no descriptor left open
+
+
+def test_a_writer_process_that_crashed_is_named_with_its_last_error_line(tmp_path):
+    sink = ProcessCsvSink(tmp_path / "r.csv", ["time", "x"])
+    sink._proc.stdin.write((3).to_bytes(8, "little") + b"abc")  # not whole doubles
+    sink._proc.stdin.flush()
+    with pytest.raises(ResultWriteError) as info:
+        sink.close()
+    assert str(info.value) == (f"{tmp_path / 'r.csv'}: the writer process failed (exit 1): "
+                               "ValueError: bytes length not a multiple of item size")
+    assert info.value.errno == errno.EIO
