@@ -254,10 +254,11 @@ def test_progress_is_called_every_n_over_200_steps(tmp_path, mocks, n, compiled)
     assert calls == [(k + 1, n) for k in range(n) if k % tick == 0]
 
 
+@pytest.mark.parametrize("status", [3, 1])
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 @pytest.mark.parametrize("every", [1, 3])
 def test_a_failing_read_of_a_recorded_variable_is_named(tmp_path, mocks, monkeypatch,
-                                                        algorithm, every):
+                                                        algorithm, every, status):
     """Recorded variables that are not exchanged outputs (an input, a parameter) are read
     by the recorder's own typed readers: their failure ends the run like any call."""
     from ftcosim.master.fmi2 import Fmi2Slave
@@ -276,7 +277,7 @@ def test_a_failing_read_of_a_recorded_variable_is_named(tmp_path, mocks, monkeyp
                 count[0] += 1
                 if count[0] == 6:
                     fired.append(6)
-                    return 3
+                    return status if status > 1 else _fn(*a) or status
                 return _fn(*a)
             out.append((read, args, name, buf, positions))
         return out
@@ -287,6 +288,9 @@ def test_a_failing_read_of_a_recorded_variable_is_named(tmp_path, mocks, monkeyp
     compiled, reference = run_both(path)
     assert fired == [6, 6]
     assert_same(compiled, reference)
+    if status == 1:  # fmi2Warning: the values are good, the run goes on
+        assert compiled[3] is None
+        return
     assert compiled[3].startswith("component 'gain' failed at t = 0.5")
     assert "fmi2GetReal returned Error" in compiled[3]
 

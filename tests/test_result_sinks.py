@@ -385,7 +385,7 @@ class Collect:
         self.aborts += 1
 
 
-def stand_in(every: int = 1, chunk_rows: int = 3, sinks: tuple = (), keep: bool = True):
+def stand_in(every: int = 1, chunk_rows: int = 3, sinks: tuple = (), keep: bool | None = None):
     import ctypes
     from types import SimpleNamespace
 
@@ -397,7 +397,8 @@ def stand_in(every: int = 1, chunk_rows: int = 3, sinks: tuple = (), keep: bool 
               for i, v in enumerate(("b", "a"))]
     system = SimpleNamespace(nodes=[node], wiring=SimpleNamespace(record=record),
                              stage=(ctypes.c_double * 2)())
-    rec = Recorder(system, 10, every, sinks=list(sinks), keep=keep, chunk_rows=chunk_rows)
+    options = {} if keep is None else {"keep": keep}  # None: the default (keep)
+    rec = Recorder(system, 10, every, sinks=list(sinks), chunk_rows=chunk_rows, **options)
     rec.bind()
     return rec, system.stage
 
