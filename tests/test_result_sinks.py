@@ -214,7 +214,7 @@ def test_csv_after_a_failed_write_ends_on_its_last_complete_row(tmp_path, monkey
 
 
 class Interrupting(Failing):
-    """``os.write`` interrupted part-way by Ctrl-C (not an OSError: append cannot cut)."""
+    """``os.write`` interrupted part-way by Ctrl-C (not an OSError)."""
 
     def __call__(self, fd: int, data: bytes | memoryview) -> int:
         if self.left <= 0:
@@ -235,7 +235,7 @@ def test_abort_after_an_interrupted_write_ends_on_the_last_complete_row(tmp_path
     with pytest.raises(KeyboardInterrupt):
         sink.write(rows[1:])
     monkeypatch.undo()
-    assert path.stat().st_size > sink._file.good  # a partial row is in the file
+    assert path.stat().st_size == sink._file.good  # the partial row is cut at once
     sink.abort()
     if kind is CsvSink:
         assert path.stat().st_size == good_bytes
@@ -466,8 +466,12 @@ def test_recorder_without_keep_holds_only_the_open_chunk():
 
 
 def test_read_back_results_without_rows_or_columns(tmp_path):
+    import warnings
+
     (tmp_path / "h.csv").write_text('"time","a","b"\n')
-    empty = read_result(tmp_path / "h.csv")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no rows is a result, not something to warn about
+        empty = read_result(tmp_path / "h.csv")
     assert empty.shape == (0,) and empty.dtype.names == ("time", "a", "b")
     np.savez(tmp_path / "t.npz", time=np.array([0.0, 0.5]))
     assert read_result(tmp_path / "t.npz").tolist() == [(0.0,), (0.5,)]
@@ -503,3 +507,14 @@ def test_a_writer_process_that_crashed_is_named_with_its_last_error_line(tmp_pat
     assert str(info.value) == (f"{tmp_path / 'r.csv'}: the writer process failed (exit 1): "
                                "ValueError: bytes length not a multiple of item size")
     assert info.value.errno == errno.EIO
+
+
+def test_write_csv_that_fails_ends_on_its_last_complete_row(tmp_path, monkeypatch):
+    from ftcosim.master.recorder import write_csv
+
+    data = np.array([(0.0, 1.0), (0.5, 2.0)], dtype=[("time", "f8"), ("x", "f8")])
+    monkeypatch.setattr(recorder_module.os, "write", Interrupting(len('"time","x"\n0,1\n0.')))
+    with pytest.raises(KeyboardInterrupt):
+        write_csv(tmp_path / "w.csv", data)
+    monkeypatch.undo()
+    assert (tmp_path / "w.csv").read_text() == '"time","x"\n0,1\n'

@@ -135,7 +135,7 @@ class _RawFile:
         try:
             while done < len(view):
                 done += os.write(self.fd, view[done:])
-        except OSError as exc:
+        except BaseException as exc:  # a full disk, or Ctrl-C part-way: keep what is whole
             if isinstance(record, bytes) and record:
                 kept = bytes(view[:done]).rfind(record) + 1
             elif isinstance(record, int) and record > 0:
@@ -144,7 +144,9 @@ class _RawFile:
                 kept = 0
             self.good += kept
             self.cut()
-            raise _write_error(self.path, exc) from None
+            if isinstance(exc, OSError):
+                raise _write_error(self.path, exc) from None
+            raise
         self.good += done
 
     def write_at(self, offset: int, data: bytes) -> None:
