@@ -116,19 +116,40 @@ def test_a_model_description_that_is_not_one(tmp_path, mocks, capsys, xml, reaso
         f"ftcosim: error: Odd.fmu: unreadable modelDescription.xml in Odd.fmu: {reason}"])
 
 
-def test_a_model_structure_naming_an_unknown_value_reference(tmp_path, capsys) -> None:
+@pytest.fixture(scope="module")
+def reference_fmi3(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from ftcosim.fmubuild.native import build_native
+
+    return build_native("Reference", tmp_path_factory.mktemp("ref3"), fmi=3,
+                        platforms=["linux64"])
+
+
+def test_a_model_structure_naming_an_unknown_value_reference(tmp_path, reference_fmi3,
+                                                             capsys) -> None:
     """fmpy raises a bare KeyError for it (FMI 3.0): still one line naming the FMU."""
     import re
 
-    from ftcosim.fmubuild.native import build_native
-
-    ref = build_native("Reference", tmp_path, fmi=3, platforms=["linux64"])
-    fmu = rewrite_member(ref, tmp_path / "Odd3.fmu", "modelDescription.xml",
+    fmu = rewrite_member(reference_fmi3, tmp_path / "Odd3.fmu", "modelDescription.xml",
                          lambda d: re.sub(rb'<Output valueReference="\d+"',
                                           b'<Output valueReference="9999"', d, count=1))
     assert outcome(["info", str(fmu)], capsys) == (2, [
         "ftcosim: error: Odd3.fmu: unreadable modelDescription.xml in Odd3.fmu: refers to "
         "9999, which it does not define"])
+
+
+def test_an_fmi3_array_variable_is_refused_by_name(tmp_path, reference_fmi3, capsys) -> None:
+    import re
+
+    def array(data: bytes) -> bytes:
+        m = re.search(rb'<Float64 name="yd\[1\]"[^>]*?(/>)', data)
+        return data[:m.start(1)] + b'><Dimension start="2"/></Float64>' + data[m.end(1):]
+
+    fmu = rewrite_member(reference_fmi3, tmp_path / "Arr.fmu", "modelDescription.xml", array)
+    path = tmp_path / "s.toml"
+    path.write_text(f'[components.r]\nfmu = "{fmu}"\n')
+    assert outcome(["check", str(path)], capsys) == (2, [
+        "ftcosim: error: s.toml: component 'r': variable 'yd[1]' is an array (Float64); the "
+        "master supports scalar FMI 3.0 variables only"])
 
 
 def test_fmi_version_edited_to_1_0(tmp_path, mocks, capsys) -> None:
@@ -215,6 +236,8 @@ def test_error_text_with_a_newline_stays_on_one_line(tmp_path, mocks, capsys) ->
 @pytest.mark.parametrize(("window", "warning"), [
     ("start = -2.0\nstop = -1.0", "event #1 on 'int.u' can never act: its window ends at "
      "t = -1 s, at or before start = 0 s"),
+    ("start = -2.0\nstop = 0.0", "event #1 on 'int.u' can never act: its window ends at "
+     "t = 0 s, at or before start = 0 s"),  # the window ends exactly at t0
     ("start = 0.5", "event #1 on 'int.u' can never act: its window starts at t = 0.5 s, at "
      "or after the end of the run at t = 0.5 s"),
     ("start = 7.0\nstop = 9.0", "event #1 on 'int.u' can never act: its window starts at "
@@ -304,3 +327,20 @@ def test_plot_copes_with_a_copy_of_a_real_result(tmp_path, mocks, capsys) -> Non
     assert code == 0 and lines[0].startswith("ftcosim: warning: copy.csv: no units: copy.json")
     code, lines = outcome(["plot", str(tmp_path / "o" / "s.csv"), "int.x"], capsys)
     assert (code, lines) == (0, [])
+
+
+def test_an_input_event_in_a_run_of_no_steps_is_warned(tmp_path, mocks, capsys) -> None:
+    """stop - start below one step: the grid is t0 alone, where no input event can act."""
+    path = write(tmp_path / "s.toml", mocks, """
+        [[events]]
+        target = "int.u"
+        action = "bias"
+        value = 1.0
+        start = 0.0
+        """).read_text().replace("stop = 0.5", "stop = 0.05")
+    (tmp_path / "s.toml").write_text(path)
+    code, lines = outcome(["check", str(tmp_path / "s.toml")], capsys)
+    assert code == 0
+    assert [line for line in lines if "can never act" in line] == [
+        "ftcosim: warning: s.toml: event #1 on 'int.u' can never act: its window starts at "
+        "t = 0 s, at or after the end of the run at t = 0 s"]
