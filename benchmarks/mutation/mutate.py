@@ -307,7 +307,10 @@ def load_equivalent(path: Path = EQUIVALENT) -> dict[tuple[str, str, str, str, s
     for raw in path.read_text(encoding="utf-8").splitlines():
         if not raw.strip() or raw.lstrip().startswith("#"):
             continue
-        module, source, op, change, nth, reason = (x.strip() for x in raw.split(" | ", 5))
+        # a source line may hold " | " itself (the or operator): its fields are the middle
+        parts = [x.strip() for x in raw.split(" | ")]
+        module, op, change, nth, reason = parts[0], *parts[-4:]
+        source = " | ".join(parts[1:-4])
         before, after = (x.strip() for x in change.split(" -> ", 1))
         out[(module, source, op, before, after, int(nth))] = reason
     return out
