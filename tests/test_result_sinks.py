@@ -518,3 +518,62 @@ def test_write_csv_that_fails_ends_on_its_last_complete_row(tmp_path, monkeypatc
         write_csv(tmp_path / "w.csv", data)
     monkeypatch.undo()
     assert (tmp_path / "w.csv").read_text() == '"time","x"\n0,1\n'
+
+
+def test_a_write_error_in_the_writer_process_is_named_and_keeps_complete_rows(tmp_path):
+    """The writer process inherits a file-size limit (and SIGXFSZ ignored, so the write
+    fails with EFBIG instead of killing it): it reports the error, the file keeps its rows."""
+    import resource
+    import signal
+
+    limit = 200
+    old_limit = resource.getrlimit(resource.RLIMIT_FSIZE)
+    old_handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    try:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, old_limit[1]))
+        sink = ProcessCsvSink(tmp_path / "r.csv", ["time", "x"])  # the child starts here
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, old_limit)
+        signal.signal(signal.SIGXFSZ, old_handler)
+    sink.write(np.column_stack([np.arange(100) * 0.5, np.arange(100.0)]))
+    with pytest.raises(ResultWriteError) as info:
+        sink.close()
+    assert str(info.value) == f"{tmp_path / 'r.csv'}: File too large"
+    assert info.value.errno == errno.EFBIG
+    text = (tmp_path / "r.csv").read_text()
+    assert text.endswith("\n") and len(text) <= limit
+    assert read_result(tmp_path / "r.csv")["x"].tolist() == list(range(text.count("\n") - 1))
+
+
+def test_an_npz_that_cannot_be_packed_is_named_and_the_npy_is_kept(tmp_path, monkeypatch):
+    def savez(fh, **columns):
+        fh.write(b"PK partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    sink = NpzSink(tmp_path / "r.npz", ["time", "x"])
+    sink.write(np.array([[0.0, 1.0]]))
+    monkeypatch.setattr(recorder_module.np, "savez", savez)
+    with pytest.raises(ResultWriteError) as info:
+        sink.close()
+    assert str(info.value) == f"{tmp_path / 'r.npz'}: No space left on device"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npy"]  # no part file left
+    assert np.load(tmp_path / "r.npy")["x"].tolist() == [1.0]
+
+
+def test_a_writer_process_that_hangs_is_killed_on_abort(tmp_path):
+    import subprocess
+
+    sink = ProcessCsvSink(tmp_path / "r.csv", ["time", "x"])
+    real = sink._proc.communicate
+
+    def communicate(timeout=None):
+        if timeout is not None:  # as if the writer had not ended within the bound
+            raise subprocess.TimeoutExpired(sink._proc.args, timeout)
+        return real()
+
+    killed = []
+    real_kill = sink._proc.kill
+    sink._proc.communicate = communicate
+    sink._proc.kill = lambda: (killed.append(True), real_kill())
+    sink.abort()
+    assert killed == [True] and sink._proc.returncode is not None  # ended, not left running
