@@ -513,11 +513,13 @@ def test_write_csv_that_fails_ends_on_its_last_complete_row(tmp_path, monkeypatc
     from ftcosim.master.recorder import write_csv
 
     data = np.array([(0.0, 1.0), (0.5, 2.0)], dtype=[("time", "f8"), ("x", "f8")])
+    before = fds()
     monkeypatch.setattr(recorder_module.os, "write", Interrupting(len('"time","x"\n0,1\n0.')))
     with pytest.raises(KeyboardInterrupt):
         write_csv(tmp_path / "w.csv", data)
     monkeypatch.undo()
     assert (tmp_path / "w.csv").read_text() == '"time","x"\n0,1\n'
+    assert fds() == before  # the file was closed
 
 
 def test_a_write_error_in_the_writer_process_is_named_and_keeps_complete_rows(tmp_path):
