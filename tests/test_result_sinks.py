@@ -579,3 +579,22 @@ def test_a_writer_process_that_hangs_is_killed_on_abort(tmp_path):
     sink._proc.kill = lambda: (killed.append(True), real_kill())
     sink.abort()
     assert killed == [True] and sink._proc.returncode is not None  # ended, not left running
+
+
+def test_idle_cpus_without_an_affinity_call(monkeypatch):
+    monkeypatch.delattr(os, "sched_getaffinity")  # macOS, Windows
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.5, 0.0, 0.0))
+    monkeypatch.setattr(os, "cpu_count", lambda: 4)
+    assert recorder_module._idle_cpus() == 3.5
+    monkeypatch.setattr(os, "cpu_count", lambda: None)  # unknown: one CPU
+    assert recorder_module._idle_cpus() == 0.5
+
+
+def test_open_sinks_that_fails_part_way_closes_what_it_opened(tmp_path):
+    from ftcosim.master.recorder import open_sinks
+
+    (tmp_path / "r.npy").mkdir()  # the second file cannot be created
+    before = fds()
+    with pytest.raises(ResultWriteError, match="r.npy"):
+        open_sinks(tmp_path, "r", ["time", "x"], ["csv", "npy"])
+    assert fds() == before
