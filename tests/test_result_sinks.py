@@ -117,8 +117,17 @@ def test_npz_packs_one_array_per_column_and_removes_the_npy(tmp_path):
         assert z["time"].shape == (0,)
 
 
-def fds() -> int:
-    return len(os.listdir("/proc/self/fd"))
+def fds(folder: Path) -> int:
+    """How many of this process's descriptors are open on files in ``folder`` (only those:
+    other tests' threads and processes open and close descriptors of their own)."""
+    count = 0
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:  # closed meanwhile (the listing's own descriptor, too)
+            continue
+        count += target.startswith(str(folder) + os.sep)
+    return count
 
 
 @pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc")
@@ -126,14 +135,17 @@ def fds() -> int:
                                   lambda p, n: ThreadedSink(CsvSink(p, n))])
 @pytest.mark.parametrize("end", ["close", "abort"])
 def test_closing_or_aborting_a_sink_releases_its_file(tmp_path, kind, end):
-    before = fds()
     sinks = [kind(tmp_path / f"r{i}.{fmt}", ["time", "x"])
              for i, fmt in enumerate(["csv", "npy", "npz"] * 2)]
-    assert fds() >= before + len(sinks)
+    if kind is not ProcessCsvSink:  # (its file is opened by the writer process)
+        assert fds(tmp_path) == len(sinks)
     for s in sinks:
         s.write(np.array([[0.0, 1.0]]))
         getattr(s, end)()
-    assert fds() == before
+    assert fds(tmp_path) == 0
+    for s in sinks:
+        if isinstance(s, ProcessCsvSink):  # and the pipes to the writer are closed
+            assert s._proc.stdin is None and s._proc.stdout.closed and s._proc.stderr.closed
 
 
 _write = os.write
@@ -484,18 +496,18 @@ def test_status_file_is_cut_to_the_final_json(tmp_path):
 
     from ftcosim.master.recorder import StatusFile
 
-    before = fds()
+    before = fds(tmp_path)
     sf = StatusFile(tmp_path / "r.json", {"status": "running", "note": "x" * 500})
     assert (tmp_path / "r.json").stat().st_mode & 0o777 == 0o666 & ~_umask()
     sf.finalise({"status": "completed", "value": float("nan")})
     text = (tmp_path / "r.json").read_text()
     assert json.loads(text) == {"status": "completed", "value": "nan"}
     assert text == json.dumps({"status": "completed", "value": "nan"}, indent=2) + "\n"
-    write_csv_fds = fds()
+    write_csv_fds = fds(tmp_path)
     from ftcosim.master.recorder import write_csv
 
     write_csv(tmp_path / "w.csv", np.zeros(2, dtype=[("time", "f8")]))
-    assert fds() == write_csv_fds == before  # no descriptor left open
+    assert fds(tmp_path) == write_csv_fds == before == 0  # no descriptor left open
 
 
 def test_a_writer_process_that_crashed_is_named_with_its_last_error_line(tmp_path):
@@ -513,13 +525,13 @@ def test_write_csv_that_fails_ends_on_its_last_complete_row(tmp_path, monkeypatc
     from ftcosim.master.recorder import write_csv
 
     data = np.array([(0.0, 1.0), (0.5, 2.0)], dtype=[("time", "f8"), ("x", "f8")])
-    before = fds()
+    before = fds(tmp_path)
     monkeypatch.setattr(recorder_module.os, "write", Interrupting(len('"time","x"\n0,1\n0.')))
     with pytest.raises(KeyboardInterrupt):
         write_csv(tmp_path / "w.csv", data)
     monkeypatch.undo()
     assert (tmp_path / "w.csv").read_text() == '"time","x"\n0,1\n'
-    assert fds() == before  # the file was closed
+    assert fds(tmp_path) == before == 0  # the file was closed
 
 
 def test_a_write_error_in_the_writer_process_is_named_and_keeps_complete_rows(tmp_path):
@@ -594,7 +606,7 @@ def test_open_sinks_that_fails_part_way_closes_what_it_opened(tmp_path):
     from ftcosim.master.recorder import open_sinks
 
     (tmp_path / "r.npy").mkdir()  # the second file cannot be created
-    before = fds()
+    before = fds(tmp_path)
     with pytest.raises(ResultWriteError, match="r.npy"):
         open_sinks(tmp_path, "r", ["time", "x"], ["csv", "npy"])
-    assert fds() == before
+    assert fds(tmp_path) == before == 0
