@@ -610,3 +610,15 @@ def test_open_sinks_that_fails_part_way_closes_what_it_opened(tmp_path):
     with pytest.raises(ResultWriteError, match="r.npy"):
         open_sinks(tmp_path, "r", ["time", "x"], ["csv", "npy"])
     assert fds(tmp_path) == before == 0
+
+
+def test_an_npz_whose_part_file_cannot_be_created_is_named(tmp_path, monkeypatch):
+    def no_space(path, mode="r", *args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    sink = NpzSink(tmp_path / "r.npz", ["time", "x"])
+    sink.write(np.array([[0.0, 1.0]]))
+    monkeypatch.setattr(recorder_module, "open", no_space, raising=False)
+    with pytest.raises(ResultWriteError, match="r.npz: No space left on device"):
+        sink.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npy"]
