@@ -141,7 +141,7 @@ def read_fmu(path: Path) -> ModelDescription:
         # fmpy's KeyError: a reference (e.g. a value reference in ModelStructure) to
         # something the description does not define
         text = str(exc) if not isinstance(exc, KeyError) else \
-            f"refers to {exc.args[0]!r}, which it does not define"
+            f"refers to {exc.args[0] if exc.args else 'something'!r}, which it does not define"
         raise ValueError(f"unreadable modelDescription.xml in {path.name}: {text}") from None
     if md.coSimulation is None:
         raise ValueError(f"{path.name} has no CoSimulation interface (FMI 2.0/3.0 CS required)")
