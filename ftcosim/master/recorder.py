@@ -199,7 +199,7 @@ class CsvSink:
         self._file.close()
 
     def abort(self) -> None:
-        self._file.cut()
+        # nothing to cut: a failed append has cut the file back to its last complete row
         try:
             self._file.close()
         except OSError:
