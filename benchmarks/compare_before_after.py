@@ -115,6 +115,26 @@ MOCK_EXTRAS = {
         variables = ["int.x", "int.u", "gain.y", "gain.k"]
         """),
     "stop_off_grid": ("", ""),
+    # step control (ftcosim/master/stepcontrol.py): extrapolation, adaptive steps with
+    # rollback, a component period, under both algorithms
+    "extrapolation": ("extrapolation = 2", ""),
+    "adaptive": ('step_control = "adaptive"\nextrapolation = 1\nmin_step = 0.025\n'
+                 'max_step = 0.2\nrtol = 1e-3\natol = 1e-4', ""),
+    "adaptive_jacobi": ('step_control = "adaptive"\nextrapolation = 1\nmin_step = 0.025\n'
+                        'max_step = 0.2\nrtol = 1e-3\natol = 1e-4\nalgorithm = "jacobi"', ""),
+}
+
+#: The paper loop under step control (first fault window: 6 s at most).
+STEP_CONTROL = {
+    "paper_ffdsc_extrapolation": ["extrapolation = 1"],
+    "paper_ffdsc_adaptive_gs": ['step_control = "adaptive"', "extrapolation = 1",
+                                "min_step = 1.25e-4", "max_step = 8e-3"],
+    "paper_ffdsc_adaptive_jacobi": ['step_control = "adaptive"', "extrapolation = 2",
+                                    "min_step = 1.25e-4", "max_step = 8e-3",
+                                    'algorithm = "jacobi"'],
+    "paper_ffdsc_period_gs": ["[components.controller]", "period = 2e-3"],
+    "paper_ffdsc_period_jacobi": ['algorithm = "jacobi"', "[components.plant]",
+                                  "period = 3e-3"],
 }
 
 FAIL = """
@@ -187,6 +207,11 @@ def paper_cases(stop: float, tmp: Path) -> list[dict]:
     for stem in ("paper", "paper_ffdsc", "paper_mb"):
         cases.append({"name": f"{stem}_jacobi", "scenario": str(SCENARIOS / f"{stem}.toml"),
                       "kw": {"stop": stop, "algorithm": "jacobi"}})
+    for name, lines in STEP_CONTROL.items():
+        path = tmp / f"{name}.toml"
+        path.write_text(f'extends = "{SCENARIOS / "paper_ffdsc.toml"}"\n[experiment]\n'
+                        + "\n".join(lines) + "\n")
+        cases.append({"name": name, "scenario": str(path), "kw": {"stop": min(stop, 6.0)}})
     fmi3 = ROOT / "fmus" / "fmi3"
     if all((fmi3 / f"{n}.fmu").is_file() for n in ("Plant", "Actuator", "Controller",
                                                    "Reference")):
