@@ -167,7 +167,10 @@ from ftcosim.cli import build_parser
 build_parser()
 t1 = time.perf_counter()
 from ftcosim.master.runner import check_scenario, run_wiring
-from ftcosim.master.algorithms import Stepper
+try:
+    from ftcosim.master.stepper import Stepper
+except ImportError:  # a baseline package from before the step plans
+    from ftcosim.master.algorithms import Stepper
 from ftcosim.master import recorder as rec
 t2 = time.perf_counter()
 wiring = check_scenario(sys.argv[1])
@@ -235,7 +238,10 @@ LOOP = """
 import json, sys, time
 from ftcosim.master.runner import check_scenario
 from ftcosim.master.system import build_system
-from ftcosim.master.algorithms import Stepper
+try:
+    from ftcosim.master.stepper import Stepper
+except ImportError:  # a baseline package from before the step plans
+    from ftcosim.master.algorithms import Stepper
 from ftcosim.master.recorder import Recorder
 path, stop, algorithm, repeat = sys.argv[1], float(sys.argv[2]), sys.argv[3], int(sys.argv[4])
 walls = []
@@ -281,7 +287,10 @@ import json, sys, time
 from ftcosim.master import slaves
 from ftcosim.master.runner import check_scenario
 from ftcosim.master.system import build_system
-from ftcosim.master.algorithms import Stepper
+try:
+    from ftcosim.master.stepper import Stepper
+except ImportError:  # a baseline package from before the step plans
+    from ftcosim.master.algorithms import Stepper
 from ftcosim.master.recorder import Recorder
 path, repeat = sys.argv[1], int(sys.argv[2])
 clock = time.perf_counter

@@ -83,7 +83,7 @@ def test_the_fmus_are_freed_when_interrupted(tmp_path, mocks, monkeypatch):
 
 def test_a_signal_after_the_last_step_still_stops_the_caller(tmp_path, mocks, monkeypatch):
     """A campaign must stop on Ctrl-C even if it lands in a run's final writes."""
-    from ftcosim.master.algorithms import Stepper
+    from ftcosim.master.stepper import Stepper
 
     advance = Stepper.advance
 

@@ -32,9 +32,10 @@ import numpy as np
 import pytest
 from conftest import FmuBuilds, available
 
-from ftcosim.master.algorithms import Stepper
+from ftcosim.master.plan import Algorithm, DoStep, GetOutputs, Propagate, Publish, SetInputs
 from ftcosim.master.recorder import Recorder
 from ftcosim.master.runner import check_scenario, run
+from ftcosim.master.stepper import Stepper
 from ftcosim.master.system import build_system
 from ftcosim.ssp.export import export_ssp
 
@@ -76,28 +77,33 @@ def libcosim_run(ssp: str, variables: list[str], steps: int) -> dict[str, Any]:
     return {"rows": rows, "time_ns": execution.status().current_time}
 
 
-class LibcosimLikeJacobi(Stepper):
-    """Our Jacobi with libcosim's two differences: no feedthrough refresh, ns time doubles."""
+class LibcosimJacobi(Algorithm):
+    """Jacobi with libcosim's exchange: every FMU is published only after all outputs are
+    passed on, so no feedthrough refresh."""
 
-    def step_jacobi(self, k: int) -> None:
+    name = "test-libcosim-jacobi"
+
+    def ops(self, system):
+        order = system.order
+        yield from (SetInputs(node) for node in order)
+        yield from (DoStep(node) for node in order)
+        yield from (GetOutputs(node) for node in order if node.out_names)
+        yield from (Propagate(node) for node in order if node.routes)
+        yield from (Publish(node) for node in order)
+
+
+class LibcosimLikeJacobi(Stepper):
+    """That plan on libcosim's clock: times are ns integers converted to doubles."""
+
+    def step(self, k: int) -> None:
         t = (k * H_NS) / 1e9
-        h = ((k + 1) * H_NS) / 1e9 - t
-        nodes = self.system.order
-        for node in nodes:
-            self.set_inputs(node, k)
-        for node in nodes:
-            node.slave.do_step(t, h)
-        for node in nodes:
-            node.stepped = False  # propagate() then refreshes nobody
-            self.get_outputs(node, k + 1)
-        for node in nodes:
-            self.propagate(node, k + 1)
+        self.run_plan(k, t, ((k + 1) * H_NS) / 1e9 - t)
 
 
 def run_libcosim_like(ssp: Path) -> np.ndarray:
     wiring = check_scenario(ssp)
     system = build_system(wiring)
-    stepper = LibcosimLikeJacobi(system)
+    stepper = LibcosimLikeJacobi(system, algorithm=LibcosimJacobi())
     stepper.attach(Recorder(system, stepper.n_steps, 1))
     try:
         stepper.initialise()

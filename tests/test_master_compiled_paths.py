@@ -23,10 +23,11 @@ import pytest
 from fixtures.scenarios import write_chain
 from fixtures.traces import assert_same, run_both
 
-from ftcosim.master.algorithms import INLINE_DEPTH, Stepper
+from ftcosim.master.loopgen import INLINE_DEPTH
 from ftcosim.master.recorder import Recorder
 from ftcosim.master.runner import check_scenario, run_wiring
 from ftcosim.master.slaves import Slave
+from ftcosim.master.stepper import Stepper
 from ftcosim.master.system import build_system
 
 # ---- scenarios ------------------------------------------------------------------------------
@@ -204,8 +205,8 @@ def test_fmi3_step_flags_end_the_run_with_the_reason(tmp_path, reference_fmi3, a
 
 # ---- which loop runs, and progress --------------------------------------------------------
 class OwnJacobi(Stepper):
-    def step_jacobi(self, k: int) -> None:
-        super().step_jacobi(k)
+    def step(self, k: int) -> None:
+        super().step(k)
 
 
 def run_stepper(path: Path, cls: type[Stepper] = Stepper, **kw: Any) -> tuple[Stepper, Any]:

@@ -13,10 +13,10 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from ftcosim.master.algorithms import Stepper
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.events import Event, to_index
 from ftcosim.master.scenario import load_scenario, parse_sets, parse_value
+from ftcosim.master.stepper import Stepper
 
 steps = st.floats(min_value=1e-4, max_value=2.0, allow_nan=False, allow_infinity=False)
 starts = st.floats(min_value=-50.0, max_value=50.0, allow_nan=False, allow_infinity=False)

@@ -6,15 +6,18 @@ exactly the points ``t_j = t0 + j*h`` with ``t1 <= t_j < t2`` (rounding toleranc
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-__all__ = ["Event", "to_index"]
+__all__ = ["NEVER", "Event", "to_index"]
+
+#: The index of an infinite time (an event window open at one end): beyond any grid.
+NEVER = 2**62
 
 
 def to_index(t: float, t0: float, h: float) -> int:
-    """Smallest j with ``t0 + j*h >= t`` (up to 1e-9 h); infinities map to huge indices."""
+    """Smallest j with ``t0 + j*h >= t`` (up to 1e-9 h); infinities map to +-NEVER."""
     if math.isinf(t):
-        return -(2**62) if t < 0 else 2**62
+        return -NEVER if t < 0 else NEVER
     return math.ceil((t - t0) / h - 1e-9)
 
 
@@ -31,6 +34,13 @@ class Event:
     j_stop: int
     is_parameter: bool = False
     """A tunable parameter: set before the steps k with j_start <= k < j_stop, then restored."""
+
+    def regridded(self, ratio: int) -> Event:
+        """The same window on a grid ``ratio`` times finer (open ends stay open)."""
+        def scale(j: int) -> int:
+            return j if abs(j) >= NEVER else j * ratio
+
+        return replace(self, j_start=scale(self.j_start), j_stop=scale(self.j_stop))
 
     def active(self, j: int) -> bool:
         return self.j_start <= j < self.j_stop

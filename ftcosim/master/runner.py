@@ -8,7 +8,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ftcosim.master.algorithms import Stepper
 from ftcosim.master.errors import SimulationError
 from ftcosim.master.interrupts import Interrupted, StopFlag, deferred_signals
 from ftcosim.master.recorder import (
@@ -23,6 +22,7 @@ from ftcosim.master.recorder import (
 from ftcosim.master.scenario import Scenario, normalise_formats
 from ftcosim.master.slaves import FmiCallFailed
 from ftcosim.master.stepcontrol import ControlledStepper, check_step_control, needs_control
+from ftcosim.master.stepper import Stepper
 from ftcosim.master.system import NonFinite, build_system
 from ftcosim.master.validate import Wiring, check_file
 
@@ -250,6 +250,10 @@ def _finish(stepper: Stepper, recorder: Recorder, status_file: StatusFile | None
                 stop_time_reached=stepper.time(stepper.k) if recorder.n else exp.start)
     if isinstance(stepper, ControlledStepper):
         meta["step_control"] = stepper.step_statistics()
+    groups = {n.name: n.slave.statistics() for n in stepper.system.nodes
+              if hasattr(n.slave, "me_group_statistics")}
+    if groups:  # Model Exchange groups: solver, states, events, RHS evaluations
+        meta["model_exchange"] = groups
     for attempt in range(2):
         if write_error is not None and status != "interrupted":
             status = "failed"

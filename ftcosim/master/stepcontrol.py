@@ -3,10 +3,14 @@
 :class:`ControlledStepper` runs a scenario that asks for any of these
 (``[experiment] extrapolation``, ``step_control = "adaptive"``, a component ``period`` or
 ``extrapolation``; :func:`needs_control`); every other scenario keeps the compiled
-fixed-step loop of :mod:`ftcosim.master.algorithms`. It is built from the reference
-methods of :class:`~ftcosim.master.algorithms.Stepper` (``set_inputs``, ``get_outputs``,
-``propagate``, ``tune``) in the same order of calls, so with extrapolation order 0, no
-periods and fixed steps it makes exactly the FMI calls the fixed-step loop makes.
+fixed-step loop of :mod:`ftcosim.master.loopgen`. It is the third executor of the step
+plans of :mod:`ftcosim.master.plan`: it interprets the plan of the scenario's algorithm
+with the reference methods of :class:`~ftcosim.master.stepper.Stepper` (``set_inputs``,
+``get_outputs``, ``propagate``, ``tune``), each operation given a step-control meaning
+(a component not due at this point skips it, a lagging input is extrapolated before it is
+set, a slower component's outputs are held until the grid reaches them), so with
+extrapolation order 0, no periods and fixed steps it makes exactly the FMI calls the
+fixed-step loop makes.
 
 Time is an integer grid: ``t_n = t0 + n h_min`` (``h_min`` = ``min_step`` when adaptive,
 else ``step``); a macro step goes from ``n`` to ``n + m`` with the integer ``m`` the
@@ -20,19 +24,19 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import replace
 from typing import Any
 
-from ftcosim.master.algorithms import Stepper
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.events import to_index
 from ftcosim.master.extrapolation import History
 from ftcosim.master.interrupts import StopFlag
+from ftcosim.master.plan import Record
 from ftcosim.master.rates import Rates
 from ftcosim.master.recorder import Recorder
 from ftcosim.master.rollback import Snapshot, can_roll_back
 from ftcosim.master.scenario import Scenario
 from ftcosim.master.signals import Ramp, Step
+from ftcosim.master.stepper import Stepper
 from ftcosim.master.system import Node, NonFinite, System
 from ftcosim.master.validate import Wiring
 
@@ -99,19 +103,20 @@ class ControlledStepper(Stepper):
     def __init__(self, system: System, recorder: Recorder | None = None,
                  progress: Callable[[int, int], None] | None = None, *,
                  compiled: bool = True, stop: StopFlag | None = None):
-        super().__init__(system, recorder, progress, compiled=compiled, stop=stop)
-        check_step_control(system.wiring)
         exp = system.wiring.scenario.experiment
+        adaptive = exp.step_control == "adaptive"
+        unit = exp.min_step if adaptive else exp.step
+        # Stepper.time, set_inputs (signals) and the events all work on this grid
+        super().__init__(system, recorder, progress, compiled=compiled, stop=stop,
+                         unit=unit)
+        check_step_control(system.wiring)
         self.mode = exp.step_control
-        adaptive = self.mode == "adaptive"
-        self.unit = exp.min_step if adaptive else exp.step
+        self.unit = unit
         """The grid unit h_min [s]: every time is t0 + n * unit."""
-        self.h = self.unit  # Stepper.time, set_inputs (signals) and events use this grid
         self.ratio = int(round(exp.step / self.unit))
         """The initial (and, without adaptation, every) step in grid units."""
         self.m_max = int(round(exp.max_step / self.unit)) if adaptive else self.ratio
-        self.n_end = math.floor((exp.stop - exp.start) / self.unit + 1e-9)
-        self.n_steps = self.n_end
+        self.n_end = self.n_steps
         self.atol, self.rtol = exp.atol, exp.rtol
         self.rates = Rates(system, exp.step)
         self._scale_events(self.ratio)
@@ -132,6 +137,12 @@ class ControlledStepper(Stepper):
         self.accepted = self.rejected = self.do_steps = self.above_tolerance = 0
         self.step_counts: dict[int, int] = {}
         self._hold = 0
+        self.n = self.m = 0
+        """The macro step being taken: from grid index ``n`` over ``m`` units."""
+        self.due: dict[str, int] = {}
+        """Nodes that step in this macro step: their doStep length in grid units."""
+        self.fresh: set[str] = set()
+        """Nodes whose outputs at the step's end become current in this step."""
 
     # ---- setup -----------------------------------------------------------------------
     def _scale_events(self, ratio: int) -> None:
@@ -139,17 +150,11 @@ class ControlledStepper(Stepper):
         if ratio == 1:
             return
 
-        def scale(j: int) -> int:
-            return j if abs(j) >= 2**62 else j * ratio
-
         for node in self.system.nodes:
-            node.in_events = [replace(e, j_start=scale(e.j_start), j_stop=scale(e.j_stop))
-                              for e in node.in_events]
-            node.out_events = [replace(e, j_start=scale(e.j_start), j_stop=scale(e.j_stop))
-                               for e in node.out_events]
+            node.in_events = [e.regridded(ratio) for e in node.in_events]
+            node.out_events = [e.regridded(ratio) for e in node.out_events]
         for pe in self.system.param_events:
-            pe.events = [replace(e, j_start=scale(e.j_start), j_stop=scale(e.j_stop))
-                         for e in pe.events]
+            pe.events = [e.regridded(ratio) for e in pe.events]
 
     def _breakpoints(self, event_times: tuple[float, ...]) -> list[int]:
         """Grid indices a step must end on: events, signal steps and ramp ends, event
@@ -239,69 +244,70 @@ class ControlledStepper(Stepper):
                 node.in_dirty = True
             self.predictions.append((src, si, pred, order))
 
-    # ---- one macro step --------------------------------------------------------------
-    def macro_gauss_seidel(self, n: int, m: int) -> None:
+    # ---- one macro step: the plan, under step control -------------------------------
+    def macro_step(self, n: int, m: int) -> None:
+        """The plan's operations for the macro step ``[n, n + m]`` (``Record`` aside: an
+        accepted step is recorded by :meth:`accept_step`)."""
         j = n + m
-        nodes = self.system.order
-        for node in nodes:
+        self.n, self.m = n, m
+        self.due.clear()
+        self.fresh.clear()
+        for node in self.system.nodes:
             node.stepped = False
-        for node in nodes:
             name = node.name
             if self.at[name] == n:
-                length = self.rates.length(node, m)
-                self._extrapolate(node, n, length)
-                if node.in_dirty or node.always_set:
-                    self.set_inputs(node, n)
-                self._do_step(node, n, length)
-                if length != m:
-                    self.rates.hold_outputs(node, lambda node=node, e=n + length:
-                                            self.get_outputs(node, e))
-                    continue
-                if node.ft_signals:  # so that its outputs at t_j see the signals at t_j
-                    self.set_inputs(node, j)
-                if node.out_names:
-                    self.get_outputs(node, j)
-                node.stepped = True
-                self._publish(node, j)
-                if node.out_names and node.routes:
-                    self.propagate(node, j)
+                length = self.due[name] = self.rates.length(node, m)
+                if n + length == j:
+                    self.fresh.add(name)
             elif self.at[name] == j:  # a slower component's outputs reach this point
-                self.rates.publish(node)
-                node.stepped = True
-                self._publish(node, j)
-                if node.routes:
-                    self.propagate(node, j)
+                self.fresh.add(name)
+        for handler, node in self.program():
+            handler(node, n)
 
-    def macro_jacobi(self, n: int, m: int) -> None:
-        j = n + m
-        nodes = self.system.order
-        due = [node for node in nodes if self.at[node.name] == n]
-        for node in due:
-            self._extrapolate(node, n, self.rates.length(node, m))
+    def handlers(self) -> dict[Any, Callable[[Node, int], None]]:
+        table = super().handlers()
+        table[Record] = self.do_nothing
+        return table
+
+    def do_nothing(self, node: Node | None, n: int) -> None:
+        """Record: an accepted step is recorded by :meth:`accept_step`."""
+
+    def do_set_start(self, node: Node, n: int) -> None:
+        length = self.due.get(node.name)
+        if length is None:
+            return
+        self._extrapolate(node, n, length)
+        if node.in_dirty or node.always_set:
             self.set_inputs(node, n)
-        for node in due:
-            self._do_step(node, n, self.rates.length(node, m))
-        for node in nodes:
-            node.stepped = False
-        fresh = []
-        for node in nodes:
-            end = self.at[node.name]
-            if node in due and end == j:
-                if node.ft_signals:
-                    self.set_inputs(node, j)
-                self.get_outputs(node, j)
-                fresh.append(node)
-            elif node in due:
-                self.rates.hold_outputs(node, lambda node=node, e=end:
-                                        self.get_outputs(node, e))
-            elif end == j:
-                self.rates.publish(node)
-                fresh.append(node)
-        for node in fresh:
+
+    def do_do_step(self, node: Node, n: int) -> None:
+        length = self.due.get(node.name)
+        if length is not None:
+            self._do_step(node, n, length)
+
+    def do_set_end(self, node: Node, n: int) -> None:
+        if node.name in self.due and node.name in self.fresh:
+            self.set_inputs(node, n + self.m)  # its outputs at t_j see the signals at t_j
+
+    def do_get(self, node: Node, n: int) -> None:
+        name = node.name
+        if name in self.due:
+            if name in self.fresh:
+                self.get_outputs(node, n + self.m)
+            else:  # a slower component: its outputs wait for the grid to reach them
+                end = n + self.due[name]
+                self.rates.hold_outputs(node, lambda: self.get_outputs(node, end))
+        elif name in self.fresh:
+            self.rates.publish(node)
+
+    def do_publish(self, node: Node, n: int) -> None:
+        if node.name in self.fresh:
             node.stepped = True
-        for node in fresh:
-            self._publish(node, j)
-            self.propagate(node, j)
+            self._publish(node, n + self.m)
+
+    def do_propagate(self, node: Node, n: int) -> None:
+        if node.name in self.fresh:
+            self.propagate(node, n + self.m)
 
     def error(self) -> tuple[float, int]:
         """(weighted max error, lowest extrapolation order) of this step's predictions.
@@ -373,8 +379,7 @@ class ControlledStepper(Stepper):
                 self.snapshot.free()
 
     def _loop(self) -> None:
-        step = self.macro_gauss_seidel if self.algorithm == "gauss-seidel" \
-            else self.macro_jacobi
+        step = self.macro_step
         snap = self.snapshot
         n, m = self.k, self.ratio
         while n < self.n_end:
