@@ -65,10 +65,12 @@ def test_fmu_not_a_zip(tmp_path, mocks, capsys):
 
 
 def test_fmu_without_cosimulation(tmp_path, mocks, capsys):
-    path = write(tmp_path, mocks, '[components.x]\nfmu = "{m}/GainME.fmu"\n')
+    # Model Exchange only is run by the master (tests/test_me_master.py); forced to CS, it
+    # is refused with one line.
+    path = write(tmp_path, mocks, '[components.x]\nfmu = "{m}/GainME.fmu"\ninterface = "cs"\n')
     assert errors_of(path, capsys) == [
-        "s.toml: component 'x': GainME.fmu has no CoSimulation interface "
-        "(FMI 2.0/3.0 CS required)"]
+        "s.toml: component 'x': interface = \"cs\": GainME.fmu is Model Exchange only (no "
+        "CoSimulation element); leave interface unset or set \"me\""]
 
 
 def test_fmu_without_binary_for_this_platform(tmp_path, mocks, capsys):

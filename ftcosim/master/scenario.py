@@ -19,6 +19,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from ftcosim.master import mespec as _me
 from ftcosim.master import stepspec as _steps
 from ftcosim.master.errors import ScenarioError
 
@@ -43,11 +44,13 @@ ALGORITHMS = {"gauss-seidel": "gauss-seidel", "gs": "gauss-seidel", "jacobi": "j
 
 _TOP_KEYS = {"extends", "description", "experiment", "components", "connections", "signals",
              "events", "record"}
-_EXPERIMENT_KEYS = {"start", "stop", "step", "algorithm", "order", "fmus"} | _steps.EXPERIMENT_KEYS
+_EXPERIMENT_KEYS = {"start", "stop", "step", "algorithm", "order",
+                    "fmus"} | _steps.EXPERIMENT_KEYS | _me.EXPERIMENT_KEYS
 #: ``[experiment] fmus`` / ``--fmus``: the FMUs as written (native), or the pythonfmu
 #: twin of each, found one folder down: ``<dir>/python/<Name>.fmu``.
 FMU_FLAVOURS = ("native", "python")
-_COMPONENT_KEYS = {"fmu", "parameters", "start", "description"} | _steps.COMPONENT_KEYS
+_COMPONENT_KEYS = {"fmu", "parameters", "start", "description"} | _steps.COMPONENT_KEYS \
+    | _me.COMPONENT_KEYS
 #: ``drop = [...]`` in a component table of a scenario that ``extends`` another: inherited
 #: parameters and start values removed before the merge (popped, never in the document).
 _DROP_KEY = "drop"
@@ -87,6 +90,8 @@ class ComponentSpec:
     """Own communication period (a multiple of the step); None: every step."""
     extrapolation: dict[str, int] = field(default_factory=dict)
     """Input name (vector shorthand allowed) -> extrapolation order, over the experiment's."""
+    interface: str | None = None
+    """``interface = "cs" | "me"``; None: the experiment's, else the FMU's own."""
 
 
 @dataclass(frozen=True)
@@ -137,6 +142,8 @@ class ExperimentSpec:
     min_step: float | None = None
     max_step: float | None = None
     event_times: tuple[float, ...] = ()
+    model_exchange: _me.MeSettings = field(default_factory=_me.MeSettings)
+    """``[experiment] interface`` and the ``me_*`` solver keys."""
 
 
 @dataclass
@@ -440,8 +447,9 @@ def _experiment(c: SchemaChecker, doc: dict[str, Any]) -> ExperimentSpec:
     if fmus not in FMU_FLAVOURS:
         c.add(f"[experiment] fmus = {fmus!r} unknown; allowed: {', '.join(FMU_FLAVOURS)}")
         fmus = "native"
-    return ExperimentSpec(start, stop, step, ALGORITHMS[algo], order, fmus,
-                          **_steps.experiment_keys(c, table, step))
+    return replace(ExperimentSpec(start, stop, step, ALGORITHMS[algo], order, fmus,
+                                  **_steps.experiment_keys(c, table, step)),
+                   model_exchange=_me.experiment_keys(c, table))
 
 
 def flavour_path(fmu: Path, flavour: str) -> Path:
@@ -488,7 +496,8 @@ def _components(c: SchemaChecker, doc: dict[str, Any]) -> dict[str, ComponentSpe
         out[name] = ComponentSpec(name, Path(fmu),
                                   dict(params) if isinstance(params, dict) else {},
                                   dict(start) if isinstance(start, dict) else {},
-                                  **_steps.component_keys(c, spec, where))
+                                  **_steps.component_keys(c, spec, where),
+                                  **_me.component_keys(c, spec, where))
     return out
 
 

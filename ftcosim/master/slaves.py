@@ -162,13 +162,17 @@ class Slave(ABC):
         except FMICallException as exc:
             raise self.failure(exc.function, exc.status) from None
 
+    #: The model description element whose modelIdentifier names the library
+    #: (Model Exchange members of :mod:`ftcosim.master.me` load "modelExchange").
+    INTERFACE = "coSimulation"
+
     #: fmpy's (get, set, free) FMU-state functions of this FMI version.
     STATE_FUNCTIONS: tuple[str, str, str] = ("", "", "")
 
     @property
     def can_roll_back(self) -> bool:
         """The FMU declares canGetAndSetFMUstate (FMI 2) / canGetAndSetFMUState (FMI 3)."""
-        cs = self.md.coSimulation
+        cs = getattr(self.md, self.INTERFACE)
         return bool(cs is not None and getattr(cs, "canGetAndSetFMUstate", False))
 
     def save_state(self, state: ctypes.c_void_p) -> None:
@@ -195,7 +199,8 @@ class Slave(ABC):
             self._dir = _unzipped(self.path)
         except Exception as exc:  # noqa: BLE001 - a bad zip, a full disk: the run fails
             raise self.failure(f"extracting {self.path.name} ({exc})", "failed") from None
-        key = (self._dir, self.md.coSimulation.modelIdentifier, self.md.guid, fmu_class)
+        ident = getattr(self.md, self.INTERFACE).modelIdentifier
+        key = (self._dir, ident, self.md.guid, fmu_class)
         idle = _POOL.get(key)
         if idle:
             fmu = idle.pop()
@@ -204,7 +209,7 @@ class Slave(ABC):
         else:
             try:
                 fmu = fmu_class(guid=self.md.guid, unzipDirectory=self._dir,
-                                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                modelIdentifier=ident,
                                 instanceName=self.name)
             except Exception as exc:  # fmpy raises bare Exceptions when loading fails
                 raise self.failure(f"loading the shared library ({exc})", "failed") from None

@@ -26,6 +26,10 @@ __all__ = ["NonFinite", "Node", "System", "build_system", "step_order", "init_or
 
 def open_slave(name: str, path: Path, md: ModelDescription) -> Slave:
     """The slave class for the FMU's FMI version (validation has rejected others)."""
+    if hasattr(md, "me_group"):  # Model Exchange components as one slave (me.py)
+        from ftcosim.master.me import MeGroup
+
+        return MeGroup(name, path, md)
     if md.fmiVersion.startswith("2."):
         return Fmi2Slave(name, path, md)
     if md.fmiVersion.startswith("3."):
@@ -229,7 +233,12 @@ def _io_lists(wiring: Wiring) -> tuple[dict[str, list[str]], dict[str, list[str]
 
 
 def build_system(wiring: Wiring) -> System:
-    """Create the slaves (not yet instantiated), buffers and routes of ``wiring``."""
+    """Create the slaves (not yet instantiated), buffers and routes of ``wiring``.
+
+    Connected Model Exchange components become one component first (:mod:`me`)."""
+    from ftcosim.master.me import group_model_exchange
+
+    wiring = group_model_exchange(wiring)
     comps = wiring.scenario.components
     driven, needed = _io_lists(wiring)
 

@@ -60,6 +60,8 @@ class Wiring:
     warnings: list[str] = field(default_factory=list)
     dropped: dict[str, list[str]] = field(default_factory=dict)
     """component -> settings of a replaced FMU that its new FMU lacks (left out, warned)."""
+    interfaces: dict[str, str] = field(default_factory=dict)
+    """component -> "cs" or "me": the FMU interface the master runs (:mod:`mespec`)."""
 
 
 #: Archives whose every member was read back with a good CRC, by (path, size, mtime): the
@@ -143,21 +145,54 @@ def read_fmu(path: Path) -> ModelDescription:
         text = str(exc) if not isinstance(exc, KeyError) else \
             f"refers to {exc.args[0] if exc.args else 'something'!r}, which it does not define"
         raise ValueError(f"unreadable modelDescription.xml in {path.name}: {text}") from None
-    if md.coSimulation is None:
-        raise ValueError(f"{path.name} has no CoSimulation interface (FMI 2.0/3.0 CS required)")
+    if md.coSimulation is None and md.modelExchange is None:
+        raise ValueError(f"{path.name} has neither a CoSimulation nor a ModelExchange "
+                         "interface")
     twice = [name for name, n in Counter(v.name for v in md.modelVariables).items() if n > 1]
     if twice:
         raise ValueError(f"{path.name} declares the variable name "
                          f"{', '.join(repr(n) for n in twice)} more than once")
+    _check_binary(path, md, md.coSimulation or md.modelExchange)
+    return md
+
+
+def _check_binary(path: Path, md: ModelDescription, interface: Any) -> None:
+    """The shared library of ``interface`` (md.coSimulation or md.modelExchange) is there."""
     plat = fmpy.platform if md.fmiVersion.startswith("2.") else fmpy.platform_tuple
-    lib = f"binaries/{plat}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    lib = f"binaries/{plat}/{interface.modelIdentifier}{fmpy.sharedLibraryExtension}"
     with zipfile.ZipFile(path) as z:
         names = set(z.namelist())
     if lib not in names:
         hint = "; it has sources only: compile them first" if any(
             n.startswith("sources/") for n in names) else ""
         raise ValueError(f"{path.name} has no binary for this platform ({lib}){hint}")
-    return md
+
+
+def _check_interfaces(c: _Ctx, wiring: Wiring) -> None:
+    """Which interface each component runs: its ``interface``, else the experiment's, else
+    CS when the FMU has it and ME when it has only that (docs/scenarios.md)."""
+    default = c.s.experiment.model_exchange.interface
+    for name, md in c.models.items():
+        spec = c.s.components[name]
+        chosen = spec.interface or default or ("cs" if md.coSimulation is not None else "me")
+        where = f"component '{name}': interface = \"{chosen}\""
+        if chosen == "cs" and md.coSimulation is None:
+            c.add(f"{where}: {spec.fmu.name} is Model Exchange only (no CoSimulation "
+                  "element); leave interface unset or set \"me\"")
+            continue
+        if chosen == "me":
+            if md.modelExchange is None:
+                c.add(f"{where}: {spec.fmu.name} has no ModelExchange element")
+                continue
+            if spec.period is not None:
+                c.add(f"{where}: period = {spec.period!r}: Model Exchange components are "
+                      "integrated over every step (no period)")
+            try:
+                _check_binary(spec.fmu, md, md.modelExchange)
+            except ValueError as exc:
+                c.add(f"component '{name}': {exc}")
+                continue
+        wiring.interfaces[name] = chosen
 
 
 def resolve_names(md: ModelDescription, name: str) -> list[ScalarVariable]:
@@ -593,6 +628,7 @@ def check(scenario: Scenario) -> Wiring:
     wiring = Wiring(scenario, c.models)
     for name, md in c.models.items():
         wiring.feedthrough[name] = feedthrough_map(md)
+    _check_interfaces(c, wiring)
     _check_settings(c, wiring)
     drivers: dict[str, str] = {}
     _check_connections(c, wiring, drivers)

@@ -1,0 +1,793 @@
+"""Model Exchange FMUs in a co-simulation: connected ME components as one slave.
+
+The components that run their Model Exchange interface (``wiring.interfaces``) and are
+connected to each other form one *ME group*. :func:`group_model_exchange` rewrites the
+wiring so that each group is one component (named ``a+b+...``) whose variables are its
+members' variables named ``member.variable``: the system, the algorithms, step control
+and the recorder then see one more slave, stepped from one communication point to the
+next like any co-simulation FMU, and the result columns keep their names.
+
+:class:`MeGroup` is that slave. Inside it the members' states are one ODE solved by one
+solver (:mod:`ftcosim.master.odesolvers`): every right-hand-side evaluation sets the time
+and the states of every member, then, in dependency order, sets each member's inputs from
+the outputs just read (connections inside the group) or from the group's inputs
+(connections from outside, held over the communication step), reads its outputs and its
+derivatives. Time events (``nextEventTime``), state events (roots of the event
+indicators), step events (``completedIntegratorStep``, once per integration segment) and
+the event iteration (bounded by :data:`MAX_EVENT_ITERATIONS`) are handled in the group; a
+jump of a group input at a communication point restarts the solver there.
+
+Its raw calls (``set_call``, ``get_call``, ``step_call``) are Python callables returning an
+FMI-like status (0 OK, 3 failed: :meth:`MeGroup.failure` then gives the reason), so that the
+compiled loop, the reference methods and step control run it unchanged.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+from array import array
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import attrs
+from fmpy.model_description import ModelDescription, ScalarVariable
+
+from ftcosim.master.fmi2 import Fmi2Slave
+from ftcosim.master.fmi3 import Fmi3Slave
+from ftcosim.master.odesolvers import OdeSolver, SolverFailed, make_solver
+from ftcosim.master.slaves import FmiCallFailed, RawCall, Reader, Slave, double_view
+from ftcosim.master.validate import Port, Wiring, feedthrough_map
+
+__all__ = ["GROUP_SEPARATOR", "GroupPort", "MAX_EVENT_ITERATIONS", "MAX_EVENTS_PER_STEP",
+           "MeGroup", "group_model_exchange"]
+
+MAX_EVENT_ITERATIONS = 100
+"""Rounds of newDiscreteStates / updateDiscreteStates before an event iteration that does
+not settle is an error."""
+MAX_EVENTS_PER_STEP = 1000
+"""Events within one communication step before it is an event storm."""
+GROUP_SEPARATOR = "+"
+
+
+@dataclass(frozen=True)
+class GroupPort(Port):
+    """A member's variable as a variable of its group: named as the member's own."""
+
+    @property
+    def name(self) -> str:
+        return self.var.name
+
+
+@dataclass
+class GroupSpec:
+    """What a group is made of (known from the wiring, before anything is loaded)."""
+
+    members: list[tuple[str, Path, ModelDescription]]
+    variables: list[tuple[int, ScalarVariable]]
+    """Group value reference -> (member index, the member's variable)."""
+    internal: list[tuple[int, str, int, str]]
+    """Connections inside the group: (source member, output, destination member, input)."""
+    settings: Any
+    """The experiment's :class:`~ftcosim.master.mespec.MeSettings`."""
+
+
+class _GroupDescription(ModelDescription):
+    """The group as a model description (its variables), carrying its :class:`GroupSpec`."""
+
+    me_group: GroupSpec
+
+
+# ---- the wiring rewrite -------------------------------------------------------------------------
+def _groups(wiring: Wiring) -> list[list[str]]:
+    """ME components connected to each other (through connections among them), in
+    declaration order."""
+    me = [n for n in wiring.scenario.components if wiring.interfaces.get(n) == "me"]
+    parent = {n: n for n in me}
+
+    def root(n: str) -> str:
+        while parent[n] != n:
+            n = parent[n]
+        return n
+
+    for src, dst in wiring.connections:
+        if src.component in parent and dst.component in parent:
+            a, b = root(src.component), root(dst.component)
+            if a != b:
+                parent[max(a, b, key=me.index)] = min(a, b, key=me.index)
+    out: dict[str, list[str]] = {}
+    for n in me:
+        out.setdefault(root(n), []).append(n)
+    return list(out.values())
+
+
+def group_model_exchange(wiring: Wiring) -> Wiring:
+    """``wiring`` with every ME group as one component; ``wiring`` itself without ME."""
+    groups = _groups(wiring)
+    if not groups:
+        return wiring
+    scenario = wiring.scenario
+    home: dict[str, str] = {}
+    ports: dict[tuple[str, str], Port] = {}
+    models = dict(wiring.models)
+    feedthrough = dict(wiring.feedthrough)
+    settings = dict(wiring.settings)
+    components: dict[str, Any] = {}
+    made: dict[str, Any] = {}
+    for members in groups:
+        name = GROUP_SEPARATOR.join(members)
+        variables: list[tuple[int, ScalarVariable]] = []
+        own: list[ScalarVariable] = []
+        for i, member in enumerate(members):
+            home[member] = name
+            for v in wiring.models[member].modelVariables:
+                synth = attrs.evolve(v, name=f"{member}.{v.name}", valueReference=len(own))
+                variables.append((i, v))
+                own.append(synth)
+                ports[(member, v.name)] = GroupPort(name, synth)
+        internal = [(members.index(s.component), s.var.name, members.index(d.component),
+                     d.var.name) for s, d in wiring.connections
+                    if s.component in members and d.component in members]
+        spec = GroupSpec([(m, scenario.components[m].fmu, wiring.models[m]) for m in members],
+                         variables, internal, scenario.experiment.model_exchange)
+        md = _GroupDescription(fmiVersion="ME group", modelName=name,
+                               generationTool="ftcosim.master.me", modelVariables=own)
+        md.me_group = spec
+        models = {k: v for k, v in models.items() if k not in members}
+        models[name] = md
+        for m in members:  # (a group of one is named as its member)
+            feedthrough.pop(m, None)
+            settings.pop(m, None)
+        feedthrough[name] = _group_feedthrough(wiring, members, internal)
+        settings[name] = [(ports[(m, var.name)].var, value) for m in members
+                          for var, value in wiring.settings.get(m, [])]
+        first = scenario.components[members[0]]
+        made[name] = replace(first, name=name, parameters={}, start={}, period=None,
+                             interface="me", extrapolation={
+                                 f"{m}.{k}": v for m in members
+                                 for k, v in scenario.components[m].extrapolation.items()})
+    for name, spec in scenario.components.items():
+        group = home.get(name)
+        if group is None:
+            components[name] = spec
+        elif group not in components:
+            components[group] = made[group]
+
+    def port(p: Port) -> Port:
+        return ports.get((p.component, p.var.name), p)
+
+    order = scenario.experiment.order
+    if order is not None:
+        order = list(dict.fromkeys(home.get(n, n) for n in order))
+    grouped = replace(scenario, components=components,
+                      experiment=replace(scenario.experiment, order=order))
+    connections = [(port(s), port(d)) for s, d in wiring.connections
+                   if not (s.component in home and home[s.component] == home.get(d.component))]
+    out = Wiring(grouped, models, connections,
+                 [(port(p), src) for p, src in wiring.signals],
+                 [(port(p), ev) for p, ev in wiring.events],
+                 [port(p) for p in wiring.record], settings, feedthrough,
+                 wiring.warnings, wiring.dropped)
+    out.interfaces = {n: ("group" if n in made else wiring.interfaces.get(n, "cs"))
+                      for n in components}
+    return out
+
+
+def _group_feedthrough(wiring: Wiring, members: list[str],
+                       internal: list[tuple[int, str, int, str]]) -> dict[str, set[str]]:
+    """Group output -> the group inputs it depends on directly, through the members'
+    feedthrough and the connections inside the group."""
+    driven = {(members[d], i): (members[s], o) for s, o, d, i in internal}
+    memo: dict[tuple[str, str], set[str]] = {}
+
+    def deps(member: str, output: str) -> set[str]:
+        key = (member, output)
+        if key not in memo:
+            memo[key] = set()  # no algebraic loops (refused by the wiring check)
+            found: set[str] = set()
+            for i in wiring.feedthrough[member].get(output, set()):
+                source = driven.get((member, i))
+                found |= deps(*source) if source else {f"{member}.{i}"}
+            memo[key] = found
+        return memo[key]
+
+    return {f"{m}.{o}": deps(m, o) for m in members for o in wiring.feedthrough[m]}
+
+
+# ---- the members ----------------------------------------------------------------------------
+class _MemberMixin:
+    """What a Model Exchange member adds to its version's slave (loading, modes, raw ME
+    calls on prebuilt arguments)."""
+
+    INTERFACE = "modelExchange"
+    #: FMI function names: setTime, setContinuousStates, derivatives, event indicators,
+    #: getContinuousStates, nominals, completedIntegratorStep
+    ME_NAMES: tuple[str, ...] = ()
+    BOOL: Any = ctypes.c_int
+
+    name: str
+    md: ModelDescription
+    _fmu: Any
+    _c: Any
+
+    def me_calls(self, t: Any, x: Any, dx: Any, z: Any, x_off: int, z_off: int
+                 ) -> dict[str, RawCall]:
+        nx, nz = self.nx, self.nz  # type: ignore[attr-defined]
+        fn = self._fn  # type: ignore[attr-defined]
+        st, sx, gd, gz, gx, gn, ci = self.ME_NAMES
+        size = ctypes.c_size_t
+        calls = {"time": (fn(st), (self._c, t), st)}
+        if nx:
+            calls["states"] = (fn(sx), (self._c, ctypes.byref(x, 8 * x_off), size(nx)), sx)
+            calls["derivatives"] = (fn(gd), (self._c, ctypes.byref(dx, 8 * x_off), size(nx)),
+                                    gd)
+            calls["get_states"] = (fn(gx), (self._c, ctypes.byref(x, 8 * x_off), size(nx)), gx)
+        if nz:
+            calls["indicators"] = (fn(gz), (self._c, ctypes.byref(z, 8 * z_off), size(nz)), gz)
+        self._enter, self._terminate = self.BOOL(), self.BOOL()
+        calls["completed"] = (fn(ci), (self._c, self.BOOL(0), ctypes.byref(self._enter),
+                                       ctypes.byref(self._terminate)), ci)
+        return calls
+
+    def completed(self, call: RawCall) -> tuple[bool, bool]:
+        fn, args, name = call
+        status = fn(*args)
+        if status > 1:
+            raise self.failure(name, status)  # type: ignore[attr-defined]
+        return bool(self._enter.value), bool(self._terminate.value)
+
+    def nominals(self, n: int) -> list[float]:
+        buf = (ctypes.c_double * max(1, n))()
+        if n:
+            fn = self._fn(self.ME_NAMES[5])  # type: ignore[attr-defined]
+            status = fn(self._c, buf, ctypes.c_size_t(n))
+            if status > 1:
+                raise self.failure(self.ME_NAMES[5], status)  # type: ignore[attr-defined]
+        return [x if math.isfinite(x) and x > 0 else 1.0 for x in buf[:n]]
+
+    def enter_event_mode(self) -> None:
+        self._call("enterEventMode")  # type: ignore[attr-defined]
+
+    def enter_continuous_time_mode(self) -> None:
+        self._call("enterContinuousTimeMode")  # type: ignore[attr-defined]
+
+
+class _Me2Member(_MemberMixin, Fmi2Slave):
+    ME_NAMES = ("fmi2SetTime", "fmi2SetContinuousStates", "fmi2GetDerivatives",
+                "fmi2GetEventIndicators", "fmi2GetContinuousStates",
+                "fmi2GetNominalsOfContinuousStates", "fmi2CompletedIntegratorStep")
+
+    def instantiate(self, start: float, stop: float) -> None:
+        from fmpy.fmi2 import FMU2Model
+
+        from ftcosim.master.slaves import _LIVE, _shared_callbacks, pointer_arg
+
+        self._load(FMU2Model)
+        self._callbacks = _shared_callbacks()
+        _LIVE[self.name] = self
+        try:
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception:
+            raise self.failure("fmi2Instantiate (ModelExchange)", "failed") from None
+        self._instantiated = True
+        self._c = pointer_arg(self._fmu.component)
+        self._call("setupExperiment", None, start, stop)
+
+    def new_discrete_states(self) -> tuple[Any, ...]:
+        return self._call("newDiscreteStates")
+
+
+class _Me3Member(_MemberMixin, Fmi3Slave):
+    ME_NAMES = ("fmi3SetTime", "fmi3SetContinuousStates", "fmi3GetContinuousStateDerivatives",
+                "fmi3GetEventIndicators", "fmi3GetContinuousStates",
+                "fmi3GetNominalsOfContinuousStates", "fmi3CompletedIntegratorStep")
+    BOOL = ctypes.c_bool
+
+    def instantiate(self, start: float, stop: float) -> None:
+        from fmpy.fmi3 import FMU3Model
+
+        from ftcosim.master.slaves import pointer_arg
+
+        self._load(FMU3Model)
+        try:
+            self._fmu.instantiate(loggingOn=True, logMessage=self._log)
+        except Exception:
+            raise self.failure("fmi3InstantiateModelExchange", "failed") from None
+        self._instantiated = True
+        self._c = pointer_arg(self._fmu.component)
+        self._start = start
+        self._stop = stop if math.isfinite(stop) else None
+
+    def new_discrete_states(self) -> tuple[Any, ...]:
+        return self._call("updateDiscreteStates")
+
+
+def _member(name: str, path: Path, md: ModelDescription) -> Any:
+    cls = _Me3Member if md.fmiVersion.startswith("3.") else _Me2Member
+    m = cls(name, path, md)
+    m.nx = int(md.numberOfContinuousStates or 0)
+    m.nz = int(md.numberOfEventIndicators or 0)
+    return m
+
+
+# ---- the group -----------------------------------------------------------------------------------
+class _GroupError(Exception):
+    """A failure of the group itself (event iteration, storm): its one-line reason."""
+
+    def __init__(self, component: str, function: str, status: str):
+        self.error = FmiCallFailed(component, function, status, [])
+        super().__init__(str(self.error))
+
+
+@dataclass
+class _Saved:
+    """One saved communication point of a group (see :meth:`MeGroup.save_state`)."""
+
+    states: list[ctypes.c_void_p] = field(default_factory=list)
+    t: float = 0.0
+    x: array = field(default_factory=lambda: array("d"))
+    next_event: float = math.inf
+    ext: array = field(default_factory=lambda: array("d"))
+
+
+class MeGroup(Slave):
+    """Connected Model Exchange components as one slave, integrated by one solver."""
+
+    SET_NAME, GET_NAME, STEP_NAME = "ME inputs", "ME outputs", "ME step"
+
+    def __init__(self, name: str, path: Path, md: ModelDescription):
+        super().__init__(name, path, md)
+        spec: GroupSpec = md.me_group  # type: ignore[attr-defined]
+        self.spec = spec
+        self.members = [_member(n, p, m) for n, p, m in spec.members]
+        self.nx = sum(m.nx for m in self.members)
+        self.nz = sum(m.nz for m in self.members)
+        self.x = (ctypes.c_double * max(1, self.nx))()
+        self.dx = (ctypes.c_double * max(1, self.nx))()
+        self.z = (ctypes.c_double * max(1, self.nz))()
+        self._time = ctypes.c_double()
+        self.t = 0.0
+        self.solver: OdeSolver | None = None
+        self.next_event = math.inf
+        self._error: FmiCallFailed | None = None
+        self._nonfinite: str | None = None
+        self._jump = False
+        self._ext_last = array("d")
+        self._saved: dict[int, _Saved] = {}
+        self.events = 0
+        self.state_names = [f"{self.members[i].name}.{d.variable.name}"
+                            for i, (_n, _p, mdm) in enumerate(spec.members)
+                            for d in mdm.derivatives]
+
+    # ---- set-up --------------------------------------------------------------------------
+    @property
+    def can_roll_back(self) -> bool:
+        return all(m.can_roll_back for m in self.members)
+
+    def instantiate(self, start: float, stop: float) -> None:
+        self.t = start
+        self._stop_time = stop
+        for m in self.members:
+            m.instantiate(start, stop)
+        x_off = z_off = 0
+        self._me: list[dict[str, RawCall]] = []
+        for m in self.members:
+            self._me.append(m.me_calls(self._time, self.x, self.dx, self.z, x_off, z_off))
+            x_off += m.nx
+            z_off += m.nz
+
+    def _split(self, vrs: list[int]) -> dict[int, tuple[list[int], list[int]]]:
+        """Group value references -> {member: (its value references, positions in vrs)}."""
+        out: dict[int, tuple[list[int], list[int]]] = {}
+        for p, vr in enumerate(vrs):
+            i, var = self.spec.variables[vr]
+            refs, pos = out.setdefault(i, ([], []))
+            refs.append(var.valueReference)
+            pos.append(p)
+        return out
+
+    def set_typed(self, kind: str, vrs: list[int], values: list[Any]) -> None:
+        running = self.solver is not None
+        for i, (refs, pos) in self._split(vrs).items():
+            member = self.members[i]
+            if running:  # a parameter event: set in event mode, then the event iteration
+                self._jump = True
+                self._event(self.t, before=lambda m=member, r=refs, p=pos: m.set_typed(
+                    kind, r, [values[q] for q in p]))
+            else:
+                member.set_typed(kind, refs, [values[q] for q in pos])
+
+    def typed_readers(self, kind: str, vrs: list[int]) -> list[Reader]:
+        out: list[Reader] = []
+        for i, (refs, pos) in self._split(vrs).items():
+            for fn, args, name, buf, positions in self.members[i].typed_readers(kind, refs):
+                out.append((fn, args, name, buf, [pos[q] for q in positions]))
+        return out
+
+    def get_typed(self, kind: str, vrs: list[int]) -> list[Any]:
+        if kind != "String":
+            return super().get_typed(kind, vrs)
+        out: list[Any] = [None] * len(vrs)
+        for i, (refs, pos) in self._split(vrs).items():
+            for p, value in zip(pos, self.members[i].get_typed(kind, refs)):
+                out[p] = value
+        return out
+
+    def bind_io(self, in_vrs: list[int], out_vrs: list[int], out_buf: Any = None) -> None:
+        """The group's inputs and outputs, and the member routes and evaluations."""
+        self.in_buf = (ctypes.c_double * len(in_vrs))()
+        self.out_buf = (ctypes.c_double * len(out_vrs))() if out_buf is None else out_buf
+        self.in_mv, self.out_mv = double_view(self.in_buf), double_view(self.out_buf)
+        n = len(self.members)
+        ins: list[list[str]] = [[] for _ in range(n)]
+        outs: list[list[str]] = [[] for _ in range(n)]
+
+        def need(table: list[list[str]], i: int, var: str) -> int:
+            if var not in table[i]:
+                table[i].append(var)
+            return table[i].index(var)
+
+        sources: list[list[tuple[int, Any]]] = [[] for _ in range(n)]
+        for s, o, d, i_name in self.spec.internal:
+            sources[d].append((need(ins, d, i_name), ("int", s, need(outs, s, o))))
+        for p, vr in enumerate(in_vrs):
+            i, var = self.spec.variables[vr]
+            sources[i].append((need(ins, i, var.name), ("ext", p)))
+        exposed = []
+        for p, vr in enumerate(out_vrs):
+            i, var = self.spec.variables[vr]
+            exposed.append((p, i, need(outs, i, var.name)))
+        for i, m in enumerate(self.members):
+            vr_of = {v.name: v.valueReference for v in reversed(m.md.modelVariables)}
+            m.bind_io([vr_of[v] for v in ins[i]], [vr_of[v] for v in outs[i]])
+        self._has_inputs = bool(in_vrs)
+        self._ext_last = array("d", self.in_mv)
+        self._compile(sources, exposed)
+        self.set_call = (self._set_fn, (), self.SET_NAME)
+        self.get_call = (self._get_fn, (), self.GET_NAME)
+        self.step_call = self._step_call()
+
+    def _order(self) -> tuple[list[int], set[int]]:
+        """Members in dependency order (a member after the members whose feedthrough
+        outputs it reads), and the members read before their inputs are set (their state
+        outputs feed a member earlier in the order)."""
+        names = [m.name for m in self.members]
+        ft = [feedthrough_map(m.md) for m in self.members]
+        preds: dict[int, set[int]] = {i: set() for i in range(len(names))}
+        for s, o, d, _i in self.spec.internal:
+            if ft[s].get(o) and s != d:
+                preds[d].add(s)
+        order: list[int] = []
+        left = list(range(len(names)))
+        while left:
+            ready = [i for i in left if not preds[i] - set(order)]
+            pick = ready[0] if ready else left[0]
+            order.append(pick)
+            left.remove(pick)
+        early = {s for s, _o, d, _i in self.spec.internal if order.index(d) <= order.index(s)}
+        return order, early
+
+    def _compile(self, sources: list[list[tuple[int, Any]]],
+                 exposed: list[tuple[int, int, int]]) -> None:
+        """The group's evaluations as Python functions written for this group (as the
+        master's compiled loop is): no loop, list or dict per evaluation."""
+        order, early = self._order()
+        ns: dict[str, Any] = {"T": self._time, "EXT": self.in_mv, "OUT": self.out_mv,
+                              "FAIL": self._fail, "NONFINITE": self._nonfinite_derivative,
+                              "DXMV": double_view(self.dx)}
+        for i, m in enumerate(self.members):
+            ns[f"IN{i}"], ns[f"O{i}"] = m.in_mv, m.out_mv
+            calls = dict(self._me[i])
+            if m.in_mv is not None and len(m.in_mv):
+                calls["set"] = m.set_call
+            if m.out_mv is not None and len(m.out_mv):
+                calls["get"] = m.get_call
+            for key, (fn, args, name) in calls.items():
+                ns[f"F{i}_{key}"], ns[f"A{i}_{key}"], ns[f"N{i}_{key}"] = fn, args, name
+
+        def call(i: int, key: str, fail: str = "return FAIL") -> list[str]:
+            if f"F{i}_{key}" not in ns:
+                return []
+            return [f"st = F{i}_{key}(*A{i}_{key})",
+                    f"if st > 1: {fail}({i}, N{i}_{key}, st)"]
+
+        def route(with_states: bool, tail: str) -> list[str]:
+            lines = []
+            if with_states:
+                lines.append("T.value = t")
+                for i in range(len(self.members)):
+                    lines += call(i, "time") + call(i, "states")
+            for i in sorted(early):
+                lines += call(i, "get")
+            for i in order:
+                for pos, src in sources[i]:
+                    lines.append(f"IN{i}[{pos}] = " + (f"EXT[{src[1]}]" if src[0] == "ext"
+                                                       else f"O{src[1]}[{src[2]}]"))
+                lines += call(i, "set") + call(i, "get")
+                if tail:
+                    lines += call(i, tail)
+            return lines
+
+        bodies = {
+            "rhs": route(True, "derivatives") + [
+                "s = sum(DXMV)", "if s - s != 0.0: return NONFINITE(t)", "return 0"],
+            "roots": route(True, "indicators") + ["return 0"],
+            "place": route(True, "") + ["return 0"],
+            "route": route(False, "") + ["return 0"],
+            "expose": [f"OUT[{p}] = O{i}[{k}]" for p, i, k in exposed] + ["return 0"],
+        }
+        text = ""
+        for fname, body in bodies.items():
+            arg = "" if fname in ("route", "expose") else "t"
+            text += f"def {fname}({arg}):\n" + "".join(f"    {line}\n" for line in body) + "\n"
+        exec(compile(text, f"<ftcosim ME group {self.name}>", "exec"), ns)
+        self.source = text
+        self._rhs, self._roots, self._place = ns["rhs"], ns["roots"], ns["place"]
+        self._route, self._expose = ns["route"], ns["expose"]
+
+    def _fail(self, i: int, function: str, status: int) -> int:
+        self._error = self.members[i].failure(function, status)
+        return -1
+
+    def _nonfinite_derivative(self, t: float) -> int:
+        bad = [n for n, v in zip(self.state_names, self.dx) if not math.isfinite(v)]
+        names = ", ".join(f"der({b})" for b in bad[:3]) + (" ..." if len(bad) > 3 else "")
+        self._nonfinite = f"non-finite derivative {names} at t = {t:.9g} s"
+        return 1
+
+    # ---- initialisation ---------------------------------------------------------------
+    def enter_initialization(self) -> None:
+        for m in self.members:
+            m.enter_initialization()
+
+    def exit_initialization(self) -> None:
+        for m in self.members:
+            m.exit_initialization()
+        # Model Exchange FMUs leave initialisation in Event Mode
+        self._event(self.t, enter=False)
+        s = self.spec.settings
+        atol = []
+        for m in self.members:
+            atol += [s.atol * nominal for nominal in m.nominals(m.nx)]
+        if self.nx or self.nz:
+            try:
+                self.solver = make_solver(s.solver, self.nx, self.nz, self.x, self.dx, self.z,
+                                          self._rhs, self._roots, s.rtol, atol, s.max_step)
+                self.solver.reset(self.t)
+            except SolverFailed as exc:
+                raise self._solver_failure(exc) from None
+        else:
+            self.solver = _NoSolver()
+        self._ext_last = array("d", self.in_mv)
+
+    # ---- the hot path -------------------------------------------------------------------
+    def _set_fn(self, values: Any = None) -> int:
+        if values is not None:
+            self.in_buf[:] = list(values)
+        if self.solver is not None and self._has_inputs and self._ext_last != array(
+                "d", self.in_mv):
+            self._jump = True  # held inputs change here: the right-hand side jumps
+        st = self._route()
+        return 0 if st == 0 else 3
+
+    def _get_fn(self) -> int:
+        return self._expose()
+
+    def _step_call(self) -> RawCall:
+        return (self._step_fn, (self.t_arg, self.h_arg), self.STEP_NAME)
+
+    def _step_fn(self, t_arg: Any, h_arg: Any) -> int:
+        try:
+            self._advance(t_arg.value, t_arg.value + h_arg.value)
+        except _GroupError as exc:
+            self._error = exc.error
+            return 3
+        except SolverFailed as exc:
+            self._error = self._solver_failure(exc)
+            return 3
+        except FmiCallFailed as exc:
+            self._error = exc
+            return 3
+        return 0
+
+    def failure(self, function: str, status: int | str) -> FmiCallFailed:
+        error, self._error = self._error, None
+        return error if error is not None else super().failure(function, status)
+
+    def _solver_failure(self, exc: SolverFailed) -> FmiCallFailed:
+        if self._error is not None:  # a member's call failed inside the solver
+            error, self._error = self._error, None
+            return error
+        name = self.solver.name if self.solver is not None else self.spec.settings.solver
+        text = f"{exc.flag} at t = {exc.t:.9g} s: {exc.message}"
+        who = self.name
+        if self._nonfinite:
+            text += f"; {self._nonfinite}"
+            who = self._nonfinite_member() or who
+        return FmiCallFailed(who, name, text, [])
+
+    def _nonfinite_member(self) -> str | None:
+        bad = [n for n, v in zip(self.state_names, self.dx) if not math.isfinite(v)]
+        return bad[0].split(".", 1)[0] if bad else None
+
+    def _advance(self, t: float, t_end: float) -> None:
+        solver = self.solver
+        assert solver is not None
+        tol = 1e-9 * max(t_end - t, 1e-12)
+        self.t = t
+        self._time.value = t
+        if self._jump:
+            self._jump = False
+            solver.reset(t)
+        self._ext_last = array("d", self.in_mv)
+        events = 0
+        while True:
+            te = self.next_event
+            timed = te <= t_end + tol
+            t_stop = te if timed else t_end
+            exact = timed or self._has_inputs
+            root = False
+            if t_stop - self.t > tol:
+                root = solver.advance(t_stop, exact)
+                self.t = solver.t
+            else:
+                self.t = max(self.t, t_stop)
+            self._check(self._place(self.t))
+            step_event = self._completed_step()
+            if root or step_event or (timed and self.t >= te - tol):
+                events += 1
+                if events > MAX_EVENTS_PER_STEP:
+                    raise _GroupError(self.name, "event handling", (
+                        f"event storm: more than {MAX_EVENTS_PER_STEP} events between t = "
+                        f"{t:.9g} s and t = {self.t:.9g} s (events closer together than "
+                        f"{solver.name} can step)"))
+                self._event(self.t)
+                solver.reset(self.t)
+            if self.t >= t_end - tol:
+                break
+        self.t = t_end
+
+    def _check(self, status: int) -> None:
+        if status != 0:
+            error, self._error = self._error, None
+            if error is None:
+                raise _GroupError(self.name, "ME evaluation", f"failed ({status})")
+            raise error
+
+    def _completed_step(self) -> bool:
+        enter = False
+        for m, calls in zip(self.members, self._me):
+            if getattr(m.md.modelExchange, "needsCompletedIntegratorStep", True) is False:
+                continue
+            wants, stop = m.completed(calls["completed"])
+            if stop:
+                raise _GroupError(m.name, "completedIntegratorStep",
+                                  f"terminateSimulation at t = {self.t:.9g} s")
+            enter = enter or wants
+        return enter
+
+    def _event(self, t: float, enter: bool = True, before: Any = None) -> None:
+        """Event iteration of every member at ``t`` (bounded), then Continuous-Time Mode,
+        the states read back and the next time event."""
+        self._time.value = t
+        if enter:
+            for m in self.members:
+                m.enter_event_mode()
+        if before is not None:
+            before()
+        self._check(self._route())
+        next_event = math.inf
+        for _round in range(MAX_EVENT_ITERATIONS):
+            pending = []
+            next_event = math.inf
+            for m in self.members:
+                needed, stop, _nom, _val, defined, when = m.new_discrete_states()[:6]
+                if stop:
+                    raise _GroupError(m.name, "event iteration",
+                                      f"terminateSimulation at t = {t:.9g} s")
+                if needed:
+                    pending.append(m.name)
+                if defined:
+                    next_event = min(next_event, when)
+            inputs = [array("d", m.in_mv) for m in self.members if m.in_mv is not None]
+            self._check(self._route())
+            moved = inputs != [array("d", m.in_mv) for m in self.members if m.in_mv is not None]
+            if not pending and not moved:
+                break
+        else:
+            who = pending[0] if pending else self.name
+            raise _GroupError(who, "event iteration",
+                              f"does not settle at t = {t:.9g} s: discrete states still change "
+                              f"after {MAX_EVENT_ITERATIONS} rounds of newDiscreteStates")
+        for m in self.members:
+            m.enter_continuous_time_mode()
+        for m, calls in zip(self.members, self._me):
+            if "get_states" in calls:
+                fn, args, name = calls["get_states"]
+                status = fn(*args)
+                if status > 1:
+                    raise m.failure(name, status)
+        if next_event <= t:
+            raise _GroupError(self.name, "event iteration", (
+                f"next time event at t = {next_event:.9g} s is not after the event at "
+                f"t = {t:.9g} s"))
+        self.next_event = next_event
+        self.events += 1
+        self._check(self._place(t))
+
+    # ---- rollback ---------------------------------------------------------------------------
+    def save_state(self, state: ctypes.c_void_p) -> None:
+        saved = self._saved.get(id(state))
+        if saved is None:
+            saved = self._saved[id(state)] = _Saved([ctypes.c_void_p() for _ in self.members])
+            state.value = id(saved)  # non-NULL: free_state is called for it
+        for m, s in zip(self.members, saved.states):
+            m.save_state(s)
+        saved.t, saved.x = self.t, array("d", self.x)
+        saved.next_event, saved.ext = self.next_event, array("d", self.in_mv)
+
+    def restore_state(self, state: ctypes.c_void_p) -> None:
+        saved = self._saved[id(state)]
+        for m, s in zip(self.members, saved.states):
+            m.restore_state(s)
+        self.t, self.next_event = saved.t, saved.next_event
+        self.x[:] = saved.x
+        self.in_buf[:] = saved.ext
+        # CVode's history cannot be copied through its API: it starts again from the
+        # restored point (as after an event)
+        if self.solver is not None:
+            self.solver.reset(self.t)
+        self._check(self._place(self.t))
+
+    def free_state(self, state: ctypes.c_void_p) -> None:
+        saved = self._saved.pop(id(state), None)
+        if saved is not None:
+            for m, s in zip(self.members, saved.states):
+                m.free_state(s)
+        state.value = None
+
+    # ---- the end -------------------------------------------------------------------------------
+    me_group_statistics = True
+
+    def statistics(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"solver": self.solver.name if self.solver else None,
+                               "states": self.nx, "event_indicators": self.nz,
+                               "events": self.events}
+        if self.solver is not None:
+            out.update(self.solver.statistics())
+        return out
+
+    def terminate(self) -> None:
+        for m in self.members:
+            m.terminate()
+
+    def free(self) -> None:
+        if self.solver is not None:
+            self.solver.free()
+        errors = []
+        for m in self.members:
+            try:
+                m.free()
+            except Exception as exc:  # noqa: BLE001 - freeing must reach every member
+                errors.append(exc)
+        if errors:
+            raise errors[0]
+
+
+class _NoSolver(OdeSolver):
+    """A group without states or event indicators: time only moves on."""
+
+    name = "no solver (no states)"
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def reset(self, t: float) -> None:
+        self.t = t
+
+    def advance(self, t_stop: float, exact: bool) -> bool:
+        self.t = t_stop
+        return False
+
+    def statistics(self) -> dict[str, int]:
+        return {}
