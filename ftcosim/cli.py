@@ -23,6 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ftcosim.master.algorithms import algorithm_names
 from ftcosim.master.errors import ScenarioError, SimulationError
 from ftcosim.master.scenario import FMU_FLAVOURS, normalise_formats, parse_swaps
 from ftcosim.master.scenario import parse_sets as _parse_sets
@@ -345,7 +346,7 @@ def _add_core(sub: Any) -> None:
                    help="folder for <scenario>.csv and <scenario>.json (default: out)")
     p.add_argument("--stop", type=float, help="override experiment stop time [s]")
     p.add_argument("--step", type=float, help="override communication step [s]")
-    p.add_argument("--algorithm", choices=["gs", "gauss-seidel", "jacobi"],
+    p.add_argument("--algorithm", choices=algorithm_names(),
                    help="override the master algorithm")
     p.add_argument("--set", action="append", metavar="COMP.VAR=VALUE", default=[],
                    help="set a parameter (TOML value: 1e-3, true, \"fdsc\"); repeatable")

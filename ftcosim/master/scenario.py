@@ -19,6 +19,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from ftcosim.master import algorithms as _algorithms
 from ftcosim.master import mespec as _me
 from ftcosim.master import stepspec as _steps
 from ftcosim.master.errors import ScenarioError
@@ -40,7 +41,8 @@ __all__ = [
     "register_loader",
 ]
 
-ALGORITHMS = {"gauss-seidel": "gauss-seidel", "gs": "gauss-seidel", "jacobi": "jacobi"}
+ALGORITHMS = _algorithms.ALGORITHMS
+"""Every master algorithm by name and alias (the registry of :mod:`ftcosim.master.algorithms`)."""
 
 _TOP_KEYS = {"extends", "description", "experiment", "components", "connections", "signals",
              "events", "record"}
@@ -436,7 +438,8 @@ def _experiment(c: SchemaChecker, doc: dict[str, Any]) -> ExperimentSpec:
         c.add(f"[experiment] stop = {stop!r} must be > start = {start!r}")
     algo = table.get("algorithm", "gauss-seidel")
     if not isinstance(algo, str) or algo not in ALGORITHMS:
-        c.add(f"[experiment] algorithm = {algo!r} unknown; allowed: gauss-seidel, gs, jacobi")
+        c.add(f"[experiment] algorithm = {algo!r} unknown; allowed: "
+              f"{', '.join(_algorithms.algorithm_names())}")
         algo = "gauss-seidel"
     order = table.get("order")
     if order is not None and not (isinstance(order, list)
@@ -447,7 +450,7 @@ def _experiment(c: SchemaChecker, doc: dict[str, Any]) -> ExperimentSpec:
     if fmus not in FMU_FLAVOURS:
         c.add(f"[experiment] fmus = {fmus!r} unknown; allowed: {', '.join(FMU_FLAVOURS)}")
         fmus = "native"
-    return replace(ExperimentSpec(start, stop, step, ALGORITHMS[algo], order, fmus,
+    return replace(ExperimentSpec(start, stop, step, ALGORITHMS[algo].name, order, fmus,
                                   **_steps.experiment_keys(c, table, step)),
                    model_exchange=_me.experiment_keys(c, table))
 
