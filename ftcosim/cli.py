@@ -1,6 +1,7 @@
 """Command line: ``ftcosim run | check | info | plot``.
 
-Exit codes: 0 done, 1 the simulation failed, 2 bad input. Errors are one line each with no
+Exit codes: 0 done, 1 the simulation failed, 2 bad input, 3 a constraint broke (``run
+--strict``). Errors are one line each with no
 traceback unless ``--debug``.
 
 Adding a subcommand: write a module with ``register(subparsers)`` that adds its parser and
@@ -98,34 +99,101 @@ def _previous_input(folder: Path, stem: str) -> str | None:
         return None
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from ftcosim.master.runner import check_scenario, run_wiring
+def _wiring_for_run(args: argparse.Namespace) -> Any:
+    from ftcosim.master.runner import check_scenario
 
-    wiring = check_scenario(args.scenario, stop=args.stop, step=args.step,
-                            algorithm=args.algorithm, sets=_parse_sets(args.set),
-                            fmus=args.fmus, swap=_swaps(args))
-    scenario = wiring.scenario
-    folder, stem = Path(args.out), scenario.path.stem
-    before = _previous_input(folder, stem)
-    if before and before != str(scenario.path):
-        # Results are named by the input's stem: out/paper.csv of scenarios/paper.toml and
-        # of out/paper.ssp are the same file. Say so rather than replace it silently.
-        print(f"ftcosim: warning: {folder / stem}.csv held the results of {before}; "
-              f"replacing them with those of {scenario.path} (give --out to keep both)",
-              file=sys.stderr)
-    progress = Progress()
+    one_fmu = Path(args.scenario).suffix.lower() == ".fmu"
+    # One FMU: a variable needs no component in front (--set q0=0.3, as fmpy's start values)
+    sets = _parse_sets([s if not one_fmu or "." in s.partition("=")[0] else f"_.{s}"
+                        for s in args.set])
+    if one_fmu:
+        sets = {k.removeprefix("_."): v for k, v in sets.items()}
+    if args.input is None:
+        return check_scenario(args.scenario, stop=args.stop, step=args.step,
+                              algorithm=args.algorithm, sets=sets, fmus=args.fmus,
+                              swap=_swaps(args))
+    if not one_fmu:
+        raise ScenarioError(f"{Path(args.scenario).name}: --input applies to a run of one "
+                            "FMU (ftcosim run X.fmu); a scenario names its inputs in [signals]")
+    if args.fmus not in (None, "native") or args.fmu:
+        raise ScenarioError("--fmus and --fmu apply to scenarios; give the FMU file itself")
+    from ftcosim.master.fmu_scenario import fmu_scenario
+    from ftcosim.master.runner import log
+    from ftcosim.master.validate import check
+
+    wiring = check(fmu_scenario(args.scenario, stop=args.stop, step=args.step,
+                                algorithm=args.algorithm, sets=sets, inputs=args.input))
+    for warning in wiring.warnings:
+        log.warning("%s", warning)
+    return wiring
+
+
+def _start_values(wiring: Any) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, Any]]]:
+    """(the scenario's settings, the FMUs' start values) by component and variable."""
+    settings = {comp: {var.name: value for var, value in values}
+                for comp, values in wiring.settings.items()}
+    starts = {comp: {v.name: v.start for v in md.modelVariables if v.start is not None}
+              for comp, md in wiring.models.items()}
+    return settings, starts
+
+
+def _constraint_summary(result: Any, wiring: Any, tally: Any) -> list[str]:
+    from ftcosim.results.constraints import broken_constraints, torque_limits
+
     try:
-        # keep_data=False: the rows go to the files only; nothing here reads them back.
-        result = run_wiring(wiring, out=folder, progress=progress, keep_data=False,
-                            result_format=args.format)
+        data = result.data
+    except (OSError, ValueError) as exc:  # the files went away: say so, judge the warnings
+        print(f"ftcosim: warning: no constraint check: {exc}", file=sys.stderr)
+        data = None
+    from ftcosim.master.validate import unit_of
+
+    units = {f"{comp}.{v.name}": unit_of(md, v.name) or "-"
+             for comp, md in wiring.models.items() for v in md.modelVariables}
+    return broken_constraints(data, torque_limits(*_start_values(wiring)), tally, units)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ftcosim.master.runner import run_wiring
+    from ftcosim.results.constraints import EXIT_STRICT, WarningTally
+
+    # Counted from the check on: repeats of an FMU warning are held back and summed up.
+    tally = WarningTally()
+    handlers = tally.attach()
+    try:
+        wiring = _wiring_for_run(args)
+        scenario = wiring.scenario
+        folder, stem = Path(args.out), scenario.path.stem
+        before = _previous_input(folder, stem)
+        if before and before != str(scenario.path):
+            # Results are named by the input's stem: out/paper.csv of scenarios/paper.toml
+            # and of out/paper.ssp are the same file. Say so rather than replace it silently.
+            print(f"ftcosim: warning: {folder / stem}.csv held the results of {before}; "
+                  f"replacing them with those of {scenario.path} (give --out to keep both)",
+                  file=sys.stderr)
+        progress = Progress()
+        try:
+            # keep_data=False: the rows go to the files; the constraint check reads them back.
+            result = run_wiring(wiring, out=folder, progress=progress, keep_data=False,
+                                result_format=args.format)
+        finally:
+            progress.close()
     finally:
-        progress.close()
+        tally.detach(handlers)
     meta = result.meta
     files = ", ".join(str(p) for p in result.paths.values())
     print(f"{Path(args.scenario).name}: completed {meta['steps']} steps to "
           f"t = {meta['stop_time_reached']:.6g} s in {meta['wall_time_s']:.2f} s"
           + (f"; results in {files}" if files else ""))
-    return EXIT_OK
+    broken = _constraint_summary(result, wiring, tally)
+    strict = args.strict or scenario.experiment.strict
+    if broken:
+        print(f"ftcosim: warning: constraint summary: {len(broken)} "
+              f"{'entry' if len(broken) == 1 else 'entries'}"
+              + (" (--strict: exit 3)" if strict else " (--strict makes this exit 3)"),
+              file=sys.stderr)
+        for line in broken:
+            print(f"  {tidy_times(one_line(line))}", file=sys.stderr)
+    return EXIT_STRICT if broken and strict else EXIT_OK
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -172,6 +240,10 @@ def info_lines(md: Any, name: str, width: int = 100) -> list[str]:
             enums[v.declaredType.name] = f"Enumeration({items})"
             vtype = v.declaredType.name
         start = "" if v.start is None else str(v.start)
+        if v.type == "Enumeration" and v.declaredType is not None and v.start is not None:
+            # the item's name, as scenarios and --set write it ("ffdsc", not "1")
+            start = next((it.name for it in v.declaredType.items
+                          if str(it.value) == str(v.start)), start)
         rows.append((v.name, v.causality or "", v.variability or "", vtype,
                      unit_of(md, v.name) or "", start if len(start) <= 24 else start[:21] + "..."))
         descriptions.append(v.description or "")
@@ -213,91 +285,34 @@ def cmd_info(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def result_units(csv_path: Path, names: list[str]) -> tuple[dict[str, str], str | None]:
-    """Units of result columns from the FMUs named in the run's JSON beside the CSV.
+def _plot_inputs(args: argparse.Namespace) -> tuple[list[Path], list[str]]:
+    """Result files (the leading arguments that name one) and the columns asked for."""
+    files = [Path(args.result)]
+    rest = list(args.variables)
+    while rest and (Path(rest[0]).suffix.lower() in _RESULT_SUFFIXES or Path(rest[0]).is_file()):
+        files.append(Path(rest.pop(0)))
+    return files, rest + [v for group in args.vars for v in group]
 
-    Returns ({column: unit}, None) or ({}, the reason no unit could be read). A column whose
-    FMU declares no unit maps to "-".
-    """
-    from ftcosim.master.validate import read_fmu, unit_of
 
-    meta_path = csv_path.with_suffix(".json")
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        fmus = {comp: Path(info["path"]) for comp, info in meta["fmus"].items()}
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):  # not our JSON
-        return {}, f"no units: {meta_path.name} (written beside the CSV by ftcosim run) " \
-                   "is missing or unreadable"
-    models: dict[str, Any] = {}
-    out: dict[str, str] = {}
-    for column in names:
-        comp, _, var = column.partition(".")
-        if comp not in fmus:
-            continue
-        if comp not in models:
-            try:
-                models[comp] = read_fmu(fmus[comp])
-            except ValueError:
-                models[comp] = None
-        if models[comp] is not None:
-            out[column] = unit_of(models[comp], var) or "-"
-    return out, None
+def result_units(path: Path, names: list[str]) -> tuple[dict[str, str], str | None]:
+    """Units of result columns, from the run's JSON beside ``path``: see
+    :func:`ftcosim.results.plot.result_units`."""
+    from ftcosim.results.plot import result_units as units
+
+    return units(Path(path), names)
+
+
+_RESULT_SUFFIXES = (".csv", ".npy", ".npz")
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    import csv
-    import warnings
+    from ftcosim.results.plot import load, plot_results
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    path = Path(args.result)
-    if not path.is_file():
-        raise ScenarioError(f"{path}: result file not found")
-    what = "not a result CSV of ftcosim run"
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            header = next(csv.reader(fh), [])
-        with warnings.catch_warnings():  # no rows: said below, in our words
-            warnings.filterwarnings("ignore", "loadtxt: input contained no data")
-            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{path.name}: {what} (not UTF-8 text: byte "
-                            f"0x{exc.object[exc.start]:02x} at offset {exc.start})") from None
-    except (ValueError, csv.Error) as exc:  # numpy: a cell that is not a number, ragged rows
-        raise ScenarioError(f"{path.name}: {what}: {exc}") from None
-    if not header:
-        raise ScenarioError(f"{path.name}: {what}: the file is empty")
-    if data.size == 0:
-        raise ScenarioError(f"{path.name}: no rows to plot (a header only)")
-    if data.shape[1] != len(header):
-        raise ScenarioError(f"{path.name}: {what}: {len(header)} names in the header, "
-                            f"{data.shape[1]} values in a row")
-    names = args.variables or header[1:]
-    missing = [n for n in names if n not in header]
-    if missing:
-        import difflib
-        hints = [f"'{m}'" + (f" (did you mean '{c[0]}'?)" if (c := difflib.get_close_matches(
-            m, header, n=1)) else "") for m in missing]
-        raise ScenarioError(f"{path.name}: no column {', '.join(hints)}")
-    units, why = result_units(path, names)
-    if why:
-        print(f"ftcosim: warning: {path.name}: {why}", file=sys.stderr)
-    fig, axes = plt.subplots(len(names), 1, sharex=True, squeeze=False,
-                             figsize=(8, max(2.0, 1.6 * len(names))))
-    for ax, name in zip(axes[:, 0], names):
-        ax.plot(data[:, 0], data[:, header.index(name)], lw=1)
-        ax.set_ylabel(f"{name} [{units[name]}]" if name in units else name, fontsize=8)
-        ax.grid(True, alpha=0.3)
-    axes[-1, 0].set_xlabel("time [s]")
-    axes[0, 0].set_title(path.name, fontsize=9)
-    fig.tight_layout()
-    png = Path(args.png) if args.png else path.with_suffix(".png")
-    fig.savefig(png, dpi=120)
-    plt.close(fig)
+    files, wanted = _plot_inputs(args)
+    results = [load(path) for path in files]
+    png = Path(args.png) if args.png else files[0].with_suffix(".png")
+    for line in plot_results(results, wanted or None, png, diff=args.diff):
+        print(f"ftcosim: warning: {line}", file=sys.stderr)
     print(f"wrote {png}")
     return EXIT_OK
 
@@ -314,7 +329,11 @@ _RUN_EXAMPLES = """example:
   ftcosim run scenarios/paper.toml --out out/swap --fmu plant=out/swap/CPlant.fmu
       (the paper loop with another plant FMU: examples/README.md)
 
+  ftcosim run fmus/Plant.fmu --set q0=0.3 --input tau.csv
+      (one FMU alone; its columns are named plant.q[1], ...)
+
 writes OUT/<scenario>.csv and OUT/<scenario>.json; a progress bar shows on a terminal.
+exit 3 with --strict when the summary at the end lists a broken constraint.
 """
 _CHECK_EXAMPLES = """example:
   ftcosim check scenarios/paper.toml --fmu plant=out/swap/CPlant.fmu
@@ -324,10 +343,12 @@ prints every problem at once (exit 2), or OK with the Gauss-Seidel step order (e
 _INFO_EXAMPLES = """example:
   ftcosim info fmus/Controller.fmu --width 120
 """
-_PLOT_EXAMPLES = """example:
+_PLOT_EXAMPLES = """examples:
   ftcosim plot out/paper/paper.csv "plant.q[1]" "controller.e1[1]" --png /tmp/q1.png
+  ftcosim plot out/paper/paper.npz e1 plant.q
+  ftcosim plot out/swap/default/paper.csv out/swap/cplant/paper.csv --vars plant.q --diff
 
-units come from the FMUs named in the run's JSON (OUT/<scenario>.json beside the CSV).
+units and titles come from the run's JSON (OUT/<scenario>.json beside the result file).
 """
 
 
@@ -338,10 +359,13 @@ def _para(text: str) -> str:
 
 def _add_core(sub: Any) -> None:
     fmt = argparse.RawDescriptionHelpFormatter
-    p = sub.add_parser("run", help="run a scenario", description=_para(
-                       "Run a scenario (TOML, or an SSP archive) and write its results."),
+    p = sub.add_parser("run", help="run a scenario or one FMU", description=_para(
+                       "Run a scenario (TOML, or an SSP archive) and write its results; or "
+                       "one FMU file alone with its default experiment, as fmpy simulate "
+                       "does. Ends with a summary of broken constraints and FMU warnings."),
                        epilog=_RUN_EXAMPLES, formatter_class=fmt)
-    p.add_argument("scenario", help="scenario TOML file (docs/scenarios.md) or .ssp archive")
+    p.add_argument("scenario", help="scenario TOML file (docs/scenarios.md), .ssp archive or "
+                                    ".fmu file")
     p.add_argument("--out", default="out",
                    help="folder for <scenario>.csv and <scenario>.json (default: out)")
     p.add_argument("--stop", type=float, help="override experiment stop time [s]")
@@ -355,6 +379,12 @@ def _add_core(sub: Any) -> None:
     p.add_argument("--format", type=_formats, metavar="FORMATS",
                    help="result files: csv (default), npy, npz or several, e.g. csv,npz "
                         "(overrides [record] format)")
+    p.add_argument("--input", metavar="CSV",
+                   help="a run of one FMU: its inputs from this CSV (first column time, the "
+                        "others named by input variables), as fmpy simulate --input-file")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 3 when a constraint broke or an FMU warned (see the summary "
+                        "at the end of the run; [experiment] strict = true)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check", help="validate a scenario without running it",
                        description=_para("Validate a scenario against its FMUs' model "
@@ -373,13 +403,22 @@ def _add_core(sub: Any) -> None:
     p.add_argument("fmu", help="FMI 2.0 or 3.0 Co-Simulation FMU file (.fmu)")
     p.add_argument("--width", type=int, help="line width (default: the terminal's, else 100)")
     p.set_defaults(func=cmd_info)
-    p = sub.add_parser("plot", help="plot a result CSV into a PNG",
-                       description=_para("Plot columns of a result CSV of ftcosim run, one "
-                                         "panel each, with their units."),
+    p = sub.add_parser("plot", help="plot result files into a PNG",
+                       description=_para("Plot columns of result files of ftcosim run (CSV, "
+                                         ".npy, .npz), one panel each, with their units; "
+                                         "several files are overlaid with a legend, and "
+                                         "--diff shows the second minus the first. Fault "
+                                         "windows (a recorded fault_active) are shaded."),
                        epilog=_PLOT_EXAMPLES, formatter_class=fmt)
-    p.add_argument("result", help="result CSV written by ftcosim run")
-    p.add_argument("variables", nargs="*", help="columns to plot (default: all)")
-    p.add_argument("--png", help="output file (default: RESULT.png)")
+    p.add_argument("result", help="result file written by ftcosim run (.csv, .npy, .npz)")
+    p.add_argument("variables", nargs="*", metavar="RESULT_OR_VARIABLE",
+                   help="more result files to overlay, then the columns to plot: full names "
+                        "(plant.q[1]), vectors (plant.q) or bare names (e1); default: all")
+    p.add_argument("--vars", nargs="+", action="append", default=[], metavar="VAR",
+                   help="columns to plot (the same as naming them after the files)")
+    p.add_argument("--diff", action="store_true",
+                   help="two files: a panel of the second minus the first under each column")
+    p.add_argument("--png", help="output file (default: the first RESULT with .png)")
     p.set_defaults(func=cmd_plot)
 
 
@@ -399,9 +438,12 @@ def build_parser(plugins: list[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ftcosim", description="Co-simulation master for FMI 2.0 and 3.0 Co-Simulation FMUs.",
         epilog=_EXAMPLES + "\nexit codes: 0 done, 1 simulation failed, 2 bad input, "
-               "130 interrupted (Ctrl-C or SIGTERM)",
+               "3 a constraint broke (run --strict), 130 interrupted (Ctrl-C or SIGTERM)",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_globals(parser, None)
+    from ftcosim._version import __version__
+
+    parser.add_argument("--version", action="version", version=f"ftcosim {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     _add_core(sub)
     for name in PLUGIN_MODULES if plugins is None else plugins:

@@ -20,10 +20,11 @@ ALLOWED = {
     "ftcosim.ssp": {"ftcosim.master", "ftcosim.fmubuild"},
     "ftcosim.paper": {"ftcosim.master", "ftcosim.fmubuild"},
     "ftcosim.campaign": {"ftcosim.master", "ftcosim.cli"},
-    "ftcosim.cli": {"ftcosim.master"},
+    "ftcosim.results": {"ftcosim.master"},
+    "ftcosim.cli": {"ftcosim.master", "ftcosim.results"},
 }
 #: Layers that may use the master only through its public API (ftcosim.master itself).
-PUBLIC_API_ONLY = ("ftcosim.paper", "ftcosim.campaign")
+PUBLIC_API_ONLY = ("ftcosim.paper", "ftcosim.campaign", "ftcosim.results")
 
 
 def _modules() -> dict[str, Path]:

@@ -4,6 +4,7 @@ It knows nothing of the paper, campaigns, SSP or the command line (tests/test_ar
 keeps it so). What other layers may use of it is exported here; its modules are internals.
 """
 from ftcosim.master.errors import FtcosimError, ScenarioError, SimulationError
+from ftcosim.master.fmu_scenario import load_fmu
 from ftcosim.master.interrupts import Interrupted
 from ftcosim.master.process_exit import end_worker, exit_code
 from ftcosim.master.recorder import Result, ResultWriteError, read_csv, read_result
@@ -20,3 +21,5 @@ __all__ = ["FtcosimError", "Interrupted", "Result", "ResultWriteError", "Scenari
            "SchemaChecker", "SimulationError", "check_scenario", "end_worker", "exit_code",
            "load_scenario", "parse_sets", "parse_value", "read_csv", "read_result",
            "register_loader", "run"]
+
+register_loader(".fmu", load_fmu)  # ftcosim run X.fmu: the FMU alone, as fmpy simulate

@@ -7,6 +7,7 @@ Wiring against the model descriptions is :mod:`ftcosim.master.validate`'s job.
 from __future__ import annotations
 
 import copy
+import difflib
 import math
 import re
 from collections.abc import Callable, Sequence
@@ -46,8 +47,8 @@ ALGORITHMS = _algorithms.ALGORITHMS
 
 _TOP_KEYS = {"extends", "description", "experiment", "components", "connections", "signals",
              "events", "record"}
-_EXPERIMENT_KEYS = {"start", "stop", "step", "algorithm", "order",
-                    "fmus"} | _steps.EXPERIMENT_KEYS | _me.EXPERIMENT_KEYS
+_EXPERIMENT_KEYS = {"start", "stop", "step", "algorithm", "order", "fmus",
+                    "strict"} | _steps.EXPERIMENT_KEYS | _me.EXPERIMENT_KEYS
 #: ``[experiment] fmus`` / ``--fmus``: the FMUs as written (native), or the pythonfmu
 #: twin of each, found one folder down: ``<dir>/python/<Name>.fmu``.
 FMU_FLAVOURS = ("native", "python")
@@ -58,7 +59,7 @@ _COMPONENT_KEYS = {"fmu", "parameters", "start", "description"} | _steps.COMPONE
 _DROP_KEY = "drop"
 #: A component's settings as ``(table, name)``: table is "parameters" or "start".
 Setting = tuple[str, str]
-_RECORD_KEYS = {"variables", "every", "format"}
+_RECORD_KEYS = {"variables", "every", "interval", "format"}
 #: Result file formats of ``[record] format`` / ``ftcosim run --format``.
 RESULT_FORMATS = ("csv", "npy", "npz")
 _EVENT_KEYS = {"target", "action", "value", "start", "stop"}
@@ -127,6 +128,8 @@ class RecordSpec:
     variables: list[str] | None = None
     every: int = 1
     format: tuple[str, ...] = ("csv",)
+    interval: float | None = None
+    """``[record] interval`` in seconds, as given (``every`` is made from it)."""
 
 
 @dataclass(frozen=True)
@@ -144,6 +147,8 @@ class ExperimentSpec:
     min_step: float | None = None
     max_step: float | None = None
     event_times: tuple[float, ...] = ()
+    strict: bool = False
+    """A broken constraint fails the run (``ftcosim run --strict``, exit 3)."""
     model_exchange: _me.MeSettings = field(default_factory=_me.MeSettings)
     """``[experiment] interface`` and the ``me_*`` solver keys."""
 
@@ -416,7 +421,10 @@ class SchemaChecker:
             return {}
         for key in table:
             if key not in allowed:
-                self.add(f"unknown key '{key}' in {where}; allowed: {', '.join(sorted(allowed))}")
+                close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
+                hint = f"did you mean '{close[0]}'? " if close else ""
+                self.add(f"unknown key '{key}' in {where}; {hint}allowed: "
+                         f"{', '.join(sorted(allowed))}")
         return table
 
     def number(self, table: dict[str, Any], key: str, where: str, default: float) -> float:
@@ -450,8 +458,12 @@ def _experiment(c: SchemaChecker, doc: dict[str, Any]) -> ExperimentSpec:
     if fmus not in FMU_FLAVOURS:
         c.add(f"[experiment] fmus = {fmus!r} unknown; allowed: {', '.join(FMU_FLAVOURS)}")
         fmus = "native"
+    strict = table.get("strict", False)
+    if not isinstance(strict, bool):
+        c.add(f"[experiment] strict = {strict!r} must be true or false")
+        strict = False
     return replace(ExperimentSpec(start, stop, step, ALGORITHMS[algo].name, order, fmus,
-                                  **_steps.experiment_keys(c, table, step)),
+                                  **_steps.experiment_keys(c, table, step)), strict=strict,
                    model_exchange=_me.experiment_keys(c, table))
 
 
@@ -599,6 +611,9 @@ def _record(c: SchemaChecker, doc: dict[str, Any]) -> RecordSpec:
     if not isinstance(every, int) or isinstance(every, bool) or every < 1:
         c.add(f"[record] every = {every!r} must be an integer >= 1")
         every = 1
+    interval = _interval(c, table, every, doc)
+    if interval is not None:
+        every = interval[1]
     fmt = table.get("format", "csv")
     try:
         if not isinstance(fmt, (str, list)):
@@ -607,7 +622,30 @@ def _record(c: SchemaChecker, doc: dict[str, Any]) -> RecordSpec:
     except ValueError as exc:
         c.add(f"[record] format = {fmt!r}: {exc}")
         formats = ("csv",)
-    return RecordSpec(variables, every, formats)
+    return RecordSpec(variables, every, formats, interval[0] if interval else None)
+
+
+def _interval(c: SchemaChecker, table: dict[str, Any], every: int,
+              doc: dict[str, Any]) -> tuple[float, int] | None:
+    """``[record] interval`` (seconds) as (interval, steps per row): a whole number of
+    communication steps, within 1e-9 of one; None when not given or refused. Given, it
+    replaces ``every`` (an inherited one too: the file that says seconds wins)."""
+    if "interval" not in table:
+        return None
+    value = table["interval"]  # replaces every, an inherited one too
+    if not _is_number(value) or not math.isfinite(value) or value <= 0:
+        c.add(f"[record] interval = {value!r} must be a number of seconds > 0")
+        return None
+    exp = doc.get("experiment")
+    step = exp.get("step", 1e-3) if isinstance(exp, dict) else 1e-3
+    if not _is_number(step) or not step > 0:
+        return None  # the step's own problem is said in [experiment]
+    n = round(value / step)
+    if n < 1 or abs(n * step - value) > 1e-9 * max(value, step):
+        c.add(f"[record] interval = {value!r} s is not a whole number of steps "
+              f"(step = {step!r} s); e.g. interval = {max(n, 1) * step:.9g}")
+        return None
+    return float(value), n
 
 
 def normalise_formats(result_format: str | Sequence[str] | None) -> tuple[str, ...]:
