@@ -183,3 +183,23 @@ def test_repeated_fmu_warnings_are_held_back_and_counted() -> None:
         "ctl: FMU warning, once: another"]
     log.warning("after")  # detached: counted no more
     assert len(tally.lines()) == 2
+
+
+# -- settings that cannot act ---------------------------------------------------------------
+
+
+def test_a_window_that_is_not_enabled_is_warned(paper) -> None:
+    wiring = ftcosim.check_scenario(paper, sets={"actuator.fault[3].start": 0.2,
+                                                 "actuator.fault[3].stop": 0.6})
+    assert [w for w in wiring.warnings if "cannot act" in w] == [
+        "paper.toml: component 'actuator': fault[3].start, fault[3].stop cannot act: "
+        "fault[3].enabled is false (the FMU's start value); set "
+        "actuator.fault[3].enabled = true to use them"]
+    off = ftcosim.check_scenario(paper, sets={"actuator.fault[1].enabled": False,
+                                              "actuator.fault[1].D": 0.5})
+    assert [w for w in off.warnings if "cannot act" in w] == [
+        "paper.toml: component 'actuator': fault[1].D[1], fault[1].D[2] cannot act: "
+        "fault[1].enabled is set false; set actuator.fault[1].enabled = true to use them"]
+    on = ftcosim.check_scenario(paper, sets={"actuator.fault[3].enabled": True,
+                                             "actuator.fault[3].start": 0.2})
+    assert not [w for w in on.warnings if "cannot act" in w]

@@ -429,6 +429,38 @@ def _warn_dropped(c: _Ctx, wiring: Wiring, name: str, dropped: list[tuple[str, s
                            f"{', '.join(names)}: left out of the run")
 
 
+def _warn_switched_off(c: _Ctx, wiring: Wiring) -> None:
+    """A warning per group of settings ``G.x`` whose FMU switches the group with a Boolean
+    parameter ``G.enabled`` that is false in this run (set so, or the FMU's start value):
+    such settings cannot act (an actuator's ``fault[3].start`` without
+    ``fault[3].enabled = true``)."""
+    for name, values in wiring.settings.items():
+        md = c.models[name]
+        switches = {v.name[: -len(".enabled")]: v for v in md.modelVariables
+                    if v.name.endswith(".enabled") and v.type == "Boolean"
+                    and v.causality == "parameter"}
+        if not switches:
+            continue
+        set_here = {var.name: value for var, value in values}
+        idle: dict[str, list[str]] = {}
+        for var, _value in values:
+            group = next((g for g in switches if var.name.startswith(g + ".")), None)
+            if group is None or var is switches[group]:
+                continue
+            if group + ".enabled" in set_here:
+                on = bool(set_here[group + ".enabled"])
+            else:
+                on = str(switches[group].start).lower() in ("true", "1")
+            if not on:
+                idle.setdefault(group, []).append(var.name)
+        for group, names in idle.items():
+            how = "is set false" if group + ".enabled" in set_here else \
+                "is false (the FMU's start value)"
+            wiring.warnings.append(
+                f"{c.label}: component '{name}': {', '.join(names)} cannot act: "
+                f"{group}.enabled {how}; set {name}.{group}.enabled = true to use them")
+
+
 def _check_connections(c: _Ctx, wiring: Wiring, drivers: dict[str, str]) -> None:
     for conn in c.s.connections:
         where = f"connection '{conn.source}' -> '{conn.destination}'"
@@ -630,6 +662,7 @@ def check(scenario: Scenario) -> Wiring:
         wiring.feedthrough[name] = feedthrough_map(md)
     _check_interfaces(c, wiring)
     _check_settings(c, wiring)
+    _warn_switched_off(c, wiring)
     drivers: dict[str, str] = {}
     _check_connections(c, wiring, drivers)
     _check_signals(c, wiring, drivers)
