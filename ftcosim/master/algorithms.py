@@ -9,21 +9,19 @@ executors of :mod:`ftcosim.master.plan`). A new one is a subclass with a ``name`
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import TYPE_CHECKING
 
 from ftcosim.master.plan import (
     Algorithm,
     At,
     DoStep,
     GetOutputs,
+    Node,
     Op,
     Propagate,
     Publish,
     SetInputs,
+    System,
 )
-
-if TYPE_CHECKING:
-    from ftcosim.master.system import Node, System
 
 __all__ = ["ALGORITHMS", "GaussSeidel", "Jacobi", "UnknownAlgorithm", "algorithm_names",
            "get_algorithm", "register", "node_sequence"]

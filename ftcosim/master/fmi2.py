@@ -63,7 +63,8 @@ class Fmi2Slave(Slave):
 
     def _step_call(self) -> RawCall:
         # noSetFMUStatePriorToCurrentPoint = fmi2True, a C int: a Python int passes as one
-        return (self._fn(self.STEP_NAME), (self._c, self.t_arg, self.h_arg, 1), self.STEP_NAME)
+        return RawCall(self._fn(self.STEP_NAME), (self._c, self.t_arg, self.h_arg, 1),
+                       self.STEP_NAME)
 
     def terminate(self) -> None:
         self._call("terminate")

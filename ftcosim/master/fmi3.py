@@ -132,8 +132,9 @@ class Fmi3Slave(Slave):
 
     def _step_call(self) -> RawCall:
         refs = tuple(ctypes.byref(f) for f in self._flags)
-        return (self._fn(self.STEP_NAME), (self._c, self.t_arg, self.h_arg, self._true, *refs),
-                self.STEP_NAME)
+        return RawCall(self._fn(self.STEP_NAME),
+                       (self._c, self.t_arg, self.h_arg, self._true, *refs),
+                       self.STEP_NAME)
 
     def check_step_flags(self) -> None:
         if self._flags[1].value:  # terminateSimulation: the FMU cannot go on

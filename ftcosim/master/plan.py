@@ -41,13 +41,28 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import Any, ClassVar, Protocol
 
-if TYPE_CHECKING:
-    from ftcosim.master.system import Node, System
 
-__all__ = ["At", "Algorithm", "DoStep", "GetOutputs", "Op", "Plan", "PlanError", "Propagate",
-           "Publish", "Record", "SetInputs"]
+class Node(Protocol):
+    """What a plan reads of a node (:class:`ftcosim.master.system.Node` has it; not imported
+    here, since the scenario schema reads the algorithm registry and the system reads the
+    scenario)."""
+
+    name: str
+    out_names: list[str]
+    routes: list[Any]
+    ft_signals: bool
+
+
+class System(Protocol):
+    """What a plan reads of a system (:class:`ftcosim.master.system.System`)."""
+
+    nodes: list[Any]
+    order: list[Any]
+
+__all__ = ["At", "Algorithm", "DoStep", "GetOutputs", "Node", "Op", "Plan", "PlanError",
+           "Propagate", "Publish", "Record", "SetInputs", "System"]
 
 
 class At(enum.Enum):

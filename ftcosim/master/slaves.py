@@ -28,7 +28,7 @@ import tempfile
 from abc import ABC, abstractmethod
 from collections import deque
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
@@ -44,12 +44,24 @@ _LOG_LEVELS = [logging.INFO, logging.WARNING, logging.WARNING, logging.ERROR, lo
                logging.INFO]
 LOG_TAIL = 20
 
-RawCall = tuple[Any, tuple[Any, ...], str]
-"""``(function, arguments, FMI function name)``: ``status = function(*arguments)``."""
+class RawCall(NamedTuple):
+    """One prebuilt call: ``status = fn(*args)``."""
 
-Reader = tuple[Any, tuple[Any, ...], str, Any, list[int]]
-"""``(function, arguments, name, buffer, positions)``: one typed get into ``buffer``; its
-values belong at ``positions`` of the value references the reader was made for."""
+    fn: Any
+    args: tuple[Any, ...]
+    name: str
+    """The FMI function's name (for error messages)."""
+
+
+class Reader(NamedTuple):
+    """One typed get into ``buffer``; its values belong at ``positions`` of the value
+    references the reader was made for."""
+
+    fn: Any
+    args: tuple[Any, ...]
+    name: str
+    buffer: Any
+    positions: list[int]
 
 
 class FmiCallFailed(Exception):
@@ -248,13 +260,13 @@ class Slave(ABC):
         ``buf``, arguments prebuilt: ``(instance, vr, nvr, values[, nValues])``."""
         n = _size(len(vrs))
         args = (self._c, array_arg(vrs), n, array_arg(buf)) + ((n,) if self.N_VALUES_ARG else ())
-        return (self._fn(name), args, name)
+        return RawCall(self._fn(name), args, name)
 
     def _reader(self, name: str, ctype: Any, vrs: list[int], positions: list[int]) -> Reader:
         buf = (ctype * len(positions))()
         refs = (ctypes.c_uint32 * len(positions))(*(vrs[p] for p in positions))
         fn, args, _ = self._array_call(name, refs, buf)
-        return (fn, args, name, buf, positions)
+        return Reader(fn, args, name, buf, positions)
 
     def bind_io(self, in_vrs: list[int], out_vrs: list[int], out_buf: Any = None) -> None:
         """Fix the Real inputs and outputs of the hot path; ``out_buf`` (a ctypes double
@@ -305,10 +317,10 @@ class Slave(ABC):
 
     def read(self, readers: list[Reader]) -> None:
         """Run typed readers (:meth:`typed_readers`) into their buffers."""
-        for fn, args, name, _buf, _pos in readers:
-            status = fn(*args)
+        for r in readers:
+            status = r.fn(*r.args)
             if status > 1:
-                raise self.failure(name, status)
+                raise self.failure(r.name, status)
 
     @abstractmethod
     def typed_readers(self, kind: str, vrs: list[int]) -> list[Reader]:
@@ -330,8 +342,8 @@ class Slave(ABC):
         out: list[Any] = [None] * len(vrs)
         readers = self.typed_readers(kind, vrs)
         self.read(readers)
-        for _fn, _args, _name, buf, positions in readers:
-            for p, value in zip(positions, buf):
+        for r in readers:
+            for p, value in zip(r.positions, r.buffer):
                 out[p] = value
         return out
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.events import to_index
@@ -95,6 +95,14 @@ class _Link:
 
     def __init__(self, dst: Node, di: int, src: Node, si: int, order: int):
         self.dst, self.di, self.src, self.si, self.order = dst, di, src, si, order
+
+
+class _Kept(NamedTuple):
+    """The bookkeeping a rejected step restores (the FMUs' states are in the snapshot)."""
+
+    published: dict[str, int]
+    at: dict[str, int]
+    history: dict[str, list[tuple[int, tuple[float, ...]]]]
 
 
 class ControlledStepper(Stepper):
@@ -386,8 +394,8 @@ class ControlledStepper(Stepper):
             length = self.propose(n, m)
             if snap is not None:
                 snap.save()
-                kept = (dict(self.published), dict(self.at),
-                        {k: list(h.points) for k, h in self.history.items()})
+                kept = _Kept(dict(self.published), dict(self.at),
+                             {k: list(h.points) for k, h in self.history.items()})
             self.predictions.clear()
             if n in self.param_bounds or n == 0:
                 self.tune(n)
@@ -400,8 +408,8 @@ class ControlledStepper(Stepper):
                 err, order = math.inf, 0
             if snap is not None and not self.judge(n, length, err):
                 snap.restore()
-                self.published, self.at = dict(kept[0]), dict(kept[1])
-                for k, points in kept[2].items():
+                self.published, self.at = dict(kept.published), dict(kept.at)
+                for k, points in kept.history.items():
                     self.history[k].points.clear()
                     self.history[k].points.extend(points)
                 self.rejected += 1

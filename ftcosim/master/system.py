@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from fmpy.model_description import ModelDescription
 
@@ -21,7 +21,7 @@ from ftcosim.master.fmi3 import Fmi3Slave
 from ftcosim.master.slaves import Slave
 from ftcosim.master.validate import Wiring
 
-__all__ = ["NonFinite", "Node", "System", "build_system", "step_order", "init_order"]
+__all__ = ["NonFinite", "Node", "Route", "System", "build_system", "step_order", "init_order"]
 
 
 def open_slave(name: str, path: Path, md: ModelDescription) -> Slave:
@@ -46,6 +46,13 @@ class NonFinite(Exception):
         super().__init__(f"{node.name}: non-finite output {', '.join(names)}")
 
 
+class Route(NamedTuple):
+    """Where some of a node's outputs go: ``(output index, input index of dst)`` pairs."""
+
+    dst: Node
+    pairs: list[tuple[int, int]]
+
+
 @dataclass
 class Node:
     name: str
@@ -53,7 +60,7 @@ class Node:
     in_names: list[str]
     out_names: list[str]
     in_raw: list[float]
-    routes: list[tuple[Node, list[tuple[int, int]]]] = field(default_factory=list)
+    routes: list[Route] = field(default_factory=list)
     signals: list[tuple[int, Any]] = field(default_factory=list)
     in_events: list[Event] = field(default_factory=list)
     out_events: list[Event] = field(default_factory=list)
@@ -259,7 +266,7 @@ def build_system(wiring: Wiring) -> System:
         routes.setdefault((src.component, dst.component), []).append(
             (needed[src.component].index(src.var.name), driven[dst.component].index(dst.var.name)))
     for (sc, dc), pairs in routes.items():
-        nodes[sc].routes.append((nodes[dc], pairs))
+        nodes[sc].routes.append(Route(nodes[dc], pairs))
     for port, source in wiring.signals:
         nodes[port.component].signals.append((driven[port.component].index(port.var.name),
                                               source))
