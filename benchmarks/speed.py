@@ -626,7 +626,12 @@ def section_before_after(before: Path, repeat: int, campaign: bool,
     trees = {"before": before, "after": None}
     e2e: dict[str, list[float]] = {k: [] for k in trees}
     loop: dict[str, list[float]] = {k: [] for k in trees}
+    adaptive: dict[str, list[float]] = {k: [] for k in trees}
     with tempfile.TemporaryDirectory() as tmp:
+        controlled = Path(tmp) / "adaptive.toml"
+        controlled.write_text(f'extends = "{PAPER_FFDSC}"\n[experiment]\nstop = 6.0\n'
+                              'step_control = "adaptive"\nextrapolation = 1\n'
+                              'min_step = 1.25e-4\nmax_step = 8e-3\n')
         for _ in range(repeat):
             for key, tree in trees.items():
                 t0 = time.perf_counter()
@@ -634,11 +639,18 @@ def section_before_after(before: Path, repeat: int, campaign: bool,
                                capture_output=True, check=True, env=_env(tree), cwd=tmp)
                 e2e[key].append(time.perf_counter() - t0)
                 loop[key].append(min(loop_walls(PAPER_FFDSC, tree, repeat=1)["walls"]))
+                t0 = time.perf_counter()
+                subprocess.run([*_cli(tree), "run", str(controlled), "--out", tmp],
+                               capture_output=True, check=True, env=_env(tree), cwd=tmp)
+                adaptive[key].append(time.perf_counter() - t0)
     rows = [("`ftcosim run scenarios/paper_ffdsc.toml`, process start to files [s]",
              min(e2e["before"]), min(e2e["after"])),
             ("stepping loop alone, Gauss-Seidel, 20 000 steps [s]",
-             min(loop["before"]), min(loop["after"]))]
-    data = {"run": (rows[0][1], rows[0][2]), "loop": (rows[1][1], rows[1][2])}
+             min(loop["before"]), min(loop["after"])),
+            ("step control: paper_ffdsc 6 s, adaptive, extrapolation 1, `ftcosim run` [s]",
+             min(adaptive["before"]), min(adaptive["after"]))]
+    data = {"run": (rows[0][1], rows[0][2]), "loop": (rows[1][1], rows[1][2]),
+            "adaptive": (rows[2][1], rows[2][2])}
     for key, tree in trees.items():
         data[f"reproduce_{key}"] = section_reproduce(tree)[1].get("reproduce", math.nan)
     rows.append(("`ftcosim reproduce` [s]", data["reproduce_before"], data["reproduce_after"]))
