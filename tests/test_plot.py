@@ -91,3 +91,56 @@ def test_every_column_is_a_grid_not_a_strip(runs, tmp_path) -> None:
     h, w = matplotlib.image.imread(str(tmp_path / "all.png")).shape[:2]
     assert len(load(runs / "ffdsc" / "paper.csv").names) == 34
     assert (w, h) == (2400, 1728)  # 4 columns of 9 panels (was 960 x 4224, one column)
+
+
+def test_campaign_distributions_show_typical_runs_beside_lost_arms(tmp_path, monkeypatch) -> None:
+    """A hand-written campaign folder: six runs near 0.01 rad, two lost arms at 1200 and
+    2000 rad. The distributions go on a log scale (symlog for the signed margin), every
+    run is a dot, the broken ones red; report.md gives units and lists the broken runs."""
+    import json
+
+    import matplotlib.figure
+
+    from ftcosim.campaign.metrics import MetricSpec, metric_columns
+    from ftcosim.campaign.report import write_report
+    from ftcosim.campaign.table import Table
+
+    scales: dict[str, list[str]] = {}
+    original = matplotlib.figure.Figure.savefig
+
+    def savefig(self, fname, *args, **kwargs):
+        scales[Path(fname).name] = [ax.get_yscale() for ax in self.axes]
+        return original(self, fname, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    spec = MetricSpec(keep=("e1_fault_max", "margin_min", "sat_time"))
+    manifest = {"campaign": "c.toml", "description": "d", "experiment": {}, "seed": None,
+                "scenario": str(ROOT / "scenarios" / "paper.toml"), "runs": 8,
+                "variables": [{"name": "m2", "kind": "grid", "targets": ["plant.m2"]}],
+                "metrics": {"keep": list(spec.keep), "saturation": 0.95, "settle_time": 1.0},
+                "report": {}}
+    (tmp_path / "campaign.json").write_text(json.dumps(manifest))
+    table = Table(tmp_path / "results.csv", ["id", "index", "m2", "status", "error", "t_end",
+                                             *metric_columns(spec)])
+    table.open()
+    plan = []
+    e1 = [0.010, 0.011, 0.012, 0.013, 0.014, 0.015, 1200.0, 2000.0]
+    for k, e in enumerate(e1):
+        rid = f"000{k}-x"
+        plan.append({"index": k, "id": rid, "values": {"m2": 0.8 + k / 100},
+                     "sets": {"plant.m2": 0.8 + k / 100}})
+        values = {"e1_fault_max": e, "margin_min": 0.2 - e, "sat_time": 0.5 + k / 10}
+        table.append({"id": rid, "index": k, "m2": 0.8 + k / 100,
+                      "status": "violated" if e > 1 else "ok", "error": "", "t_end": 20.0,
+                      **{c: values[c.split("[")[0]] for c in metric_columns(spec)}})
+    table.close()
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    write_report(tmp_path)
+    assert scales["distributions.png"] == ["log", "symlog", "linear"]
+    report = (tmp_path / "report.md").read_text()
+    assert "| rank | id | status | e1_fault_max [rad] | m2 [kg] | reproduce |" in report
+    broken = report.split("## Runs that broke the output constraint |e1| < b1")[1]
+    rows = [x for x in broken.split("## Failed runs")[0].splitlines() if x.startswith("| 000")]
+    assert [r.split(" | ")[0] for r in rows] == ["| 0007-x", "| 0006-x"]  # lowest margin first
+    assert "| 0007-x | -2000 | 2000 |" in rows[0]
+    assert "`margin_min` [rad] (min over joints)" in report

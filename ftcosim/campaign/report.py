@@ -148,21 +148,52 @@ def _groups(rows: list[dict[str, str]], by: str | None) -> dict[str, list[dict[s
     return dict(groups)
 
 
+def _scale(ax: Any, values: list[float]) -> str:
+    """Log (or symmetric log, for signed values) y scale when the values span more than
+    two decades: a lost arm at 1000 rad beside runs at 0.01 rad flattens every box on a
+    linear axis. Returns the scale's name for the label."""
+    mags = sorted(abs(v) for v in values if v != 0.0)
+    if len(mags) < 2 or mags[-1] / mags[0] <= 100:
+        return ""
+    if min(values) > 0:
+        ax.set_yscale("log")
+        return "log"
+    # linear within the typical magnitude (the lower quartile), logarithmic beyond
+    ax.set_yscale("symlog", linthresh=mags[len(mags) // 4])
+    return "symlog"
+
+
 def _plot_distributions(plt: Any, groups: dict[str, list[dict[str, str]]], keep: list[str],
                         path: Path, units: dict[str, str], title: str) -> None:
+    import numpy as np
+
     fig, axes = plt.subplots(len(keep), 1, figsize=(8, 2.2 * len(keep)), squeeze=False)
     names = list(groups)
+    jitter = np.random.default_rng(0)  # fixed: the same folder draws the same figure
     for ax, metric in zip(axes[:, 0], keep):
         data = [[x for x in (_num(r[metric]) for r in groups[g]) if math.isfinite(x)]
                 for g in names]
-        ax.boxplot([d if d else [math.nan] for d in data], showfliers=True)
+        ax.boxplot([d if d else [math.nan] for d in data], showfliers=False, widths=0.5)
+        # every run as a dot (a box of three runs says little): red x = constraint broken
+        for k, g in enumerate(names, start=1):
+            for r in groups[g]:
+                v = _num(r[metric])
+                if not math.isfinite(v):
+                    continue
+                dx = jitter.uniform(-0.12, 0.12)
+                if r["status"] == STATUS_VIOLATED:
+                    ax.plot(k + dx, v, "x", color="tab:red", ms=4, mew=1)
+                else:
+                    ax.plot(k + dx, v, "o", color="tab:blue", ms=3, alpha=0.6)
         ax.set_xticks(range(1, len(names) + 1), names)
-        ax.set_ylabel(_label(metric, units), fontsize=8)
+        scale = _scale(ax, [v for d in data for v in d])
+        ax.set_ylabel(_label(metric, units) + (f"\n({scale} scale)" if scale else ""),
+                      fontsize=8)
         ax.grid(True, alpha=0.3)
         if metric == "margin_min":
             ax.axhline(0.0, color="red", lw=0.8)  # below: the output constraint was violated
-    axes[0, 0].set_title(f"{title}\nmetric distributions per group (failed runs left out)",
-                         fontsize=9)
+    axes[0, 0].set_title(f"{title}\nmetric distributions per group (failed runs left out); "
+                         "dots: runs, red x: output constraint broken", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -259,12 +290,38 @@ def _worst_table(folder: Path, manifest: dict[str, Any], plan: dict[str, dict[st
     ranked = [r for r in rows if r["status"] != STATUS_FAILED and
               not math.isnan(_num(r.get(metric, "nan")))]
     ranked.sort(key=lambda r: _num(r[metric]), reverse=metric not in _ASCENDING)
+    units = report_units(manifest)
     lines = [f"## Worst {min(n, len(ranked))} runs by {metric}", "",
-             f"| rank | id | status | {metric} | " + " | ".join(names) + " | reproduce |",
+             f"| rank | id | status | {_label(metric, units)} | "
+             + " | ".join(_label(v, units) for v in names) + " | reproduce |",
              "|---|---|---|---|" + "---|" * len(names) + "---|"]
     for k, r in enumerate(ranked[:n], start=1):
         cmd = reproduce_command(manifest, plan[r["id"]]["sets"], folder)
         lines.append(f"| {k} | {r['id']} | {r['status']} | {_fmt(r[metric])} | "
+                     + " | ".join(_fmt(r[v]) for v in names) + f" | `{cmd}` |")
+    return lines
+
+
+def _violated_table(folder: Path, manifest: dict[str, Any], plan: dict[str, dict[str, Any]],
+                    rows: list[dict[str, str]], n: int) -> list[str]:
+    """The runs that broke the output constraint |e1| < b1 (lost the arm, or came
+    close), worst margin first, with how far and the command that reruns each."""
+    broken = [r for r in rows if r["status"] == STATUS_VIOLATED]
+    head = "## Runs that broke the output constraint |e1| < b1"
+    if not broken:
+        return [head, "", "None."]
+    units = report_units(manifest)
+    broken.sort(key=lambda r: _num(r.get("margin_min", "nan")))
+    names = [v["name"] for v in manifest["variables"]]
+    far = [m for m in ("margin_min", "e1_max_settled", "e1_fault_max") if m in rows[0]]
+    lines = [head, "", f"{len(broken)} of {len(rows)} runs"
+             + (f"; the {n} with the lowest margin_min:" if len(broken) > n else ":"), "",
+             "| id | " + " | ".join(_label(m, units) for m in far) + " | "
+             + " | ".join(_label(v, units) for v in names) + " | reproduce |",
+             "|---|" + "---|" * (len(far) + len(names)) + "---|"]
+    for r in broken[:n]:
+        cmd = reproduce_command(manifest, plan[r["id"]]["sets"], folder)
+        lines.append(f"| {r['id']} | " + " | ".join(_fmt(r[m]) for m in far) + " | "
                      + " | ".join(_fmt(r[v]) for v in names) + f" | `{cmd}` |")
     return lines
 
@@ -360,10 +417,12 @@ def write_report(folder: str | Path, *, x: str | None = None, y: str | None = No
                 else "no random variables."), "",
              *_counts(groups, by), "",
              *_worst_table(folder, manifest, plan, rows, metric, worst), "",
+             *_violated_table(folder, manifest, plan, rows, worst), "",
              *_failed_table(folder, manifest, plan, rows), "",
              "The commands run this folder's scenario.toml: the base scenario with the "
              "campaign's [experiment] and the signals its metrics need.", "",
-             "Metrics: " + "; ".join(f"`{m}` ({METRICS[m][1]} over joints)" for m in keep)
+             "Metrics: " + "; ".join(f"`{m}` [{units.get(m, '?')}] ({METRICS[m][1]} over "
+                                     "joints)" for m in keep)
              + f". Saturation threshold {manifest['metrics']['saturation']} u_M. "
              "See docs/campaigns.md.", ""]
     path = folder / "report.md"
