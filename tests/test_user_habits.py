@@ -203,3 +203,28 @@ def test_a_window_that_is_not_enabled_is_warned(paper) -> None:
     on = ftcosim.check_scenario(paper, sets={"actuator.fault[3].enabled": True,
                                              "actuator.fault[3].start": 0.2})
     assert not [w for w in on.warnings if "cannot act" in w]
+
+
+def test_a_parallel_case_names_itself_and_holds_back_repeats(monkeypatch) -> None:
+    """reproduce's worker log set-up, in this process: each line names its case, the
+    repeats of a warning are counted and said once when the case ends."""
+    import io
+
+    from ftcosim.paper import reproduce as rp
+
+    stream = io.StringIO()
+    handler = logging.StreamHandler(stream)
+    handler.setFormatter(rp._WorkerLogFormat("%(levelname)s %(name)s: %(message)s"))
+    handler.addFilter(rp._REPEATS)
+    log = logging.getLogger("ftcosim")
+    log.addHandler(handler)
+    monkeypatch.setattr(rp, "_CASE", "paper_pd")
+    try:
+        for t in (15.438000000000001, 15.5, 16.0):
+            logging.getLogger("ftcosim.fmu.controller").warning("[w] at t = %r: clamped", t)
+        rp._REPEATS.flush_case()
+    finally:
+        log.removeHandler(handler)
+    assert stream.getvalue().splitlines() == [
+        "paper_pd: WARNING ftcosim.fmu.controller: [w] at t = 15.438: clamped",
+        "paper_pd: WARNING ftcosim: 2 repeats of the warnings above held back"]

@@ -134,12 +134,45 @@ _PROGRESS_QUEUE: Any = None
 _LONG_TIME = re.compile(r"(\bt = )(-?\d+\.\d{12,}(?:e[-+]?\d+)?)")
 
 
+#: The case a worker process runs now (set by :func:`_run_case`): its log lines name it.
+_CASE: str = ""
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
 class _WorkerLogFormat(logging.Formatter):
-    """FMU log lines of a worker as ``ftcosim`` prints them, times with 12 digits."""
+    """FMU log lines of a worker as ``ftcosim`` prints them, times with 12 digits, each
+    after the name of its case (two workers' lines interleave on one stderr)."""
 
     def format(self, record: logging.LogRecord) -> str:
         text = super().format(record)
-        return _LONG_TIME.sub(lambda m: f"{m[1]}{float(m[2]):.12g}", text)
+        text = _LONG_TIME.sub(lambda m: f"{m[1]}{float(m[2]):.12g}", text)
+        return f"{_CASE}: {text}" if _CASE else text
+
+
+class _Repeats(logging.Filter):
+    """Lets the first warning of each pattern (the message without its numbers) of a
+    case pass and counts the repeats, said once when the case ends."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.counts: dict[tuple[str, str], int] = {}
+
+    def filter(self, record: logging.LogRecord) -> bool:  # noqa: A003 - logging's name
+        if record.levelno < logging.WARNING or not _CASE:
+            return True
+        key = (record.name, _NUMBER.sub("#", record.getMessage()))
+        self.counts[key] = self.counts.get(key, 0) + 1
+        return self.counts[key] == 1
+
+    def flush_case(self) -> None:
+        held = sum(n - 1 for n in self.counts.values() if n > 1)
+        self.counts.clear()
+        if held:
+            logging.getLogger("ftcosim").warning(
+                "%d repeats of the warnings above held back", held)
+
+
+_REPEATS = _Repeats()
 
 
 def _init_worker(progress_queue: Any) -> None:
@@ -150,6 +183,7 @@ def _init_worker(progress_queue: Any) -> None:
     # through logging's last resort. Name their source, as the command line does.
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_WorkerLogFormat("%(levelname)s %(name)s: %(message)s"))
+    handler.addFilter(_REPEATS)
     log = logging.getLogger("ftcosim")
     if not log.handlers:
         log.addHandler(handler)
@@ -173,6 +207,17 @@ class _Reporter:
 
 def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
               sets: Mapping[str, Any], fmus: str = "native") -> CaseRun:
+    global _CASE
+    _CASE = stem
+    try:
+        return _run_named_case(stem, mode, runs_dir, stop, sets, fmus)
+    finally:
+        _REPEATS.flush_case()
+        _CASE = ""
+
+
+def _run_named_case(stem: str, mode: str, runs_dir: str, stop: float | None,
+                    sets: Mapping[str, Any], fmus: str) -> CaseRun:
     # Runs in a worker process: import the master there.
     from ftcosim.master import SimulationError, run
 
@@ -380,7 +425,8 @@ def _violations(metrics: Mapping[str, CaseMetrics], runs: list[CaseRun]) -> list
         if m is None or max(m.barrier_ratio) < 1.0 or r.data is None:
             continue
         worst = max(float(np.max(np.abs(r.data[k]))) for k in ("e11", "e12"))
-        why = ("PD has no barrier term" if r.mode == "pd"
+        why = ("PD's command uses no barrier term: the controller's warning that the "
+               "term is clamped does not concern it" if r.mode == "pd"
                else "see constraints.md and feasibility.md")
         out.append(f"{r.stem}: the output constraint |e1| < b1 broke (max |e1|/b1 = "
                    f"{max(m.barrier_ratio):.3g}, max |e1| = {worst:.3g} rad; {why})")

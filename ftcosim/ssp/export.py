@@ -347,6 +347,11 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 def register(sub: Any) -> None:
     """Add ``export-ssp`` to the ``ftcosim`` subcommands (found via cli.PLUGIN_MODULES)."""
     p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive",
+                       description="Write a scenario as an SSP 1.0 archive (the FMUs, a "
+                                   "SystemStructure.ssd and one .ssv parameter set) that "
+                                   "libcosim and ftcosim run read; signal sources become a "
+                                   "generated Signals FMU, timed events are left out and "
+                                   "named.",
                        epilog=_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("-o", "--output", help="archive to write (default: SCENARIO.ssp)")
