@@ -21,6 +21,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from ftcosim.master import algorithms as _algorithms
+from ftcosim.master import guardspec as _guard
 from ftcosim.master import mespec as _me
 from ftcosim.master import stepspec as _steps
 from ftcosim.master.errors import ScenarioError
@@ -48,12 +49,13 @@ ALGORITHMS = _algorithms.ALGORITHMS
 _TOP_KEYS = {"extends", "description", "experiment", "components", "connections", "signals",
              "events", "record"}
 _EXPERIMENT_KEYS = {"start", "stop", "step", "algorithm", "order", "fmus",
-                    "strict"} | _steps.EXPERIMENT_KEYS | _me.EXPERIMENT_KEYS
+                    "strict"} | _steps.EXPERIMENT_KEYS | _me.EXPERIMENT_KEYS \
+    | _guard.EXPERIMENT_KEYS
 #: ``[experiment] fmus`` / ``--fmus``: the FMUs as written (native), or the pythonfmu
 #: twin of each, found one folder down: ``<dir>/python/<Name>.fmu``.
 FMU_FLAVOURS = ("native", "python")
 _COMPONENT_KEYS = {"fmu", "parameters", "start", "description"} | _steps.COMPONENT_KEYS \
-    | _me.COMPONENT_KEYS
+    | _me.COMPONENT_KEYS | _guard.COMPONENT_KEYS
 #: ``drop = [...]`` in a component table of a scenario that ``extends`` another: inherited
 #: parameters and start values removed before the merge (popped, never in the document).
 _DROP_KEY = "drop"
@@ -95,6 +97,10 @@ class ComponentSpec:
     """Input name (vector shorthand allowed) -> extrapolation order, over the experiment's."""
     interface: str | None = None
     """``interface = "cs" | "me"``; None: the experiment's, else the FMU's own."""
+    process: str = "same"
+    """``separate``: the FMU runs in a child process of its own (ftcosim.master.isolate)."""
+    call_timeout: float | None = None
+    """Seconds one FMI call of this component may take (over the experiment's)."""
 
 
 @dataclass(frozen=True)
@@ -151,6 +157,10 @@ class ExperimentSpec:
     """A broken constraint fails the run (``ftcosim run --strict``, exit 3)."""
     model_exchange: _me.MeSettings = field(default_factory=_me.MeSettings)
     """``[experiment] interface`` and the ``me_*`` solver keys."""
+    call_timeout: float | None = None
+    """Seconds one FMI call may take; None: no limit (ftcosim.master.watchdog)."""
+    run_timeout: float | None = None
+    """Seconds of wall time the whole run may take; None: no limit."""
 
 
 @dataclass
@@ -464,7 +474,8 @@ def _experiment(c: SchemaChecker, doc: dict[str, Any]) -> ExperimentSpec:
         strict = False
     return replace(ExperimentSpec(start, stop, step, ALGORITHMS[algo].name, order, fmus,
                                   **_steps.experiment_keys(c, table, step)), strict=strict,
-                   model_exchange=_me.experiment_keys(c, table))
+                   model_exchange=_me.experiment_keys(c, table),
+                   **_guard.experiment_keys(c, table))
 
 
 def flavour_path(fmu: Path, flavour: str) -> Path:
@@ -512,7 +523,8 @@ def _components(c: SchemaChecker, doc: dict[str, Any]) -> dict[str, ComponentSpe
                                   dict(params) if isinstance(params, dict) else {},
                                   dict(start) if isinstance(start, dict) else {},
                                   **_steps.component_keys(c, spec, where),
-                                  **_me.component_keys(c, spec, where))
+                                  **_me.component_keys(c, spec, where),
+                                  **_guard.component_keys(c, spec, where))
     return out
 
 

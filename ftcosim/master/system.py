@@ -24,12 +24,17 @@ from ftcosim.master.validate import Wiring
 __all__ = ["NonFinite", "Node", "Route", "System", "build_system", "step_order", "init_order"]
 
 
-def open_slave(name: str, path: Path, md: ModelDescription) -> Slave:
-    """The slave class for the FMU's FMI version (validation has rejected others)."""
+def open_slave(name: str, path: Path, md: ModelDescription, process: str = "same") -> Slave:
+    """The slave class for the FMU's FMI version (validation has rejected others);
+    ``process = "separate"``: the FMU in a child process (:mod:`isolate`)."""
     if hasattr(md, "me_group"):  # Model Exchange components as one slave (me.py)
         from ftcosim.master.me import MeGroup
 
         return MeGroup(name, path, md)
+    if process == "separate":
+        from ftcosim.master.isolate import IsolatedSlave
+
+        return IsolatedSlave(name, path, md)
     if md.fmiVersion.startswith("2."):
         return Fmi2Slave(name, path, md)
     if md.fmiVersion.startswith("3."):
@@ -256,7 +261,8 @@ def build_system(wiring: Wiring) -> System:
         for var, value in wiring.settings.get(name, []):
             start[var.name] = value
         raw = [float(start.get(v) or 0.0) for v in driven[name]]
-        nodes[name] = Node(name, open_slave(name, spec.fmu, md), driven[name], needed[name], raw)
+        slave = open_slave(name, spec.fmu, md, getattr(spec, "process", "same"))
+        nodes[name] = Node(name, slave, driven[name], needed[name], raw)
         ft = wiring.feedthrough[name]
         deps = set().union(*(ft[o] for o in needed[name])) if needed[name] else set()
         nodes[name].ft_inputs = {i for i, v in enumerate(driven[name]) if v in deps}
