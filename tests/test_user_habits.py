@@ -228,3 +228,12 @@ def test_a_parallel_case_names_itself_and_holds_back_repeats(monkeypatch) -> Non
     assert stream.getvalue().splitlines() == [
         "paper_pd: WARNING ftcosim.fmu.controller: [w] at t = 15.438: clamped",
         "paper_pd: WARNING ftcosim: 2 repeats of the warnings above held back"]
+
+
+def test_every_command_has_a_description(capsys) -> None:
+    from ftcosim.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    missing = sorted(name for name, p in sub.choices.items() if not p.description)
+    assert missing == []

@@ -21,6 +21,7 @@ import hashlib
 import io
 import math
 import tempfile
+import textwrap
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -347,11 +348,11 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 def register(sub: Any) -> None:
     """Add ``export-ssp`` to the ``ftcosim`` subcommands (found via cli.PLUGIN_MODULES)."""
     p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive",
-                       description="Write a scenario as an SSP 1.0 archive (the FMUs, a "
-                                   "SystemStructure.ssd and one .ssv parameter set) that "
-                                   "libcosim and ftcosim run read; signal sources become a "
-                                   "generated Signals FMU, timed events are left out and "
-                                   "named.",
+                       description=textwrap.fill(
+                           "Write a scenario as an SSP 1.0 archive (the FMUs, a "
+                           "SystemStructure.ssd and one .ssv parameter set) that libcosim "
+                           "and ftcosim run read; signal sources become a generated Signals "
+                           "FMU, timed events are left out and named.", 88),
                        epilog=_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("-o", "--output", help="archive to write (default: SCENARIO.ssp)")
