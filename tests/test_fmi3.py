@@ -77,9 +77,12 @@ def test_fmi3_build_is_valid_and_has_the_fmi2_contract(name: str, fmus: FmuBuild
 
     assert contract(md3) == contract(md2)
     assert feedthrough_map(md3) == feedthrough_map(md2)
-    rows = [r for r in load_interface(name).VARIABLES if r["causality"] == "output"]
-    assert sorted(u.variable.name for u in md3.initialUnknowns) == \
-        sorted(r["name"] for r in rows if r.get("initial") != "exact")
+    itf = load_interface(name)
+    rows = [r for r in itf.VARIABLES if r["causality"] == "output"]
+    # Model Exchange (native only) adds its states and derivatives (tests/test_me_native.py)
+    table = {r["name"] for r in itf.VARIABLES}
+    assert sorted(u.variable.name for u in md3.initialUnknowns if u.variable.name in table) \
+        == sorted(r["name"] for r in rows if r.get("initial") != "exact")
 
 
 def test_fmi3_plant_matches_fmi2_in_one_process(tmp_path: Path, fmus: FmuBuilds,

@@ -10,6 +10,11 @@
  * read from v and t (direct feedthrough); the torque of a stuck window is latched in
  * do_step, once per communication point. Same operations in the same order as the
  * Python, so both give the same doubles.
+ *
+ * Model Exchange: no continuous states. The fault schedule is a list of time events
+ * (each enabled window's start and stop edge, and the end of an incipient ramp, where
+ * phi has a kink); the stuck latch (stuck_window, stuck_tau) is the discrete state,
+ * updated at each event by the same latch() do_step calls at each communication point.
  */
 #include <math.h>
 #include <string.h>
@@ -324,17 +329,18 @@ static FtcStatus initialize(double *v, void *state, double t0, const FtcLog *log
     return FTC_OK;
 }
 
-static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLog *log) {
-    ActuatorState *s = state;
-    (void)h;
+/* Whether v is finite; if not, says so (the step or event cannot use it). */
+static int input_ok(const double *v, double t, const FtcLog *log) {
+    char rt[32], r1[32], r2[32];
+    if (isfinite(v[VR_v_1]) && isfinite(v[VR_v_2])) return 1;
+    ftc_log(log, FTC_ERROR, "Actuator at t = %s: input v is not finite ([%s, %s])",
+            ftc_repr(rt, t), ftc_repr(r1, v[VR_v_1]), ftc_repr(r2, v[VR_v_2]));
+    return 0;
+}
+
+/* fault_torque_scalar(t, tau_sd, ..., latch=True): only the latch matters here */
+static void latch(ActuatorState *s, const double *v, double t) {
     double tsd[2];
-    if (!(isfinite(v[VR_v_1]) && isfinite(v[VR_v_2]))) {
-        char rt[32], r1[32], r2[32];
-        ftc_log(log, FTC_ERROR, "Actuator at t = %s: input v is not finite ([%s, %s])",
-                ftc_repr(rt, t), ftc_repr(r1, v[VR_v_1]), ftc_repr(r2, v[VR_v_2]));
-        return FTC_DISCARD;
-    }
-    /* fault_torque_scalar(t, tau_sd, ..., latch=True): only the latch matters here */
     int n = active_window(s, t);
     if (n == 0) {
         s->stuck_window = 0;
@@ -344,10 +350,65 @@ static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLo
         s->stuck_tau[0] = tsd[0];
         s->stuck_tau[1] = tsd[1];
     }
+}
+
+static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLog *log) {
+    (void)h;
+    if (!input_ok(v, t, log)) return FTC_DISCARD;
+    latch(state, v, t);
     return FTC_OK;
 }
 
+/* ---- Model Exchange ---------------------------------------------------------------- */
+
+typedef char check_states[N_STATES == 0 && N_EVENT_INDICATORS == 0 ? 1 : -1];
+
+/* The first schedule edge after t: a window's on or off edge (active for on <= t < off),
+ * or the end of an incipient ramp (start + ramp); 0 if none is left. */
+static int next_edge(const ActuatorState *s, double t, double *next) {
+    int found = 0;
+    for (int n = 0; n < N_WINDOWS; n++) {
+        const Window *w = &s->window[n];
+        double edges[3] = {w->on, w->off, w->kind == KIND_INCIPIENT ? w->start + w->ramp : NAN};
+        if (!w->enabled) continue;
+        for (int e = 0; e < 3; e++)
+            if (edges[e] > t && (!found || edges[e] < *next)) {  /* NaN never > t */
+                *next = edges[e];
+                found = 1;
+            }
+    }
+    return found;
+}
+
+static FtcStatus event_update(double *v, void *state, double t, FtcEvent *event,
+                              const FtcLog *log) {
+    ActuatorState *s = state;
+    if (!input_ok(v, t, log)) return FTC_ERROR;  /* a NaN latched would stay for good */
+    latch(s, v, t);
+    event->next_defined = next_edge(s, t, &event->next_time);
+    return FTC_OK;
+}
+
+static void no_states(const void *state, double *x) { (void)state; (void)x; }
+
+static void set_no_states(void *state, const double *x) { (void)state; (void)x; }
+
+static FtcStatus no_derivatives(const double *v, const void *state, double t, double *dx,
+                                const FtcLog *log) {
+    (void)v; (void)state; (void)t; (void)dx; (void)log;
+    return FTC_OK;
+}
+
+static void no_indicators(const double *v, const void *state, double t, double *z) {
+    (void)v; (void)state; (void)t; (void)z;
+}
+
+static const FtcModelExchange model_exchange = {
+    N_STATES, N_EVENT_INDICATORS, ME_STATE_ROWS, no_states, set_no_states, no_states,
+    no_derivatives, no_indicators, event_update
+};
+
 const FtcModel ftc_model = {
     MODEL_IDENTIFIER_STRING, INSTANTIATION_TOKEN, N_VARS, MODEL_VARS, sizeof(ActuatorState),
-    reset, check, initialize, outputs, do_step
+    reset, check, initialize, outputs, do_step, &model_exchange
 };

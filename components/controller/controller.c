@@ -69,6 +69,7 @@ typedef struct {
 typedef struct {
     double x[N_STATE];
     double v_hold[2];
+    double t0, pd_k;  /* Model Exchange, mode pd: the next sample is t0 + pd_k h_max */
     int started, reached, warned;
     Law law;
 } ControllerState;
@@ -564,6 +565,22 @@ static void pd_command(const Law *L, const Inputs *u, double out[2]) {
  * g, sg, e2 are per joint: -sign Gamma, sigma and e2 (all three 0 for a frozen joint,
  * which makes its update exactly +0 as upd[:, :, j] = 0 does). */
 
+/* dW_nj/dt = -sign Gamma (S_n e2_j + sigma_j W_nj) (eq. 30, 31): the one rate both the
+ * Heun passes below and the Model Exchange derivatives use. */
+static double weight_rate(double g, double sn, double e2, double sg, double w) {
+    return g * (sn * e2 + sg * w);
+}
+
+/* Every weight rate of one network at W (Model Exchange). */
+static void weight_rates(const double *restrict S, const double *restrict W, const double g[2],
+                         const double sg[2], const double e2[2], double *restrict dW) {
+    int n;
+    for (n = 0; n < NODES; n++) {
+        dW[2 * n] = weight_rate(g[0], S[n], e2[0], sg[0], W[2 * n]);
+        dW[2 * n + 1] = weight_rate(g[1], S[n], e2[1], sg[1], W[2 * n + 1]);
+    }
+}
+
 /* acc_j = sum_n S_n W_nj */
 static void net_dot(const double *restrict S, const double *restrict W, double acc[2]) {
     double a0 = 0.0, a1 = 0.0;
@@ -585,7 +602,7 @@ static void net_pass_a(const double *restrict S, const double *restrict W, const
     int n;
     for (n = 0; n < NODES; n++) {
         double sn = S[n], w0 = W[2 * n], w1 = W[2 * n + 1];
-        double k0 = g0 * (sn * e0 + s0 * w0), k1 = g1 * (sn * e1 + s1 * w1);
+        double k0 = weight_rate(g0, sn, e0, s0, w0), k1 = weight_rate(g1, sn, e1, s1, w1);
         a0 += sn * (w0 + dt * k0);
         a1 += sn * (w1 + dt * k1);
     }
@@ -605,9 +622,9 @@ static void net_pass_b(const double *S, const double *src, double *dst, const do
     int n;
     for (n = 0; n < NODES; n++) {
         double sn = S[n], w0 = src[2 * n], w1 = src[2 * n + 1];
-        double k10 = g0 * (sn * ea0 + s0 * w0), k11 = g1 * (sn * ea1 + s1 * w1);
+        double k10 = weight_rate(g0, sn, ea0, s0, w0), k11 = weight_rate(g1, sn, ea1, s1, w1);
         double x0 = w0 + dt * k10, x1 = w1 + dt * k11;
-        double k20 = g0 * (sn * eb0 + s0 * x0), k21 = g1 * (sn * eb1 + s1 * x1);
+        double k20 = weight_rate(g0, sn, eb0, s0, x0), k21 = weight_rate(g1, sn, eb1, s1, x1);
         double n0 = w0 + hdt * (k10 + k20), n1 = w1 + hdt * (k11 + k21);
         dst[2 * n] = n0;
         dst[2 * n + 1] = n1;
@@ -708,6 +725,8 @@ static FtcStatus initialize(double *v, void *state, double t0, const FtcLog *log
     }
     read_inputs(v, &u);
     initial_state(st, t0, &u);
+    st->t0 = t0;
+    st->pd_k = 0.0;
     for (i = 0; i < 8; i++) {
         if (!isfinite(st->x[i])) {
             char tb[32];
@@ -778,148 +797,309 @@ static void outputs(double *v, void *state, double t, int initialized, const Ftc
     v[VR_norm_Wtau] = norm(x + X_WT);
 }
 
-static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLog *log) {
-    ControllerState *st = (ControllerState *)state;
-    const Law *L = &st->law;
-    Inputs u;
-    char tb[32], buf[640];
-    int i, reached = st->reached;
+/* ------------------------------------------------------------------ the step */
 
+/* What the law holds over a communication step (or, in Model Exchange, evaluates at
+ * each instant): p_SD(v), the frozen joints' rates and the activations S. */
+typedef struct {
+    double S[2 * NODES];     /* S(Z), S(Z_tau) (filled when the networks are used) */
+    double psd[2];
+    double gW[2], sW[2], gT[2], sT[2];
+    int frozen[2];
+    Nominal nm;              /* mode mb */
+    Stage1 s;                /* stage1 at the time the terms are held */
+} Held;
+
+/* 1 if every input is finite; else logs them all (the step is discarded). */
+static int inputs_finite(const double *v, double t, const FtcLog *log) {
+    char tb[32], buf[640];
+    int i;
     for (i = 0; i < N_INPUTS; i++) {
         if (!isfinite(v[i])) {
             ftc_log(log, FTC_ERROR, "%s at t = %s: inputs is not finite (%s)",
                     MODEL_IDENTIFIER_STRING, ftc_repr(tb, t), repr_list(buf, sizeof buf, v,
                                                                          N_INPUTS));
-            return FTC_DISCARD;
+            return 0;
         }
     }
-    read_inputs(v, &u);
+    return 1;
+}
 
-    /* The latch is committed with the step: a discarded step leaves it (and the whole
-     * state) as it was, where Python keeps it set. */
-    if (!reached) {
-        double e[2], b1 = b1_of(L, t);
-        e[0] = fabs(u.q[0] - u.yd[0]);
-        e[1] = fabs(u.q[1] - u.yd[1]);
-        if ((e[1] > e[0] ? e[1] : e[0]) >= b1) {
-            char bb[32], fb[32];
-            reached = 1;
-            ftc_log(log, FTC_WARNING, "%s at t = %s: |e1| = %s reached the output constraint "
-                    "b1 = %s: constraint_margin <= 0; the barrier term is clamped "
-                    "(barrier_floor = %s) so values stay finite", MODEL_IDENTIFIER_STRING,
-                    ftc_repr(tb, t), repr_list(buf, sizeof buf, e, 2), ftc_repr(bb, b1),
-                    ftc_repr(fb, L->barrier_floor));
-        }
-    }
+/* The barrier latch: 1 once |e1| >= b1(t) (the warning is given when it is set). */
+static int barrier_latch(const Law *L, const Inputs *u, double t, int reached,
+                         const FtcLog *log) {
+    char tb[32], bb[32], fb[32], buf[640];
+    double e[2], b1;
+    if (reached) return 1;
+    b1 = b1_of(L, t);
+    e[0] = fabs(u->q[0] - u->yd[0]);
+    e[1] = fabs(u->q[1] - u->yd[1]);
+    if (!((e[1] > e[0] ? e[1] : e[0]) >= b1)) return 0;
+    ftc_log(log, FTC_WARNING, "%s at t = %s: |e1| = %s reached the output constraint "
+            "b1 = %s: constraint_margin <= 0; the barrier term is clamped "
+            "(barrier_floor = %s) so values stay finite", MODEL_IDENTIFIER_STRING,
+            ftc_repr(tb, t), repr_list(buf, sizeof buf, e, 2), ftc_repr(bb, b1),
+            ftc_repr(fb, L->barrier_floor));
+    return 1;
+}
 
-    if (L->mode == MODE_PD) {
-        double vh[2];
-        pd_command(L, &u, vh);
-        if (!isfinite(vh[0]) || !isfinite(vh[1])) {
-            ftc_log(log, FTC_ERROR, "%s at t = %s: PD command v is not finite (%s)",
-                    MODEL_IDENTIFIER_STRING, ftc_repr(tb, t), repr_list(buf, sizeof buf, vh, 2));
-            return FTC_DISCARD;
-        }
-        st->v_hold[0] = vh[0];
-        st->v_hold[1] = vh[1];
-        st->reached = reached;
-        return FTC_OK;
+/* Mode pd: the PD torque of the inputs becomes the held command. */
+static FtcStatus hold_pd(ControllerState *st, const Inputs *u, double t, const FtcLog *log) {
+    char tb[32], buf[640];
+    double vh[2];
+    pd_command(&st->law, u, vh);
+    if (!isfinite(vh[0]) || !isfinite(vh[1])) {
+        ftc_log(log, FTC_ERROR, "%s at t = %s: PD command v is not finite (%s)",
+                MODEL_IDENTIFIER_STRING, ftc_repr(tb, t), repr_list(buf, sizeof buf, vh, 2));
+        return FTC_DISCARD;
     }
-
-    {
-        double S[2 * NODES];     /* S(Z), S(Z_tau) of the held inputs at b1(t) */
-        double xw[N_STATE];      /* the state being integrated (committed when finite) */
-        double nd = ceil(h / L->h_max - 1e-9), dt, psd[2];
-        double gW[2], sW[2], gT[2], sT[2];
-        int frozen[2];
-        double fa[2] = {0.0, 0.0}, fta[2] = {0.0, 0.0};
-        const double *Wsrc = st->x + X_W, *Tsrc = st->x + X_WT;
-        double *xh = xw;
-        Nominal nm;
-        Stage1 s;
-        long n, k;
-        if (!(nd >= 1.0)) nd = 1.0;
-        if (!(nd <= MAX_SUBSTEPS)) {
-            char hb[32], mb[32];
-            ftc_log(log, FTC_ERROR, "%s at t = %s: step size h = %s needs more than %.0f "
-                    "substeps of h_max = %s", MODEL_IDENTIFIER_STRING, ftc_repr(tb, t),
-                    ftc_repr(hb, h), MAX_SUBSTEPS, ftc_repr(mb, L->h_max));
-            return FTC_DISCARD;
-        }
-        n = (long)nd;
-        dt = h / nd;
-        for (i = 0; i < 2; i++) psd[i] = p_sd(L, i, st->x[X_V + i]);
-        for (i = 0; i < 8; i++) xh[i] = st->x[i];
-        if (L->mode == MODE_MB) nominal(L, &u, &nm);
-        for (i = 0; i < 2; i++) {
-            frozen[i] = L->freeze_sat > 0.0 && fabs(u.tsd[i]) >= L->freeze_sat * L->u_M[i];
-            gW[i] = frozen[i] ? 0.0 : L->gam_W;
-            sW[i] = frozen[i] ? 0.0 : L->sigma[i];
-            gT[i] = frozen[i] ? 0.0 : L->gam_Wt;
-            sT[i] = frozen[i] ? 0.0 : L->sigma_t[i];
-        }
-        if (L->use_W) {
-            stage1(L, t, &u, &s);
-            activations(L, &s, &u, S);
-            net_dot(S, Wsrc, fa);
-            if (L->use_Wt) net_dot(S + NODES, Tsrc, fta);
-        }
-        for (k = 0; k < n; k++) {
-            double tk = t + (double)k * dt;
-            double f[2], a2I[2], k1[8], k2[8], x2h[8], e2a[2], e2b[2];
-            double fb[2] = {0.0, 0.0}, ftb[2] = {0.0, 0.0};
-            Stage1 sb;
-            stage1(L, tk, &u, &s);
-            for (i = 0; i < 2; i++) f[i] = L->use_Wt ? fa[i] + fta[i] : fa[i];
-            virtual_control(L, &s, &u, &nm, xh, f, a2I);
-            head_rhs(L, &s, &u, xh, a2I, psd, k1);
-            for (i = 0; i < 8; i++) x2h[i] = xh[i] + dt * k1[i];
-            for (i = 0; i < 2; i++) e2a[i] = frozen[i] ? 0.0 : s.e2[i];
-            if (L->use_W) {
-                net_pass_a(S, Wsrc, gW, sW, e2a, dt, fb);
-                if (L->use_Wt) net_pass_a(S + NODES, Tsrc, gT, sT, e2a, dt, ftb);
-            }
-            stage1(L, tk + dt, &u, &sb);
-            for (i = 0; i < 2; i++) f[i] = L->use_Wt ? fb[i] + ftb[i] : fb[i];
-            virtual_control(L, &sb, &u, &nm, x2h, f, a2I);
-            head_rhs(L, &sb, &u, x2h, a2I, psd, k2);
-            for (i = 0; i < 2; i++) e2b[i] = frozen[i] ? 0.0 : sb.e2[i];
-            if (L->use_W) {
-                net_pass_b(S, Wsrc, xw + X_W, gW, sW, e2a, e2b, dt, fa);
-                Wsrc = xw + X_W;
-                if (L->use_Wt) {
-                    net_pass_b(S + NODES, Tsrc, xw + X_WT, gT, sT, e2a, e2b, dt, fta);
-                    Tsrc = xw + X_WT;
-                }
-            }
-            for (i = 0; i < 8; i++) xh[i] = xh[i] + 0.5 * dt * (k1[i] + k2[i]);
-        }
-        {
-            int bad[6], nbad = 0, p;
-            for (p = 0; p < 6; p++) {  /* W, W_tau: only where integrated (else kept) */
-                int live = p < 4 || (p == 4 && L->use_W) || (p == 5 && L->use_Wt);
-                bad[p] = live && any_non_finite(xw + PARTS[p].start, PARTS[p].len);
-                nbad += bad[p];
-            }
-            if (nbad) {
-                size_t len = 0;
-                buf[0] = '\0';
-                for (p = 0; p < 6; p++)
-                    if (bad[p] && len < sizeof buf)
-                        len += (size_t)snprintf(buf + len, sizeof buf - len, "%s%s",
-                                                len ? ", " : "", PARTS[p].name);
-                ftc_log(log, FTC_ERROR, "%s at t = %s: state %s is not finite after the step",
-                        MODEL_IDENTIFIER_STRING, ftc_repr(tb, t), buf);
-                return FTC_DISCARD;
-            }
-        }
-        memcpy(st->x, xh, 8 * sizeof(double));
-        if (L->use_W) memcpy(st->x + X_W, xw + X_W, 2 * NODES * sizeof(double));
-        if (L->use_Wt) memcpy(st->x + X_WT, xw + X_WT, 2 * NODES * sizeof(double));
-    }
-    st->reached = reached;
+    st->v_hold[0] = vh[0];
+    st->v_hold[1] = vh[1];
     return FTC_OK;
 }
 
+/* The held terms at (t, x) and the inputs. */
+static void hold_terms(const Law *L, const double *x, const Inputs *u, double t, Held *hd) {
+    int i;
+    for (i = 0; i < 2; i++) hd->psd[i] = p_sd(L, i, x[X_V + i]);
+    if (L->mode == MODE_MB) nominal(L, u, &hd->nm);
+    for (i = 0; i < 2; i++) {
+        int frozen = L->freeze_sat > 0.0 && fabs(u->tsd[i]) >= L->freeze_sat * L->u_M[i];
+        hd->frozen[i] = frozen;
+        hd->gW[i] = frozen ? 0.0 : L->gam_W;
+        hd->sW[i] = frozen ? 0.0 : L->sigma[i];
+        hd->gT[i] = frozen ? 0.0 : L->gam_Wt;
+        hd->sT[i] = frozen ? 0.0 : L->sigma_t[i];
+    }
+    if (L->use_W) {
+        stage1(L, t, u, &hd->s);
+        activations(L, &hd->s, u, hd->S);
+    }
+}
+
+/* Where one Heun substep reads the weights from and the network terms at them. */
+typedef struct {
+    const double *W, *T;     /* the committed state, then the work copy */
+    double fa[2], fta[2];    /* S . W, S_tau . W_tau at them */
+} Nets;
+
+/* One Heun substep of [tk, tk + dt] on xw (head states in xw[0..7], weights written to
+ * xw + X_W, xw + X_WT; the first pass reads them from nets). */
+static void heun_substep(const Law *L, const Held *hd, const Inputs *u, double tk, double dt,
+                         double *xw, Nets *nets) {
+    double f[2], a2I[2], k1[8], k2[8], x2h[8], e2a[2], e2b[2];
+    double fb[2] = {0.0, 0.0}, ftb[2] = {0.0, 0.0};
+    Stage1 s, sb;
+    int i;
+    stage1(L, tk, u, &s);
+    for (i = 0; i < 2; i++) f[i] = L->use_Wt ? nets->fa[i] + nets->fta[i] : nets->fa[i];
+    virtual_control(L, &s, u, &hd->nm, xw, f, a2I);
+    head_rhs(L, &s, u, xw, a2I, hd->psd, k1);
+    for (i = 0; i < 8; i++) x2h[i] = xw[i] + dt * k1[i];
+    for (i = 0; i < 2; i++) e2a[i] = hd->frozen[i] ? 0.0 : s.e2[i];
+    if (L->use_W) {
+        net_pass_a(hd->S, nets->W, hd->gW, hd->sW, e2a, dt, fb);
+        if (L->use_Wt) net_pass_a(hd->S + NODES, nets->T, hd->gT, hd->sT, e2a, dt, ftb);
+    }
+    stage1(L, tk + dt, u, &sb);
+    for (i = 0; i < 2; i++) f[i] = L->use_Wt ? fb[i] + ftb[i] : fb[i];
+    virtual_control(L, &sb, u, &hd->nm, x2h, f, a2I);
+    head_rhs(L, &sb, u, x2h, a2I, hd->psd, k2);
+    for (i = 0; i < 2; i++) e2b[i] = hd->frozen[i] ? 0.0 : sb.e2[i];
+    if (L->use_W) {
+        net_pass_b(hd->S, nets->W, xw + X_W, hd->gW, hd->sW, e2a, e2b, dt, nets->fa);
+        nets->W = xw + X_W;
+        if (L->use_Wt) {
+            net_pass_b(hd->S + NODES, nets->T, xw + X_WT, hd->gT, hd->sT, e2a, e2b, dt,
+                       nets->fta);
+            nets->T = xw + X_WT;
+        }
+    }
+    for (i = 0; i < 8; i++) xw[i] = xw[i] + 0.5 * dt * (k1[i] + k2[i]);
+}
+
+/* 1 if the parts of x the law integrates are finite; else names the others. */
+static int state_finite(const Law *L, const double *x, double t, const char *when,
+                        const FtcLog *log) {
+    char tb[32], buf[640];
+    int bad[6], nbad = 0, p;
+    size_t len = 0;
+    for (p = 0; p < 6; p++) {  /* W, W_tau: only where integrated (else kept) */
+        int live = p < 4 || (p == 4 && L->use_W) || (p == 5 && L->use_Wt);
+        bad[p] = live && any_non_finite(x + PARTS[p].start, PARTS[p].len);
+        nbad += bad[p];
+    }
+    if (!nbad) return 1;
+    buf[0] = '\0';
+    for (p = 0; p < 6; p++)
+        if (bad[p] && len < sizeof buf)
+            len += (size_t)snprintf(buf + len, sizeof buf - len, "%s%s", len ? ", " : "",
+                                    PARTS[p].name);
+    ftc_log(log, FTC_ERROR, "%s at t = %s: state %s is not finite %s",
+            MODEL_IDENTIFIER_STRING, ftc_repr(tb, t), buf, when);
+    return 0;
+}
+
+/* ceil(h / h_max - 1e-9) Heun substeps (at least 1), or 0 (logged) if too many. */
+static long substeps(const Law *L, double t, double h, double *dt, const FtcLog *log) {
+    char tb[32], hb[32], mb[32];
+    double nd = ceil(h / L->h_max - 1e-9);
+    if (!(nd >= 1.0)) nd = 1.0;
+    if (!(nd <= MAX_SUBSTEPS)) {
+        ftc_log(log, FTC_ERROR, "%s at t = %s: step size h = %s needs more than %.0f "
+                "substeps of h_max = %s", MODEL_IDENTIFIER_STRING, ftc_repr(tb, t),
+                ftc_repr(hb, h), MAX_SUBSTEPS, ftc_repr(mb, L->h_max));
+        return 0;
+    }
+    *dt = h / nd;
+    return (long)nd;
+}
+
+/* The law's states over [t, t + h], committed only if they stay finite. */
+static FtcStatus integrate(ControllerState *st, const Inputs *u, double t, double h,
+                           const FtcLog *log) {
+    const Law *L = &st->law;
+    double xw[N_STATE];      /* the state being integrated (committed when finite) */
+    double dt;
+    Held hd;
+    Nets nets = {NULL, NULL, {0.0, 0.0}, {0.0, 0.0}};
+    long n = substeps(L, t, h, &dt, log), k;
+    if (n == 0) return FTC_DISCARD;
+    memcpy(xw, st->x, 8 * sizeof(double));
+    nets.W = st->x + X_W;
+    nets.T = st->x + X_WT;
+    hold_terms(L, st->x, u, t, &hd);
+    if (L->use_W) {
+        net_dot(hd.S, nets.W, nets.fa);
+        if (L->use_Wt) net_dot(hd.S + NODES, nets.T, nets.fta);
+    }
+    for (k = 0; k < n; k++) heun_substep(L, &hd, u, t + (double)k * dt, dt, xw, &nets);
+    if (!state_finite(L, xw, t, "after the step", log)) return FTC_DISCARD;
+    memcpy(st->x, xw, 8 * sizeof(double));
+    if (L->use_W) memcpy(st->x + X_W, xw + X_W, 2 * NODES * sizeof(double));
+    if (L->use_Wt) memcpy(st->x + X_WT, xw + X_WT, 2 * NODES * sizeof(double));
+    return FTC_OK;
+}
+
+static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLog *log) {
+    ControllerState *st = (ControllerState *)state;
+    Inputs u;
+    FtcStatus result;
+    int reached;
+    if (!inputs_finite(v, t, log)) return FTC_DISCARD;
+    read_inputs(v, &u);
+    /* The latch is committed with the step: a discarded step leaves it (and the whole
+     * state) as it was, where Python keeps it set. */
+    reached = barrier_latch(&st->law, &u, t, st->reached, log);
+    result = st->law.mode == MODE_PD ? hold_pd(st, &u, t, log) : integrate(st, &u, t, h, log);
+    if (result == FTC_OK) st->reached = reached;
+    return result;
+}
+
+/* ------------------------------------------------------------------ Model Exchange */
+
+typedef char check_states[N_STATES == N_STATE && N_EVENT_INDICATORS == 12 ? 1 : -1];
+
+static void get_states(const void *state, double *x) {
+    memcpy(x, ((const ControllerState *)state)->x, N_STATE * sizeof(double));
+}
+
+static void set_states(void *state, const double *x) {
+    memcpy(((ControllerState *)state)->x, x, N_STATE * sizeof(double));
+}
+
+static void nominals(const void *state, double *nominal) {
+    int i;
+    (void)state;  /* the model description declares 1.0 for every state */
+    for (i = 0; i < N_STATE; i++) nominal[i] = 1.0;
+}
+
+/* dx/dt = f(t, x, inputs): the rates the Heun step integrates, with S, p_SD(v), the
+ * frozen joints and the nominal model at this instant (the CS step holds them at the
+ * step start). Mode pd integrates nothing. */
+static FtcStatus derivatives(const double *v, const void *state, double t, double *dx,
+                             const FtcLog *log) {
+    const ControllerState *st = (const ControllerState *)state;
+    const Law *L = &st->law;
+    const double *x = st->x;
+    double f[2] = {0.0, 0.0}, ft[2] = {0.0, 0.0}, a2I[2], e2[2];
+    Inputs u;
+    Held hd;
+    int i;
+    memset(dx, 0, N_STATE * sizeof(double));
+    if (!inputs_finite(v, t, log)) return FTC_DISCARD;
+    if (L->mode == MODE_PD) return FTC_OK;
+    if (!state_finite(L, x, t, "(derivatives asked for)", log)) return FTC_DISCARD;
+    read_inputs(v, &u);
+    hold_terms(L, x, &u, t, &hd);
+    stage1(L, t, &u, &hd.s);
+    if (L->use_W) {
+        net_dot(hd.S, x + X_W, f);
+        if (L->use_Wt) net_dot(hd.S + NODES, x + X_WT, ft);
+    }
+    for (i = 0; i < 2; i++) f[i] = L->use_Wt ? f[i] + ft[i] : f[i];
+    virtual_control(L, &hd.s, &u, &hd.nm, x, f, a2I);
+    head_rhs(L, &hd.s, &u, x, a2I, hd.psd, dx);
+    for (i = 0; i < 2; i++) e2[i] = hd.frozen[i] ? 0.0 : hd.s.e2[i];
+    if (L->use_W) weight_rates(hd.S, x + X_W, hd.gW, hd.sW, e2, dx + X_W);
+    if (L->use_Wt) weight_rates(hd.S + NODES, x + X_WT, hd.gT, hd.sT, e2, dx + X_WT);
+    if (any_non_finite(dx, N_STATE)) {
+        char tb[32];
+        ftc_log(log, FTC_ERROR, "%s at t = %s: derivatives are not finite",
+                MODEL_IDENTIFIER_STRING, ftc_repr(tb, t));
+        return FTC_DISCARD;
+    }
+    return FTC_OK;
+}
+
+/* The switches of the law as zero crossings (components/controller/README.md). */
+static void indicators(const double *v, const void *state, double t, double *z) {
+    const ControllerState *st = (const ControllerState *)state;
+    const Law *L = &st->law;
+    double b1 = b1_of(L, t), b1sq = b1 * b1;
+    Inputs u;
+    Stage1 s;
+    int i;
+    read_inputs(v, &u);
+    stage1(L, t, &u, &s);
+    for (i = 0; i < 2; i++) {
+        double e = u.q[i] - u.yd[i];
+        double chi = st->x[X_CHI + i];
+        z[i] = b1 - fabs(e);
+        z[2 + i] = (b1sq - e * e) - L->barrier_floor * b1sq;
+        z[4 + i] = L->freeze_sat > 0.0 ? fabs(u.tsd[i]) - L->freeze_sat * L->u_M[i] : 1.0;
+        z[6 + i] = chi - L->chi_min[i];
+        z[8 + i] = L->chi_max[i] - chi;
+        z[10 + i] = L->mode == MODE_MB && !(L->sgn_width > 0.0) ? s.e2[i] : 1.0;
+    }
+}
+
+/* At every event: the barrier latch; in mode pd the PD torque is sampled and held at
+ * the time events t0 + k h_max (the CS holds it over each communication step). */
+static FtcStatus event_update(double *v, void *state, double t, FtcEvent *event,
+                              const FtcLog *log) {
+    ControllerState *st = (ControllerState *)state;
+    const Law *L = &st->law;
+    Inputs u;
+    if (!inputs_finite(v, t, log)) return FTC_ERROR;
+    read_inputs(v, &u);
+    st->reached = barrier_latch(L, &u, t, st->reached, log);
+    if (L->mode != MODE_PD) return FTC_OK;
+    /* k of the next sample: the grid t0 + k h_max, never a running sum */
+    while (st->t0 + st->pd_k * L->h_max <= t + 1e-9 * L->h_max) st->pd_k += 1.0;
+    if (st->t0 + (st->pd_k - 1.0) * L->h_max >= t - 1e-9 * L->h_max &&
+        hold_pd(st, &u, t, log) != FTC_OK)
+        return FTC_ERROR;
+    event->next_defined = 1;
+    event->next_time = st->t0 + st->pd_k * L->h_max;
+    return FTC_OK;
+}
+
+static const FtcModelExchange model_exchange = {
+    N_STATES, N_EVENT_INDICATORS, ME_STATE_ROWS, get_states, set_states, nominals,
+    derivatives, indicators, event_update
+};
+
 const FtcModel ftc_model = {MODEL_IDENTIFIER_STRING, INSTANTIATION_TOKEN, N_VARS, MODEL_VARS,
-                            sizeof(ControllerState), reset, check, initialize, outputs, do_step};
+                            sizeof(ControllerState), reset, check, initialize, outputs, do_step,
+                            &model_exchange};

@@ -212,3 +212,73 @@ for _field in _SIGNS:
 
 
 VARIABLES = tuple(_inputs() + _outputs() + _parameters())
+
+# -- Model Exchange (ftcosim.fmubuild.me_description; components/controller/README.md) -----
+NODES = 256
+#: Continuous states in the C model's order (controller_model.STATE_LAYOUT): v, a2O,
+#: Lambda_hat, chi (2 each), then W and W_tau (256 x 2, row-major: node n, joint j).
+_HEAD = (("v", "N.m", "Command v (Nussbaum filter, eq. 38)"),
+         ("a2O", "N.m", "DSC filter output a2O (eq. 37)"),
+         ("Lambda_hat", "N.m", "Disturbance estimate Lambda_hat (eq. 26)"),
+         ("chi", "1", "Nussbaum argument chi (eq. 38)"))
+_E2 = {j: (f"q[{j}]", f"dq[{j}]", f"yd[{j}]", f"dyd[{j}]") for j in JOINTS}
+_S_Z = (*Q, *DQ, *YD, *DYD, *DDYD)           # S(Z): Z = (q, dq, a1, da1)
+_S_ZTAU = (*Q, *DQ, *YD, *DYD, *TAU_SD)      # S(Z_tau) and e2 (Z_tau = (q, dq, e1, tau_sd))
+
+
+def _w(net: str, n: int, j: int) -> str:
+    return f"state.{net}[{n},{j}]"
+
+
+def _head_deps(j: int, own: tuple[str, ...]) -> tuple[str, ...]:
+    nets = tuple(_w(net, n, j) for net in ("W", "W_tau") for n in range(1, NODES + 1))
+    return (*own, *nets, *INPUTS)
+
+
+def _me_states() -> tuple[dict, ...]:
+    head = {name: {j: f"state.{name}[{j}]" for j in JOINTS} for name, _, _ in _HEAD}
+    own = {j: (head["v"][j], head["a2O"][j], head["Lambda_hat"][j], head["chi"][j])
+           for j in JOINTS}
+    deps = {"v": lambda j: _head_deps(j, own[j]),
+            "a2O": lambda j: _head_deps(j, (head["a2O"][j], head["Lambda_hat"][j])),
+            "Lambda_hat": lambda j: (head["Lambda_hat"][j], *_E2[j]),
+            "chi": lambda j: _head_deps(j, own[j])}
+    states = [dict(name=head[name][j], unit=unit, nominal=1.0,
+                   description=f"{text}, joint {j}", depends_on=deps[name](j))
+              for name, unit, text in _HEAD for j in JOINTS]
+    for net, inputs in (("W", _S_Z), ("W_tau", _S_ZTAU)):
+        for n in range(1, NODES + 1):
+            for j in JOINTS:
+                states.append(dict(
+                    name=_w(net, n, j), unit="1", nominal=1.0,
+                    description=f"Weight of RBF node {n} for joint {j} ({net}, eq. "
+                    f"{30 if net == 'W' else 31})",
+                    depends_on=(_w(net, n, j), *inputs, f"tau_sd[{j}]")))
+    return tuple(states)
+
+
+ME_STATES = _me_states()
+#: Event indicators, in the C model's order (their zero crossings are state events).
+ME_EVENT_INDICATORS = tuple(
+    [dict(name=f"z_barrier[{j}]", depends_on=(f"q[{j}]", f"yd[{j}]"),
+          description=f"b1(t) - |e1_{j}|: the output constraint is met (barrier_reached)")
+     for j in JOINTS]
+    + [dict(name=f"z_guard[{j}]", depends_on=(f"q[{j}]", f"yd[{j}]"),
+            description=f"(1 - barrier_floor) b1^2 - e1_{j}^2: the barrier guard clamps")
+       for j in JOINTS]
+    + [dict(name=f"z_freeze[{j}]", depends_on=(f"tau_sd[{j}]",),
+            description=f"|tau_sd_{j}| - freeze_sat u_M_{j}: the weight updates of joint "
+            f"{j} freeze (1 while freeze_sat = 0)") for j in JOINTS]
+    + [dict(name=f"z_chi_min[{j}]", depends_on=(f"state.chi[{j}]",),
+            description=f"chi_{j} - chi_min_{j}: the projection of chi holds") for j in JOINTS]
+    + [dict(name=f"z_chi_max[{j}]", depends_on=(f"state.chi[{j}]",),
+            description=f"chi_max_{j} - chi_{j}: the projection of chi holds") for j in JOINTS]
+    + [dict(name=f"z_sign[{j}]", depends_on=_E2[j],
+            description=f"e2_{j}: sign(e2) switches (mode mb with sgn_width = 0; else 1)")
+       for j in JOINTS])
+#: Outputs that read states (beside the inputs the table names).
+ME_OUTPUT_STATES = {
+    **{f"{name}[{j}]": (f"state.{name}[{j}]",) for name, _, _ in _HEAD for j in JOINTS},
+    "norm_W": tuple(_w("W", n, j) for n in range(1, NODES + 1) for j in JOINTS),
+    "norm_Wtau": tuple(_w("W_tau", n, j) for n in range(1, NODES + 1) for j in JOINTS),
+}

@@ -1,4 +1,5 @@
-/* FMI 2.0 Co-Simulation front-end: FMI 2 types in, one call into ftc_instance out.
+/* FMI 2.0 front-end (Co-Simulation and Model Exchange): FMI 2 types in, one call into
+ * ftc_instance out.
  * Every rule (call sequence, causality, lazy outputs, FMU states) lives in
  * ftc_instance.c so that the FMI 2 and FMI 3 binaries of a component behave alike. */
 #include <limits.h>
@@ -69,9 +70,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     FtcHost host = host_of(instanceName, functions);
     (void)fmuResourceLocation;  /* the models need no resources */
     (void)visible;
-    if (fmuType != fmi2CoSimulation) {
-        ftc_host_log(&host, FTC_ERROR, "fmi2Instantiate: %s is a Co-Simulation FMU only "
-                     "(fmuType = %d)", identifier(), (int)fmuType);
+    if (fmuType != fmi2CoSimulation && !(fmuType == fmi2ModelExchange && ftc_model.me)) {
+        ftc_host_log(&host, FTC_ERROR, "fmi2Instantiate: %s has no interface of fmuType = "
+                     "%d", identifier(), (int)fmuType);
         return NULL;
     }
     if (fmuGUID == NULL || ftc_model.token == NULL || strcmp(fmuGUID, ftc_model.token) != 0) {
@@ -82,7 +83,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     return ftc_instance_new(&ftc_model, instanceName, loggingOn != fmi2False, &host,
-                            FTC_VRS_ROWS);
+                            FTC_VRS_ROWS, fmuType == fmi2ModelExchange ? FTC_MODEL_EXCHANGE
+                                                                      : FTC_CO_SIMULATION);
 }
 
 void fmi2FreeInstance(fmi2Component c) { ftc_instance_free(c); }
@@ -313,4 +315,69 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
     if (c == NULL) return fmi2Error;
     if (value == NULL) return status_of(ftc_error(c, "fmi2GetStringStatus: value is NULL"));
     return fmi2Discard;
+}
+
+/* ---- Model Exchange ---------------------------------------------------------------- */
+
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    return status_of(ftc_enter_event_mode(c, "fmi2EnterEventMode"));
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *fmi2eventInfo) {
+    FtcEvent ev;
+    FtcStatus st;
+    if (c == NULL) return fmi2Error;
+    if (fmi2eventInfo == NULL)
+        return status_of(ftc_error(c, "fmi2NewDiscreteStates: fmi2eventInfo is NULL"));
+    st = ftc_update_discrete(c, "fmi2NewDiscreteStates", &ev);
+    if (st > FTC_WARNING) return status_of(st);
+    fmi2eventInfo->newDiscreteStatesNeeded = fmi2False;  /* one pass settles every model */
+    fmi2eventInfo->terminateSimulation = fmi2False;
+    fmi2eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
+    fmi2eventInfo->valuesOfContinuousStatesChanged = ev.states_changed ? fmi2True : fmi2False;
+    fmi2eventInfo->nextEventTimeDefined = ev.next_defined ? fmi2True : fmi2False;
+    fmi2eventInfo->nextEventTime = ev.next_defined ? ev.next_time : 0.0;
+    return status_of(st);
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    return status_of(ftc_enter_continuous(c, "fmi2EnterContinuousTimeMode"));
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c,
+                                       fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode,
+                                       fmi2Boolean *terminateSimulation) {
+    FtcStatus st;
+    (void)noSetFMUStatePriorToCurrentPoint;  /* snapshots are independent of the past */
+    if (c == NULL) return fmi2Error;
+    st = ftc_completed_step(c, "fmi2CompletedIntegratorStep");
+    if (enterEventMode != NULL) *enterEventMode = fmi2False;
+    if (terminateSimulation != NULL) *terminateSimulation = fmi2False;
+    return status_of(st);
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    return status_of(ftc_set_time(c, "fmi2SetTime", time));
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    return status_of(ftc_set_states(c, "fmi2SetContinuousStates", x, nx));
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
+    return status_of(ftc_get_derivatives(c, "fmi2GetDerivatives", derivatives, nx));
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+    return status_of(ftc_get_indicators(c, "fmi2GetEventIndicators", eventIndicators, ni));
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    return status_of(ftc_get_states(c, "fmi2GetContinuousStates", x, nx));
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[],
+                                             size_t nx) {
+    return status_of(ftc_get_nominals(c, "fmi2GetNominalsOfContinuousStates", x_nominal, nx));
 }

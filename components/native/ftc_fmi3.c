@@ -1,6 +1,6 @@
-/* FMI 3.0 Co-Simulation front-end: FMI 3 types in, one call into ftc_instance out.
- * Co-Simulation without event mode only; every other interface type and optional
- * feature is exported (importers such as fmpy resolve every symbol) and answers Error.
+/* FMI 3.0 front-end (Co-Simulation without event mode, and Model Exchange): FMI 3 types
+ * in, one call into ftc_instance out. Scheduled Execution and the other optional
+ * features are exported (importers such as fmpy resolve every symbol) and answer Error.
  *
  * FMI 3 requires an independent variable, so value reference 0 is "time" (Float64,
  * causality independent) and interface-table row i has value reference i + 1, as in
@@ -62,6 +62,18 @@ static fmi3Instance refuse(fmi3String instanceName, fmi3InstanceEnvironment env,
     return NULL;
 }
 
+static int token_ok(fmi3String instanceName, fmi3InstanceEnvironment env,
+                    fmi3LogMessageCallback logMessage, const char *fn, fmi3String token) {
+    FtcHost host = host_of(instanceName, env, logMessage);
+    if (token != NULL && ftc_model.token != NULL && strcmp(token, ftc_model.token) == 0)
+        return 1;
+    ftc_host_log(&host, FTC_ERROR, "%s: instantiation token \"%s\" does not match %s's "
+                 "\"%s\" (modelDescription.xml and binary from different builds?)", fn,
+                 token != NULL ? token : "(null)", identifier(),
+                 ftc_model.token != NULL ? ftc_model.token : "(null)");
+    return 0;
+}
+
 /* ---- common functions ------------------------------------------------------------ */
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
@@ -78,12 +90,17 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName,
                                           fmi3Boolean loggingOn,
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
-    (void)instantiationToken;
+    static const char fn[] = "fmi3InstantiateModelExchange";
+    FtcHost host = host_of(instanceName, instanceEnvironment, logMessage);
     (void)resourcePath;
     (void)visible;
-    (void)loggingOn;
-    return refuse(instanceName, instanceEnvironment, logMessage,
-                  "fmi3InstantiateModelExchange", "is a Co-Simulation FMU only");
+    if (ftc_model.me == NULL)
+        return refuse(instanceName, instanceEnvironment, logMessage, fn,
+                      "is a Co-Simulation FMU only");
+    if (!token_ok(instanceName, instanceEnvironment, logMessage, fn, instantiationToken))
+        return NULL;
+    return ftc_instance_new(&ftc_model, instanceName, loggingOn, &host, FTC_VRS_TIME_FIRST,
+                            FTC_MODEL_EXCHANGE);
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(
@@ -105,16 +122,10 @@ fmi3Instance fmi3InstantiateCoSimulation(
     if (eventModeUsed)
         return refuse(instanceName, instanceEnvironment, logMessage, fn,
                       "has no event mode (instantiate with eventModeUsed = false)");
-    if (instantiationToken == NULL || ftc_model.token == NULL ||
-        strcmp(instantiationToken, ftc_model.token) != 0) {
-        ftc_host_log(&host, FTC_ERROR, "%s: instantiation token \"%s\" does not match %s's "
-                     "\"%s\" (modelDescription.xml and binary from different builds?)", fn,
-                     instantiationToken != NULL ? instantiationToken : "(null)", identifier(),
-                     ftc_model.token != NULL ? ftc_model.token : "(null)");
+    if (!token_ok(instanceName, instanceEnvironment, logMessage, fn, instantiationToken))
         return NULL;
-    }
-    return ftc_instance_new(&ftc_model, instanceName, loggingOn, &host,
-                            FTC_VRS_TIME_FIRST);
+    return ftc_instance_new(&ftc_model, instanceName, loggingOn, &host, FTC_VRS_TIME_FIRST,
+                            FTC_CO_SIMULATION);
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
@@ -151,12 +162,15 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    /* without event mode a Co-Simulation FMU goes straight to step mode */
+    /* without event mode a Co-Simulation FMU goes straight to step mode, a Model
+     * Exchange FMU to event mode */
     return status_of(ftc_exit_init(instance, "fmi3ExitInitializationMode"));
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    return unsupported(instance, "fmi3EnterEventMode", "no event mode");
+    if (instance != NULL && ftc_interface(instance) == FTC_CO_SIMULATION)
+        return unsupported(instance, "fmi3EnterEventMode", "no event mode in Co-Simulation");
+    return status_of(ftc_enter_event_mode(instance, "fmi3EnterEventMode"));
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
@@ -600,7 +614,8 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance,
 }
 
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
-    return unsupported(instance, "fmi3EvaluateDiscreteStates", "no event mode");
+    return unsupported(instance, "fmi3EvaluateDiscreteStates",
+                       "providesEvaluateDiscreteStates = false");
 }
 
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance,
@@ -610,71 +625,94 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance,
                                     fmi3Boolean *valuesOfContinuousStatesChanged,
                                     fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
-    (void)discreteStatesNeedUpdate; (void)terminateSimulation;
-    (void)nominalsOfContinuousStatesChanged; (void)valuesOfContinuousStatesChanged;
-    (void)nextEventTimeDefined; (void)nextEventTime;
-    return unsupported(instance, "fmi3UpdateDiscreteStates", "no event mode");
+    FtcEvent ev;
+    FtcStatus st;
+    if (instance == NULL) return fmi3Error;
+    if (ftc_interface(instance) == FTC_CO_SIMULATION)
+        return unsupported(instance, "fmi3UpdateDiscreteStates",
+                           "no event mode in Co-Simulation");
+    st = ftc_update_discrete(instance, "fmi3UpdateDiscreteStates", &ev);
+    if (st > FTC_WARNING) return status_of(st);
+    /* tolerate importers that pass NULL for flags they ignore */
+    if (discreteStatesNeedUpdate != NULL) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation != NULL) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged != NULL)
+        *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged != NULL)
+        *valuesOfContinuousStatesChanged = ev.states_changed ? fmi3True : fmi3False;
+    if (nextEventTimeDefined != NULL)
+        *nextEventTimeDefined = ev.next_defined ? fmi3True : fmi3False;
+    if (nextEventTime != NULL) *nextEventTime = ev.next_defined ? ev.next_time : 0.0;
+    return status_of(st);
 }
 
-/* ---- Model Exchange: none ------------------------------------------------------------ */
-
-#define NO_ME "Co-Simulation only"
+/* ---- Model Exchange ------------------------------------------------------------------ */
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
-    return unsupported(instance, "fmi3EnterContinuousTimeMode", NO_ME);
+    return status_of(ftc_enter_continuous(instance, "fmi3EnterContinuousTimeMode"));
 }
 
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
                                        fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode,
                                        fmi3Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
-    return unsupported(instance, "fmi3CompletedIntegratorStep", NO_ME);
+    FtcStatus st;
+    (void)noSetFMUStatePriorToCurrentPoint;  /* snapshots are independent of the past */
+    if (instance == NULL) return fmi3Error;
+    st = ftc_completed_step(instance, "fmi3CompletedIntegratorStep");
+    if (enterEventMode != NULL) *enterEventMode = fmi3False;
+    if (terminateSimulation != NULL) *terminateSimulation = fmi3False;
+    return status_of(st);
 }
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    (void)time;
-    return unsupported(instance, "fmi3SetTime", NO_ME);
+    return status_of(ftc_set_time(instance, "fmi3SetTime", time));
 }
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
                                    size_t nContinuousStates) {
-    (void)continuousStates; (void)nContinuousStates;
-    return unsupported(instance, "fmi3SetContinuousStates", NO_ME);
+    return status_of(ftc_set_states(instance, "fmi3SetContinuousStates", continuousStates,
+                                    nContinuousStates));
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
                                              size_t nContinuousStates) {
-    (void)derivatives; (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetContinuousStateDerivatives", NO_ME);
+    return status_of(ftc_get_derivatives(instance, "fmi3GetContinuousStateDerivatives",
+                                         derivatives, nContinuousStates));
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
                                   size_t nEventIndicators) {
-    (void)eventIndicators; (void)nEventIndicators;
-    return unsupported(instance, "fmi3GetEventIndicators", NO_ME);
+    return status_of(ftc_get_indicators(instance, "fmi3GetEventIndicators", eventIndicators,
+                                        nEventIndicators));
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
                                    size_t nContinuousStates) {
-    (void)continuousStates; (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetContinuousStates", NO_ME);
+    return status_of(ftc_get_states(instance, "fmi3GetContinuousStates", continuousStates,
+                                    nContinuousStates));
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
                                              size_t nContinuousStates) {
-    (void)nominals; (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetNominalsOfContinuousStates", NO_ME);
+    return status_of(ftc_get_nominals(instance, "fmi3GetNominalsOfContinuousStates", nominals,
+                                      nContinuousStates));
 }
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
-    (void)nEventIndicators;
-    return unsupported(instance, "fmi3GetNumberOfEventIndicators", NO_ME);
+    if (instance == NULL) return fmi3Error;
+    if (nEventIndicators == NULL)
+        return status_of(ftc_error(instance, "fmi3GetNumberOfEventIndicators: NULL argument"));
+    *nEventIndicators = ftc_n_indicators(instance);
+    return fmi3OK;
 }
 
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
-    (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetNumberOfContinuousStates", NO_ME);
+    if (instance == NULL) return fmi3Error;
+    if (nContinuousStates == NULL)
+        return status_of(ftc_error(instance, "fmi3GetNumberOfContinuousStates: NULL argument"));
+    *nContinuousStates = ftc_n_states(instance);
+    return fmi3OK;
 }
 
 /* ---- Co-Simulation ------------------------------------------------------------------ */

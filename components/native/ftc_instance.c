@@ -24,19 +24,24 @@ typedef enum {
     FTC_MODE_INIT = 1,        /* initialization mode */
     FTC_MODE_STEP = 2,        /* step mode (FMI 2: slaveInitialized) */
     FTC_MODE_TERMINATED = 3,
-    FTC_MODE_ERROR = 4        /* a call failed: only get, reset and free remain */
+    FTC_MODE_ERROR = 4,       /* a call failed: only get, reset and free remain */
+    FTC_MODE_EVENT = 5,       /* Model Exchange: event mode */
+    FTC_MODE_CONTINUOUS = 6   /* Model Exchange: continuous-time mode */
 } FtcMode;
 
 #define MODE_BIT(m) (1u << (unsigned)(m))
+#define ME_MODES (MODE_BIT(FTC_MODE_EVENT) | MODE_BIT(FTC_MODE_CONTINUOUS))
 #define SNAPSHOT_MODES (MODE_BIT(FTC_MODE_INSTANTIATED) | MODE_BIT(FTC_MODE_INIT) | \
-                        MODE_BIT(FTC_MODE_STEP) | MODE_BIT(FTC_MODE_TERMINATED))
+                        MODE_BIT(FTC_MODE_STEP) | MODE_BIT(FTC_MODE_TERMINATED) | ME_MODES)
+/* after initialisation: where the model state is the one its functions advanced */
+#define RUNNING_MODES (MODE_BIT(FTC_MODE_STEP) | MODE_BIT(FTC_MODE_TERMINATED) | ME_MODES)
 
 static const char *const CATEGORY_NAMES[N_CATEGORIES] = {
     "logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll"};
 
 static const char *const MODE_NAMES[] = {
     "instantiated state", "initialization mode", "step mode", "terminated state",
-    "error state"};
+    "error state", "event mode", "continuous-time mode"};
 
 static const char *const TYPE_NAMES[] = {"Real", "Integer", "Boolean", "Enumeration"};
 
@@ -55,6 +60,12 @@ struct FtcInstance {
     unsigned char *state;  /* state_size bytes of model state */
     unsigned long first;   /* value reference of row 0: 1 if vr 0 is time, else 0 */
     FtcSnapshot *snapshots; /* live FMU states: FreeInstance frees those left over */
+    FtcInterface iface;
+    /* Model Exchange: scratch for the state vectors, and a copy of values and state on
+     * which initialisation mode evaluates what exit of initialisation would give */
+    double *xbuf;          /* n_states + n_indicators doubles */
+    double *tentative_values;
+    unsigned char *tentative_state;
 };
 
 /* ---- logging -------------------------------------------------------------------- */
@@ -162,10 +173,18 @@ FtcStatus ftc_set_debug_logging(FtcInstance *inst, const char *fn, int on, size_
 
 /* ---- life cycle ------------------------------------------------------------------ */
 
+static int me_complete(const FtcModelExchange *me) {
+    return me->n_states >= 0 && me->n_indicators >= 0 &&
+           (me->n_states == 0 || me->state_rows != NULL) && me->get_states != NULL &&
+           me->set_states != NULL && me->nominals != NULL && me->derivatives != NULL &&
+           me->indicators != NULL && me->event_update != NULL;
+}
+
 static int model_complete(const FtcModel *m) {
     return m != NULL && m->identifier != NULL && m->token != NULL && m->n_vars >= 0 &&
            (m->n_vars == 0 || m->vars != NULL) && m->reset != NULL && m->check != NULL &&
-           m->initialize != NULL && m->outputs != NULL && m->do_step != NULL;
+           m->initialize != NULL && m->outputs != NULL && m->do_step != NULL &&
+           (m->me == NULL || me_complete(m->me));
 }
 
 static char *copy_string(const char *s) {
@@ -196,6 +215,17 @@ static FtcInstance *allocate(const FtcModel *m, const char *name) {
     inst->values = calloc(m->n_vars > 0 ? (size_t)m->n_vars : 1u, sizeof *inst->values);
     inst->state = calloc(m->state_size > 0 ? m->state_size : 1u, 1);
     inst->name = copy_string(name);
+    if (m->me != NULL) {
+        inst->xbuf = calloc((size_t)(m->me->n_states + m->me->n_indicators) + 1u,
+                            sizeof *inst->xbuf);
+        inst->tentative_values = calloc((size_t)m->n_vars + 1u, sizeof(double));
+        inst->tentative_state = calloc(m->state_size + 1u, 1);
+        if (inst->xbuf == NULL || inst->tentative_values == NULL ||
+            inst->tentative_state == NULL) {
+            ftc_instance_free(inst);
+            return NULL;
+        }
+    }
     if (inst->values == NULL || inst->state == NULL || inst->name == NULL) {
         ftc_instance_free(inst);
         return NULL;
@@ -204,11 +234,16 @@ static FtcInstance *allocate(const FtcModel *m, const char *name) {
 }
 
 FtcInstance *ftc_instance_new(const FtcModel *model, const char *name, int logging_on,
-                              const FtcHost *host, FtcVrLayout layout) {
+                              const FtcHost *host, FtcVrLayout layout, FtcInterface iface) {
     FtcInstance *inst;
     if (!model_complete(model)) {
         ftc_host_log(host, FTC_ERROR, "FMU model definition is incomplete (a NULL field in "
                      "ftc_model): cannot instantiate");
+        return NULL;
+    }
+    if (iface == FTC_MODEL_EXCHANGE && model->me == NULL) {
+        ftc_host_log(host, FTC_ERROR, "%s: has no Model Exchange interface",
+                     model->identifier);
         return NULL;
     }
     if (name == NULL) {
@@ -228,6 +263,7 @@ FtcInstance *ftc_instance_new(const FtcModel *model, const char *name, int loggi
     inst->log.env = inst;
     inst->categories = logging_on ? ALL_CATEGORIES : 0u;
     inst->first = layout == FTC_VRS_TIME_FIRST ? 1u : 0u;
+    inst->iface = iface;
     restart(inst);
     return inst;
 }
@@ -240,6 +276,9 @@ void ftc_instance_free(FtcInstance *inst) {
     free(inst->values);
     free(inst->state);
     free(inst->name);
+    free(inst->xbuf);
+    free(inst->tentative_values);
+    free(inst->tentative_state);
     free(inst);
 }
 
@@ -303,7 +342,8 @@ FtcStatus ftc_exit_init(FtcInstance *inst, const char *fn) {
         return ftc_error(inst, "%s: %s could not be initialised; reset or free the instance",
                          fn, inst->model->identifier);
     }
-    inst->mode = FTC_MODE_STEP;
+    /* Model Exchange starts in event mode: the importer's first event iteration at t0 */
+    inst->mode = inst->iface == FTC_MODEL_EXCHANGE ? FTC_MODE_EVENT : FTC_MODE_STEP;
     inst->initialized = 1;
     inst->stale = 1;
     return st;
@@ -346,7 +386,7 @@ FtcStatus ftc_do_step(FtcInstance *inst, const char *fn, double t, double h) {
 }
 
 FtcStatus ftc_terminate(FtcInstance *inst, const char *fn) {
-    if (inst == NULL || require(inst, fn, MODE_BIT(FTC_MODE_STEP)) != FTC_OK)
+    if (inst == NULL || require(inst, fn, MODE_BIT(FTC_MODE_STEP) | ME_MODES) != FTC_OK)
         return FTC_ERROR;
     inst->mode = FTC_MODE_TERMINATED;
     return FTC_OK;
@@ -408,13 +448,54 @@ static FtcStatus check_time_access(FtcInstance *inst, const char *fn, unsigned t
     return FTC_OK;
 }
 
+/* ---- Model Exchange variables after the interface table ---------------------------
+ * Value references first + n_vars + j: the continuous states no table row holds (state
+ * order), then der() of every state, then the event indicators (variables in FMI 3;
+ * FMI 2 declares the same locals). ftcosim/fmubuild/me_description.py numbers the
+ * model description's variables by the same rule. */
+
+static int n_states_of(const FtcModel *m) { return m->me != NULL ? m->me->n_states : 0; }
+
+static int n_local_states(const FtcModel *m) {
+    int n = 0;
+    for (int i = 0; i < n_states_of(m); i++) n += m->me->state_rows[i] < 0;
+    return n;
+}
+
+static unsigned long n_extra(const FtcInstance *inst) {
+    const FtcModel *m = inst->model;
+    if (m->me == NULL) return 0u;
+    return (unsigned long)(n_local_states(m) + m->me->n_states + m->me->n_indicators);
+}
+
+/* Index j of an extra variable, or -1. */
+static long extra_of(const FtcInstance *inst, unsigned long vr) {
+    unsigned long base = inst->first + (unsigned long)inst->model->n_vars;
+    if (vr < base || vr - base >= n_extra(inst)) return -1;
+    return (long)(vr - base);
+}
+
+static FtcStatus check_extra_access(FtcInstance *inst, const char *fn, unsigned long vr,
+                                    unsigned types, const char *type_name, FtcAccess access) {
+    if (!(types & FTC_TYPE_BIT(FTC_REAL)))
+        return ftc_error(inst, "%s: variable with value reference %lu has type Real, not %s",
+                         fn, vr, type_name);
+    if (access == FTC_SET)
+        return ftc_error(inst, "%s: cannot set value reference %lu: a continuous state, "
+                         "derivative or event indicator (set states with "
+                         "SetContinuousStates)", fn, vr);
+    return FTC_OK;
+}
+
 FtcStatus ftc_check_access(FtcInstance *inst, const char *fn, unsigned long vr,
                            unsigned types, const char *type_name, FtcAccess access) {
     const FtcVar *var;
     unsigned long n;
     if (inst == NULL) return FTC_ERROR;
     if (is_time(inst, vr)) return check_time_access(inst, fn, types, type_name, access);
-    n = (unsigned long)inst->model->n_vars + inst->first;  /* references 0 .. n-1 exist */
+    if (extra_of(inst, vr) >= 0)
+        return check_extra_access(inst, fn, vr, types, type_name, access);
+    n = (unsigned long)inst->model->n_vars + inst->first + n_extra(inst);
     if (row_of(inst, vr) < 0)
         return ftc_error(inst, "%s: unknown value reference %lu (%s has %lu variable(s), "
                          "value references 0 to %lu)", fn, vr, inst->model->identifier, n,
@@ -434,10 +515,13 @@ static void refresh_outputs(FtcInstance *inst) {
     inst->stale = 0;
 }
 
+static double extra_value(FtcInstance *inst, long j);
+
 double ftc_get_value(FtcInstance *inst, unsigned long vr) {
     long row;
     if (inst == NULL) return NAN;
     if (is_time(inst, vr)) return inst->time;
+    if (extra_of(inst, vr) >= 0) return extra_value(inst, extra_of(inst, vr));
     row = row_of(inst, vr);
     if (row < 0) return NAN;
     if (inst->model->vars[row].causality == FTC_OUTPUT) refresh_outputs(inst);
@@ -567,7 +651,8 @@ static FtcStatus header_layout_ok(FtcInstance *inst, const char *fn, const SnapH
 
 static FtcStatus header_ok(FtcInstance *inst, const char *fn, const SnapHeader *h) {
     if (header_layout_ok(inst, fn, h) != FTC_OK) return FTC_ERROR;
-    if (h->mode > FTC_MODE_TERMINATED || h->initialized > 1 || h->stale > 1 ||
+    if (h->mode == FTC_MODE_ERROR || h->mode > FTC_MODE_CONTINUOUS || h->initialized > 1 ||
+        h->stale > 1 ||
         !isfinite(h->time) || !isfinite(h->start_time))
         return ftc_error(inst, "%s: FMU state is corrupt (bad mode, flag or time)", fn);
     return FTC_OK;
@@ -620,10 +705,18 @@ FtcStatus ftc_state_get(FtcInstance *inst, const char *fn, FtcSnapshot **snap) {
 }
 
 FtcStatus ftc_state_set(FtcInstance *inst, const char *fn, const FtcSnapshot *snap) {
+    int me_mode;
     if (inst == NULL) return FTC_ERROR;
     if (snap == NULL) return ftc_error(inst, "%s: FMU state is NULL", fn);
     if (require(inst, fn, SNAPSHOT_MODES) != FTC_OK || header_ok(inst, fn, &snap->h) != FTC_OK)
         return FTC_ERROR;
+    me_mode = (MODE_BIT(snap->h.mode) & ME_MODES) != 0;
+    if ((me_mode && inst->iface != FTC_MODEL_EXCHANGE) ||
+        (snap->h.mode == FTC_MODE_STEP && inst->iface != FTC_CO_SIMULATION))
+        return ftc_error(inst, "%s: FMU state of a %s instance (%s) cannot be set into a "
+                         "%s instance", fn, me_mode ? "Model Exchange" : "Co-Simulation",
+                         MODE_NAMES[snap->h.mode],
+                         me_mode ? "Co-Simulation" : "Model Exchange");
     restore(inst, snap);
     return FTC_OK;
 }
@@ -689,4 +782,196 @@ FtcStatus ftc_state_deserialize(FtcInstance *inst, const char *fn, const unsigne
     link_snapshot(inst, s);
     *snap = s;
     return FTC_OK;
+}
+
+/* ---- Model Exchange ------------------------------------------------------------------ */
+
+static const FtcLog SILENT = {NULL, NULL};
+
+/* Values and model state the ME functions evaluate. After initialisation the instance's
+ * own; before (instantiated state, initialization mode) what exit of initialisation
+ * would give, computed on a copy (so an importer may ask for derivatives and states
+ * there, as FMI allows); NULL while the parameters are invalid or initialisation fails. */
+static int me_view(FtcInstance *inst, double **v, unsigned char **state) {
+    const FtcModel *m = inst->model;
+    FtcProblems p;
+    FtcStatus st;
+    if (MODE_BIT(inst->mode) & RUNNING_MODES) {
+        *v = inst->values;
+        *state = inst->state;
+        return 1;
+    }
+    p.count = 0;
+    p.len = 0;
+    p.text[0] = '\0';
+    m->check(inst->values, &p);
+    if (p.count != 0) return 0;
+    memcpy(inst->tentative_values, inst->values, (size_t)m->n_vars * sizeof(double));
+    memcpy(inst->tentative_state, inst->state, m->state_size);
+    st = m->initialize(inst->tentative_values, inst->tentative_state, inst->start_time,
+                       &SILENT);
+    if (st != FTC_OK && st != FTC_WARNING) return 0;
+    *v = inst->tentative_values;
+    *state = inst->tentative_state;
+    return 1;
+}
+
+/* Extra variable j (see extra_of) at the current time, inputs and states. */
+static double extra_value(FtcInstance *inst, long j) {
+    const FtcModelExchange *me = inst->model->me;
+    long n_local = n_local_states(inst->model);
+    double *v, *x = inst->xbuf;
+    unsigned char *state;
+    if (inst->mode == FTC_MODE_ERROR || !me_view(inst, &v, &state)) return NAN;
+    if (j < n_local) {
+        long k = -1;
+        me->get_states(state, x);
+        for (int i = 0; i < me->n_states; i++)
+            if (me->state_rows[i] < 0 && ++k == j) return x[i];
+        return NAN;
+    }
+    j -= n_local;
+    if (j < me->n_states) {
+        if (me->derivatives(v, state, inst->time, x, &SILENT) > FTC_WARNING) return NAN;
+        return x[j];
+    }
+    me->indicators(v, state, inst->time, x);
+    return x[j - me->n_states];
+}
+
+FtcInterface ftc_interface(const FtcInstance *inst) {
+    return inst != NULL ? inst->iface : FTC_CO_SIMULATION;
+}
+
+static FtcStatus require_me(FtcInstance *inst, const char *fn, unsigned modes) {
+    if (inst == NULL) return FTC_ERROR;
+    if (inst->iface != FTC_MODEL_EXCHANGE)
+        return ftc_error(inst, "%s: a Model Exchange function, but %s was instantiated for "
+                         "Co-Simulation", fn, inst->model->identifier);
+    return require(inst, fn, modes);
+}
+
+static FtcStatus check_count(FtcInstance *inst, const char *fn, const void *array, size_t n,
+                             int want, const char *what) {
+    if (n != (size_t)want)
+        return ftc_error(inst, "%s: %zu %s requested, %s has %d", fn, n, what,
+                         inst->model->identifier, want);
+    if (n > 0 && array == NULL) return ftc_error(inst, "%s: NULL array", fn);
+    return FTC_OK;
+}
+
+FtcStatus ftc_enter_event_mode(FtcInstance *inst, const char *fn) {
+    if (require_me(inst, fn, MODE_BIT(FTC_MODE_CONTINUOUS) | MODE_BIT(FTC_MODE_EVENT)) !=
+        FTC_OK)
+        return FTC_ERROR;
+    inst->mode = FTC_MODE_EVENT;
+    return FTC_OK;
+}
+
+FtcStatus ftc_update_discrete(FtcInstance *inst, const char *fn, FtcEvent *event) {
+    char a[32];
+    FtcStatus st;
+    if (require_me(inst, fn, MODE_BIT(FTC_MODE_EVENT)) != FTC_OK) return FTC_ERROR;
+    if (event == NULL) return ftc_error(inst, "%s: NULL event information", fn);
+    event->states_changed = 0;
+    event->next_defined = 0;
+    event->next_time = 0.0;
+    st = inst->model->me->event_update(inst->values, inst->state, inst->time, event,
+                                       &inst->log);
+    inst->stale = 1;
+    if (st > FTC_WARNING) {
+        inst->mode = FTC_MODE_ERROR;
+        return ftc_error(inst, "%s: event at t = %s failed; reset or free the instance", fn,
+                         ftc_repr(a, inst->time));
+    }
+    return st;
+}
+
+FtcStatus ftc_enter_continuous(FtcInstance *inst, const char *fn) {
+    if (require_me(inst, fn, MODE_BIT(FTC_MODE_EVENT)) != FTC_OK) return FTC_ERROR;
+    inst->mode = FTC_MODE_CONTINUOUS;
+    return FTC_OK;
+}
+
+FtcStatus ftc_completed_step(FtcInstance *inst, const char *fn) {
+    /* no step events: the models have no discrete state that follows the solver's steps */
+    return require_me(inst, fn, MODE_BIT(FTC_MODE_CONTINUOUS));
+}
+
+FtcStatus ftc_set_time(FtcInstance *inst, const char *fn, double t) {
+    char a[32];
+    if (require_me(inst, fn, ME_MODES) != FTC_OK) return FTC_ERROR;
+    if (!isfinite(t)) return ftc_error(inst, "%s: time %s is not finite", fn, ftc_repr(a, t));
+    if (t != inst->time) {
+        inst->time = t;
+        inst->stale = 1;
+    }
+    return FTC_OK;
+}
+
+FtcStatus ftc_set_states(FtcInstance *inst, const char *fn, const double *x, size_t n) {
+    if (require_me(inst, fn, ME_MODES) != FTC_OK ||
+        check_count(inst, fn, x, n, inst->model->me->n_states, "continuous state(s)") != FTC_OK)
+        return FTC_ERROR;
+    if (n > 0) inst->model->me->set_states(inst->state, x);
+    inst->stale = 1;
+    return FTC_OK;
+}
+
+#define ME_GET_MODES (MODE_BIT(FTC_MODE_INIT) | ME_MODES | MODE_BIT(FTC_MODE_TERMINATED))
+
+FtcStatus ftc_get_states(FtcInstance *inst, const char *fn, double *x, size_t n) {
+    double *v;
+    unsigned char *state;
+    if (require_me(inst, fn, ME_GET_MODES) != FTC_OK ||
+        check_count(inst, fn, x, n, inst->model->me->n_states, "continuous state(s)") != FTC_OK)
+        return FTC_ERROR;
+    if (n == 0) return FTC_OK;
+    if (!me_view(inst, &v, &state))
+        return ftc_error(inst, "%s: no initial state while the parameters are invalid", fn);
+    inst->model->me->get_states(state, x);
+    return FTC_OK;
+}
+
+FtcStatus ftc_get_derivatives(FtcInstance *inst, const char *fn, double *dx, size_t n) {
+    double *v;
+    unsigned char *state;
+    if (require_me(inst, fn, ME_GET_MODES) != FTC_OK ||
+        check_count(inst, fn, dx, n, inst->model->me->n_states, "derivative(s)") != FTC_OK)
+        return FTC_ERROR;
+    if (n == 0) return FTC_OK;
+    if (!me_view(inst, &v, &state))
+        return ftc_error(inst, "%s: no initial state while the parameters are invalid", fn);
+    return inst->model->me->derivatives(v, state, inst->time, dx, &inst->log);
+}
+
+FtcStatus ftc_get_indicators(FtcInstance *inst, const char *fn, double *z, size_t n) {
+    double *v;
+    unsigned char *state;
+    if (require_me(inst, fn, ME_GET_MODES) != FTC_OK ||
+        check_count(inst, fn, z, n, inst->model->me->n_indicators, "event indicator(s)") !=
+        FTC_OK)
+        return FTC_ERROR;
+    if (n == 0) return FTC_OK;
+    if (!me_view(inst, &v, &state))
+        return ftc_error(inst, "%s: no initial state while the parameters are invalid", fn);
+    inst->model->me->indicators(v, state, inst->time, z);
+    return FTC_OK;
+}
+
+FtcStatus ftc_get_nominals(FtcInstance *inst, const char *fn, double *x, size_t n) {
+    if (require_me(inst, fn, MODE_BIT(FTC_MODE_INSTANTIATED) | ME_GET_MODES) != FTC_OK ||
+        check_count(inst, fn, x, n, inst->model->me->n_states, "nominal(s)") != FTC_OK)
+        return FTC_ERROR;
+    if (n > 0) inst->model->me->nominals(inst->state, x);
+    return FTC_OK;
+}
+
+size_t ftc_n_states(const FtcInstance *inst) {
+    return inst != NULL && inst->model->me != NULL ? (size_t)inst->model->me->n_states : 0u;
+}
+
+size_t ftc_n_indicators(const FtcInstance *inst) {
+    return inst != NULL && inst->model->me != NULL ? (size_t)inst->model->me->n_indicators
+                                                   : 0u;
 }

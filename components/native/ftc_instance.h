@@ -55,11 +55,15 @@ void ftc_host_log(const FtcHost *host, FtcStatus status, const char *fmt, ...);
  * functions below and printed in messages are the front-end's. */
 typedef enum { FTC_VRS_ROWS = 0, FTC_VRS_TIME_FIRST = 1 } FtcVrLayout;
 
+/* The interface an instance was made for (FMI 2 fmuType, FMI 3 fmi3Instantiate*). */
+typedef enum { FTC_CO_SIMULATION = 0, FTC_MODEL_EXCHANGE = 1 } FtcInterface;
+
 /* A new instance in instantiated state with start values and a reset model state;
- * NULL (after logging why through host) if the model is incomplete or memory is short.
- * logging_on enables every category. host is copied; name is copied. */
+ * NULL (after logging why through host) if the model is incomplete, has no Model
+ * Exchange side but iface asks for it, or memory is short. logging_on enables every
+ * category. host is copied; name is copied. */
 FtcInstance *ftc_instance_new(const FtcModel *model, const char *name, int logging_on,
-                              const FtcHost *host, FtcVrLayout layout);
+                              const FtcHost *host, FtcVrLayout layout, FtcInterface iface);
 void ftc_instance_free(FtcInstance *inst);  /* NULL allowed */
 
 /* The instance's time: the start time, then the end of the last successful step (after
@@ -121,6 +125,31 @@ FtcStatus ftc_state_serialize(FtcInstance *inst, const char *fn, const FtcSnapsh
 /* A new snapshot from a serialized blob, refused if made by another model or format. */
 FtcStatus ftc_state_deserialize(FtcInstance *inst, const char *fn, const unsigned char *buf,
                                 size_t size, FtcSnapshot **snap);
+
+/* ---- Model Exchange (FTC_MODEL_EXCHANGE instances only; the others get Error) ------
+ * Exit of initialisation enters event mode. Continuous states, derivatives and event
+ * indicators can be read from initialization mode on (before exit: on a copy,
+ * initialised as exit would). Extra value references after the interface table: the
+ * states no row holds, der() of every state, then the event indicators; readable,
+ * never writable. */
+
+FtcInterface ftc_interface(const FtcInstance *inst);
+/* continuous-time mode (or event mode) -> event mode */
+FtcStatus ftc_enter_event_mode(FtcInstance *inst, const char *fn);
+/* One pass of the event iteration (event mode): the model's event_update at the
+ * current time. The models settle in one pass (newDiscreteStatesNeeded = false). */
+FtcStatus ftc_update_discrete(FtcInstance *inst, const char *fn, FtcEvent *event);
+FtcStatus ftc_enter_continuous(FtcInstance *inst, const char *fn);
+FtcStatus ftc_completed_step(FtcInstance *inst, const char *fn);
+FtcStatus ftc_set_time(FtcInstance *inst, const char *fn, double t);
+/* n must equal the model's number of states (indicators); arrays may be NULL if 0. */
+FtcStatus ftc_set_states(FtcInstance *inst, const char *fn, const double *x, size_t n);
+FtcStatus ftc_get_states(FtcInstance *inst, const char *fn, double *x, size_t n);
+FtcStatus ftc_get_derivatives(FtcInstance *inst, const char *fn, double *dx, size_t n);
+FtcStatus ftc_get_indicators(FtcInstance *inst, const char *fn, double *z, size_t n);
+FtcStatus ftc_get_nominals(FtcInstance *inst, const char *fn, double *x, size_t n);
+size_t ftc_n_states(const FtcInstance *inst);
+size_t ftc_n_indicators(const FtcInstance *inst);
 
 #ifdef __cplusplus
 }

@@ -70,6 +70,44 @@ void ftc_problem(FtcProblems *p, const char *fmt, ...);
  * nan, inf); writes into buf (at least 32 bytes) and returns it. */
 const char *ftc_repr(char *buf, double x);
 
+/* What a time or state event changed, reported by FtcModelExchange.event_update. */
+typedef struct {
+    int states_changed;    /* the continuous states were re-initialised (a jump) */
+    int next_defined;      /* a time event is due at next_time */
+    double next_time;
+} FtcEvent;
+
+/* The Model Exchange side of a model (FtcModel.me; NULL: Co-Simulation only). The
+ * continuous states x are n_states doubles the model keeps in its state block; the
+ * model's do_step integrates the same derivatives function, so an ME importer's solver
+ * and the CS step solve the same ODE. Call order, enforced by the host:
+ *   initialize (exit of initialisation mode, as for CS), then event_update at t0
+ *   { set_states / derivatives / indicators at any t the solver chooses (no side
+ *     effects: the solver may go back); event_update at time and state events } ...
+ */
+typedef struct {
+    int n_states;
+    int n_indicators;
+    /* Interface-table row that holds continuous state i, or -1: the host exposes it as
+     * an extra local variable (value references after the table: generated, see
+     * ftcosim/fmubuild/me_description.py). */
+    const int *state_rows;
+    void (*get_states)(const void *state, double *x);
+    void (*set_states)(void *state, const double *x);
+    /* Typical magnitudes of the states (the solver's error weights). */
+    void (*nominals)(const void *state, double *nominal);
+    /* dx = f(t, x, inputs of v). FTC_DISCARD (after logging why) for a state or input
+     * it cannot evaluate: the solver retries with a shorter step. */
+    FtcStatus (*derivatives)(const double *v, const void *state, double t, double *dx,
+                             const FtcLog *log);
+    /* z: n_indicators values whose sign changes mark the state events. */
+    void (*indicators)(const double *v, const void *state, double t, double *z);
+    /* The discrete states at an event at t (time, state or step event, and at t0):
+     * update them, say whether x jumped and when the next time event is due. */
+    FtcStatus (*event_update)(double *v, void *state, double t, FtcEvent *event,
+                              const FtcLog *log);
+} FtcModelExchange;
+
 /* A component model: its interface, the size of its internal state and its functions.
  * v is the array of every variable (n_vars entries, by value reference); state points
  * to state_size bytes of plain data. Calling order, enforced by the host:
@@ -97,6 +135,7 @@ typedef struct {
     /* Advance from t over h > 0 (inputs held). FTC_DISCARD after logging the reason
      * with FTC_ERROR level leaves v and state as they were before the call. */
     FtcStatus (*do_step)(double *v, void *state, double t, double h, const FtcLog *log);
+    const FtcModelExchange *me;    /* NULL: the model has no Model Exchange interface */
 } FtcModel;
 
 /* Each component defines exactly one (in its <name>.c). */

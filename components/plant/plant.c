@@ -6,6 +6,10 @@
  * is plant_model.joint_accel with the parameter-only terms computed once at initialize;
  * every remaining operation is done in the Python order, so both give the same doubles.
  * paper_eq50 = true evaluates eq. 50 as printed (G11 with m1 lc2, C12 with dq1).
+ *
+ * Model Exchange: the continuous states are x = (q, dq) (the outputs q[i], dq[i] are the
+ * state variables), their derivatives rhs() below, the same function each RK4 stage of
+ * do_step calls. No events.
  */
 #include <math.h>
 #include <string.h>
@@ -48,6 +52,13 @@ static void accel(const PlantState *s, const double *x, double t1, double t2, do
     double det = m11 * m22 - m12 * m12;
     *a1 = (m22 * r1 - m12 * r2) / det;
     *a2 = (m11 * r2 - m12 * r1) / det;
+}
+
+/* dx/dt = (dq, ddq) at x with the total torque (u1, u2): one RK4 stage, one ME call. */
+static void rhs(const PlantState *s, const double *x, double u1, double u2, double *dx) {
+    dx[0] = x[2];
+    dx[1] = x[3];
+    accel(s, x, u1, u2, &dx[2], &dx[3]);
 }
 
 static void list4(char *buf, const double *x) {
@@ -140,17 +151,13 @@ static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLo
     memcpy(x, s->x, sizeof x);
     for (long k = 0; k < n; k++) {
         /* the model is autonomous: the substep times t + k dt are not needed */
-        k1[0] = x[2]; k1[1] = x[3];
-        accel(s, x, u1, u2, &k1[2], &k1[3]);
+        rhs(s, x, u1, u2, k1);
         for (int i = 0; i < 4; i++) xs[i] = x[i] + hdt * k1[i];
-        k2[0] = xs[2]; k2[1] = xs[3];
-        accel(s, xs, u1, u2, &k2[2], &k2[3]);
+        rhs(s, xs, u1, u2, k2);
         for (int i = 0; i < 4; i++) xs[i] = x[i] + hdt * k2[i];
-        k3[0] = xs[2]; k3[1] = xs[3];
-        accel(s, xs, u1, u2, &k3[2], &k3[3]);
+        rhs(s, xs, u1, u2, k3);
         for (int i = 0; i < 4; i++) xs[i] = x[i] + dt * k3[i];
-        k4[0] = xs[2]; k4[1] = xs[3];
-        accel(s, xs, u1, u2, &k4[2], &k4[3]);
+        rhs(s, xs, u1, u2, k4);
         for (int i = 0; i < 4; i++)
             x[i] = x[i] + dt6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
@@ -165,7 +172,59 @@ static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLo
     return FTC_OK;
 }
 
+/* ---- Model Exchange ---------------------------------------------------------------- */
+
+typedef char check_states[N_STATES == 4 && N_EVENT_INDICATORS == 0 ? 1 : -1];
+
+static void get_states(const void *state, double *x) {
+    memcpy(x, ((const PlantState *)state)->x, 4 * sizeof(double));
+}
+
+static void set_states(void *state, const double *x) {
+    memcpy(((PlantState *)state)->x, x, 4 * sizeof(double));
+}
+
+static void nominals(const void *state, double *nominal) {
+    (void)state;  /* angles and rates of order 1 (rad, rad/s) */
+    for (int i = 0; i < 4; i++) nominal[i] = 1.0;
+}
+
+static FtcStatus derivatives(const double *v, const void *state, double t, double *dx,
+                             const FtcLog *log) {
+    const PlantState *s = state;
+    double u1 = v[VR_tau_1] + v[VR_tau_ext_1], u2 = v[VR_tau_2] + v[VR_tau_ext_2];
+    char rt[32], r0[32], r1[32], list[4 * 32 + 16];
+    if (!(isfinite(u1) && isfinite(u2))) {
+        ftc_log(log, FTC_ERROR, "Plant at t = %s: input torque tau + tau_ext is not finite "
+                "([%s, %s])", ftc_repr(rt, t), ftc_repr(r0, u1), ftc_repr(r1, u2));
+        return FTC_DISCARD;
+    }
+    rhs(s, s->x, u1, u2, dx);
+    if (!(isfinite(dx[0]) && isfinite(dx[1]) && isfinite(dx[2]) && isfinite(dx[3]))) {
+        list4(list, s->x);
+        ftc_log(log, FTC_ERROR, "Plant at t = %s: derivatives are not finite at the state "
+                "(q, dq) = %s", ftc_repr(rt, t), list);
+        return FTC_DISCARD;
+    }
+    return FTC_OK;
+}
+
+static void indicators(const double *v, const void *state, double t, double *z) {
+    (void)v; (void)state; (void)t; (void)z;  /* no state events */
+}
+
+static FtcStatus event_update(double *v, void *state, double t, FtcEvent *event,
+                              const FtcLog *log) {
+    (void)v; (void)state; (void)t; (void)event; (void)log;  /* no discrete states */
+    return FTC_OK;
+}
+
+static const FtcModelExchange model_exchange = {
+    N_STATES, N_EVENT_INDICATORS, ME_STATE_ROWS, get_states, set_states, nominals,
+    derivatives, indicators, event_update
+};
+
 const FtcModel ftc_model = {
     MODEL_IDENTIFIER_STRING, INSTANTIATION_TOKEN, N_VARS, MODEL_VARS, sizeof(PlantState),
-    reset, check, initialize, outputs, do_step
+    reset, check, initialize, outputs, do_step, &model_exchange
 };

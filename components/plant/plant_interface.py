@@ -63,3 +63,13 @@ INPUTS_EXT = ("tau_ext[1]", "tau_ext[2]")
 STATES = ("q[1]", "q[2]", "dq[1]", "dq[2]")
 INITIAL = ("q0[1]", "q0[2]", "dq0[1]", "dq0[2]")
 PARAMS = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g")
+
+#: Model Exchange (ftcosim.fmubuild.me_description): the outputs q, dq are the continuous
+#: states; der(q) = dq, der(dq) = M(q)^-1 (tau + tau_ext - C(q, dq) dq - G(q)) (eq. 8).
+_ALL = (*STATES, *INPUTS_TAU, *INPUTS_EXT)
+ME_STATES = (
+    dict(name="q[1]", depends_on=("dq[1]",)),
+    dict(name="q[2]", depends_on=("dq[2]",)),
+    dict(name="dq[1]", depends_on=_ALL),
+    dict(name="dq[2]", depends_on=_ALL),
+)

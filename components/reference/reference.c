@@ -2,7 +2,8 @@
  * the C twin of reference_model.reference_scalar / Reference.py.
  *
  * No inputs and no continuous state: the outputs are a function of the communication
- * time t only, computed on read; do_step has nothing to integrate. Same operations in the
+ * time t only, computed on read; do_step has nothing to integrate. Model Exchange: no
+ * continuous states, no event indicators, no time events. Same operations in the
  * same order as the Python (dyd = (amp omega) cos, ddyd = ((-amp) omega) omega sin), so
  * both give the same doubles.
  */
@@ -95,7 +96,36 @@ static FtcStatus do_step(double *v, void *state, double t, double h, const FtcLo
     return FTC_OK;  /* nothing to integrate: the host advances the time */
 }
 
+/* ---- Model Exchange: a function of time, no states and no events --------------------- */
+
+typedef char check_states[N_STATES == 0 && N_EVENT_INDICATORS == 0 ? 1 : -1];
+
+static void no_states(const void *state, double *x) { (void)state; (void)x; }
+
+static void set_no_states(void *state, const double *x) { (void)state; (void)x; }
+
+static FtcStatus no_derivatives(const double *v, const void *state, double t, double *dx,
+                                const FtcLog *log) {
+    (void)v; (void)state; (void)t; (void)dx; (void)log;
+    return FTC_OK;
+}
+
+static void no_indicators(const double *v, const void *state, double t, double *z) {
+    (void)v; (void)state; (void)t; (void)z;
+}
+
+static FtcStatus no_event(double *v, void *state, double t, FtcEvent *event,
+                          const FtcLog *log) {
+    (void)v; (void)state; (void)t; (void)event; (void)log;
+    return FTC_OK;
+}
+
+static const FtcModelExchange model_exchange = {
+    N_STATES, N_EVENT_INDICATORS, ME_STATE_ROWS, no_states, set_no_states, no_states,
+    no_derivatives, no_indicators, no_event
+};
+
 const FtcModel ftc_model = {
     MODEL_IDENTIFIER_STRING, INSTANTIATION_TOKEN, N_VARS, MODEL_VARS, sizeof(ReferenceState),
-    reset, check, initialize, outputs, do_step
+    reset, check, initialize, outputs, do_step, &model_exchange
 };

@@ -13,6 +13,8 @@ import re
 from pathlib import Path
 from types import ModuleType
 
+from ftcosim.fmubuild.me_description import config_section
+
 __all__ = ["c_name", "config_header"]
 
 _TYPES = {"Real": "FTC_REAL", "Integer": "FTC_INTEGER", "Boolean": "FTC_BOOLEAN",
@@ -63,7 +65,8 @@ def config_header(itf: ModuleType, token: str) -> str:
     for row in rows:
         out.append(f'    {{"{row["name"]}", {_TYPES[row["type"]]}, '
                    f'{_CAUSALITIES[row["causality"]]}, {_start(row)}}},')
-    out += ["};", "", f"#endif /* {ident}_CONFIG_H */", ""]
+    out += ["};", "", "/* Model Exchange (ftcosim.fmubuild.me_description) */",
+            *config_section(itf), "", f"#endif /* {ident}_CONFIG_H */", ""]
     return "\n".join(out)
 
 

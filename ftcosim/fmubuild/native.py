@@ -37,6 +37,7 @@ from ftcosim.fmubuild.build import (
 )
 from ftcosim.fmubuild.build3 import _insert_definitions, _structure, _variable
 from ftcosim.fmubuild.cconfig import config_header
+from ftcosim.fmubuild.me_description import add_model_exchange2, add_model_exchange3
 
 __all__ = ["NATIVE_DIR", "CFLAGS", "PLATFORMS", "WIN64_CFLAGS", "WIN64_LDFLAGS", "TARGETS",
            "Target", "LOG_CATEGORIES", "build_native", "build_native_all", "native_token",
@@ -137,7 +138,8 @@ def native_token(name: str, fmi: int) -> str:
     flags = " | ".join(f"{t.name}: {' '.join(t.cflags + t.ldflags)}" for t in TARGETS.values())
     digest = hashlib.sha256(f"native fmi{fmi} {flags}".encode())
     for path in [itf_file, *source_files(name, fmi), *(NATIVE_DIR / h for h in HEADERS),
-                 Path(__file__), Path(config_header.__code__.co_filename)]:
+                 Path(__file__), Path(config_header.__code__.co_filename),
+                 Path(add_model_exchange2.__code__.co_filename)]:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     return "{" + str(uuid.uuid5(_NAMESPACE, digest.hexdigest())) + "}"
@@ -180,7 +182,9 @@ def model_description2(itf: ModuleType, token: str, c_files: list[str]) -> bytes
     ET.SubElement(root, "ModelStructure")
     xml = complete_model_description(ET.tostring(root), itf, token,
                                      needs_execution_tool=False)
-    return xml
+    root = ET.fromstring(xml)
+    add_model_exchange2(root, itf)  # the same binary serves both interfaces
+    return pretty_xml(root)
 
 
 def model_description3(itf: ModuleType, token: str) -> bytes:
@@ -207,6 +211,7 @@ def model_description3(itf: ModuleType, token: str) -> bytes:
         mv.append(_variable(row, vr))
     _structure(ET.SubElement(root, "ModelStructure"), rows, first_vr=1)
     _insert_definitions(root, [*rows, {"unit": "s"}], getattr(itf, "ENUMERATIONS", {}))
+    add_model_exchange3(root, itf)  # the same binary serves both interfaces
     return pretty_xml(root)
 
 
