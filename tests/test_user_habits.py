@@ -237,3 +237,11 @@ def test_every_command_has_a_description(capsys) -> None:
     sub = next(a for a in parser._actions if a.dest == "command")
     missing = sorted(name for name, p in sub.choices.items() if not p.description)
     assert missing == []
+
+
+def test_table2_notes_write_the_windows_as_the_model_does() -> None:
+    from ftcosim.paper.reproduce import _TABLE2_NOTES
+
+    text = " ".join(_TABLE2_NOTES.split())
+    assert "[5, 10), [13, 18) s: the fault acts from t_on up to, not at, t_off" in text
+    assert "[5, 10]" not in text and "both ends included" not in text

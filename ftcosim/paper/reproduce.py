@@ -376,9 +376,10 @@ def horizon_warning(stop: float | None) -> str | None:
             "(which cover both windows): no ratio is given")
 
 
-_WINDOWS_TEXT = ", ".join(f"[{a:g}, {b:g}]" for a, b in FAULT_WINDOWS)
+_WINDOWS_TEXT = ", ".join(f"[{a:g}, {b:g})" for a, b in FAULT_WINDOWS)
 _TABLE2_NOTES = f"""Columns. "e1i max, faults": Table 2's quantity, max |e1_i| over the samples
-inside the fault windows of eq. 52 ({_WINDOWS_TEXT} s, both ends included); "paper": the
+t_on <= t <= t_off of the fault windows of eq. 52 ({_WINDOWS_TEXT} s: the fault acts from
+t_on up to, not at, t_off; the sample at t_off, the error the fault left, counts); "paper": the
 paper's Table 2; "ratio": ours / the paper's. "window": the same maximum per fault window.
 "recovery [s]": seconds from the window's onset until |e1_i| is back inside the band
 |e1_i| < {RECOVERY_BAND:g} rad for good (it stays inside until the window closes); 0.000:
