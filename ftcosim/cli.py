@@ -174,7 +174,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         try:
             # keep_data=False: the rows go to the files; the constraint check reads them back.
             result = run_wiring(wiring, out=folder, progress=progress, keep_data=False,
-                                result_format=args.format)
+                                result_format=args.format, real_time=args.real_time)
         finally:
             progress.close()
     finally:
@@ -184,6 +184,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"{Path(args.scenario).name}: completed {meta['steps']} steps to "
           f"t = {meta['stop_time_reached']:.6g} s in {meta['wall_time_s']:.2f} s"
           + (f"; results in {files}" if files else ""))
+    if "real_time" in meta:
+        rt = meta["real_time"]
+        print(f"real time x{rt['factor']:g}: {rt['missed_deadlines']} of {rt['points']} "
+              f"points late (max {1e3 * rt['max_lateness_s']:.3g} ms, p99 "
+              f"{1e3 * rt['p99_lateness_s']:.3g} ms)")
     broken = _constraint_summary(result, wiring, tally)
     strict = args.strict or scenario.experiment.strict
     if broken:
@@ -317,6 +322,15 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _real_time_factor(text: str) -> float:
+    from ftcosim.master.realtime import check_factor
+
+    try:
+        return check_factor(float(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 _FMUS_HELP = ("native: the FMUs the scenario names (default); python: the pythonfmu twin "
               "of each, <dir>/python/<Name>.fmu ([experiment] fmus)")
 _FMU_HELP = ("use this FMU file for component COMP (path relative to the working "
@@ -331,6 +345,9 @@ _RUN_EXAMPLES = """example:
 
   ftcosim run fmus/Plant.fmu --set q0=0.3 --input tau.csv
       (one FMU alone; its columns are named plant.q[1], ...)
+
+  ftcosim run scenarios/paper.toml --stop 5 --real-time
+      (paced to the wall clock: 5 s of simulation take 5 s)
 
 writes OUT/<scenario>.csv and OUT/<scenario>.json; a progress bar shows on a terminal.
 exit 3 with --strict when the summary at the end lists a broken constraint.
@@ -382,6 +399,11 @@ def _add_core(sub: Any) -> None:
     p.add_argument("--input", metavar="CSV",
                    help="a run of one FMU: its inputs from this CSV (first column time, the "
                         "others named by input variables), as fmpy simulate --input-file")
+    p.add_argument("--real-time", nargs="?", const=1.0, type=_real_time_factor,
+                   metavar="FACTOR",
+                   help="pace communication points to the wall clock, FACTOR times faster "
+                        "than physical time (default 1); lateness is reported in the JSON "
+                        "(docs/scenarios.md, 'Real time')")
     p.add_argument("--strict", action="store_true",
                    help="exit 3 when a constraint broke or an FMU warned (see the summary "
                         "at the end of the run; [experiment] strict = true)")

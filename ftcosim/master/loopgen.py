@@ -261,7 +261,8 @@ def compile_loop(stepper: Any) -> tuple[Callable[[int, int], None], str]:
                  apply_output_events=apply_out_events, propagate=stepper.propagate,
                  tune=stepper.tune, refill_signals=refill, next_boundary=next_boundary,
                  progress=stepper.progress, tick=max(1, n // 200), block=width,
-                 stop_flag=stepper.stop, Interrupted=Interrupted)
+                 stop_flag=stepper.stop, Interrupted=Interrupted,
+                 pace=stepper.pacer.wait if stepper.pacer is not None else None)
     clash = set(fixed) & set(ns)
     assert not clash, clash  # node names always carry a suffix: cannot meet these
     ns.update(fixed)
@@ -286,6 +287,8 @@ def compile_loop(stepper: Any) -> tuple[Callable[[int, int], None], str]:
     lines += ["            " + line for line in step]
     lines += writer.lines
     tail = []
+    if stepper.pacer is not None:
+        tail += ["pace(t0 + j * h)"]
     if stepper.progress is not None:
         tail += ["if k % tick == 0:", "    progress(j, n_steps)"]
     tail += ["if stop_flag.signum:", "    raise Interrupted(stop_flag.signum, t0 + j * h)"]

@@ -5,11 +5,13 @@ import logging
 import platform
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ftcosim.master.errors import SimulationError
 from ftcosim.master.interrupts import Interrupted, StopFlag, deferred_signals
+from ftcosim.master.realtime import Pacer, check_factor
 from ftcosim.master.recorder import (
     Recorder,
     Result,
@@ -100,12 +102,67 @@ def _prepare_folder(folder: Path) -> None:
 KEEP_LIMIT_BYTES = 256 * 2**20
 
 
+@dataclass(frozen=True)
+class RunOptions:
+    """How :func:`run_wiring` runs a checked scenario (everything but the scenario)."""
+
+    out: str | Path | None = None
+    progress: Callable[[int, int], None] | None = None
+    result_format: str | Sequence[str] | None = None
+    keep_data: bool | None = None
+    writer: str | bool = "auto"
+    compiled: bool = True
+    chunk_rows: int | None = None
+    real_time: float | None = None
+
+
 def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
                progress: Callable[[int, int], None] | None = None,
                result_format: str | Sequence[str] | None = None,
                keep_data: bool | None = None, writer: str | bool = "auto",
-               compiled: bool = True, chunk_rows: int | None = None) -> Result:
-    """Run a validated scenario. On failure raises SimulationError with ``.result`` set.
+               compiled: bool = True, chunk_rows: int | None = None,
+               real_time: float | None = None) -> Result:
+    """Run a validated scenario (from :func:`check_scenario`).
+
+    Parameters
+    ----------
+    wiring
+        The checked scenario.
+    out
+        Folder for the result files and ``<stem>.json``; ``None``: no files.
+    progress
+        Called as ``progress(points_done, points_total)`` about 200 times per run.
+    result_format
+        ``"csv"`` (default), ``"npy"``, ``"npz"`` or several (``"csv,npz"``); ``None``:
+        the scenario's ``[record] format``.
+    keep_data
+        Keep the rows in memory for ``Result.data`` (see below).
+    writer
+        ``"inline"``, ``"thread"``, ``"process"`` or ``"auto"`` (see below).
+    compiled
+        ``False`` interprets the step plan instead of the compiled loop (same results).
+    chunk_rows
+        Rows per chunk handed to the result files.
+    real_time
+        A real-time factor: each communication point waits for its wall-clock time
+        (:mod:`ftcosim.master.realtime`; the JSON reports lateness under ``real_time``).
+
+    Returns
+    -------
+    Result
+        ``status`` ``"completed"``; ``.data``, ``.meta`` (the JSON), ``.paths``.
+
+    Raises
+    ------
+    SimulationError
+        An FMU failed or returned NaN/Inf; ``.result`` holds the rows up to the last
+        good step (also written to the files).
+    Interrupted
+        SIGINT or SIGTERM (below); ``.result`` as above.
+    ResultWriteError
+        The result folder cannot be written (before any FMU is loaded).
+    ValueError
+        ``real_time`` is not a finite number > 0.
 
     With ``out``, the result files (``result_format``: ``csv`` by default, ``npy``,
     ``npz``, or several, e.g. ``"csv,npz"``; else the scenario's ``record.format`` if it
@@ -126,10 +183,13 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     raised. A signal that arrives after the last step still raises it, with the complete
     result, so that a caller running many scenarios stops.
     """
+    if real_time is not None:
+        check_factor(real_time)
+    opts = RunOptions(out, progress, result_format, keep_data, writer, compiled, chunk_rows,
+                      real_time)
     flag = StopFlag()
     with deferred_signals(flag):
-        result = _run_deferred(wiring, flag, out, progress, result_format, keep_data, writer,
-                               compiled, chunk_rows)
+        result = _run_deferred(wiring, flag, opts)
     if flag.signum:
         stopped = Interrupted(flag.signum, result.meta.get("stop_time_reached"))
         stopped.result = result
@@ -137,17 +197,18 @@ def run_wiring(wiring: Wiring, *, out: str | Path | None = None,
     return result
 
 
-def _run_deferred(wiring: Wiring, flag: StopFlag, out: str | Path | None,
-                  progress: Callable[[int, int], None] | None,
-                  result_format: str | Sequence[str] | None, keep_data: bool | None,
-                  writer: str | bool, compiled: bool, chunk_rows: int | None) -> Result:
+def _run_deferred(wiring: Wiring, flag: StopFlag, opts: RunOptions) -> Result:
     scenario = wiring.scenario
+    out, keep_data, chunk_rows = opts.out, opts.keep_data, opts.chunk_rows
+    result_format, writer = opts.result_format, opts.writer
     formats = normalise_formats(scenario.record.format if result_format is None
                                 else result_format)
     system = build_system(wiring)
     # Extrapolation, adaptive steps and rates run in their own stepper; all else as before.
     kind = ControlledStepper if needs_control(scenario) else Stepper
-    stepper = kind(system, None, progress, compiled=compiled, stop=flag)
+    stepper = kind(system, None, opts.progress, compiled=opts.compiled, stop=flag)
+    if opts.real_time is not None:
+        stepper.pacer = Pacer(opts.real_time, stop=flag)
     meta = _meta(scenario, wiring, stepper)
     names = ["time"] + [p.name for p in wiring.record]
     rows = stepper.n_steps // max(1, scenario.record.every) + 2
@@ -244,16 +305,7 @@ def _finish(stepper: Stepper, recorder: Recorder, status_file: StatusFile | None
             write_error = exc
     if write_error is not None:
         recorder.abort()
-    exp = stepper.system.wiring.scenario.experiment
-    meta.update(wall_time_s=time.perf_counter() - wall, steps=stepper.k,
-                n_steps=stepper.n_steps,
-                stop_time_reached=stepper.time(stepper.k) if recorder.n else exp.start)
-    if isinstance(stepper, ControlledStepper):
-        meta["step_control"] = stepper.step_statistics()
-    groups = {n.name: n.slave.statistics() for n in stepper.system.nodes
-              if hasattr(n.slave, "me_group_statistics")}
-    if groups:  # Model Exchange groups: solver, states, events, RHS evaluations
-        meta["model_exchange"] = groups
+    meta.update(_run_statistics(stepper, recorder, wall))
     for attempt in range(2):
         if write_error is not None and status != "interrupted":
             status = "failed"
@@ -274,6 +326,23 @@ def _finish(stepper: Stepper, recorder: Recorder, status_file: StatusFile | None
                 break  # already failed for the files: the JSON is written as far as it goes
             write_error = exc  # the JSON failed on its own: say so in it, once more
     return write_error
+
+
+def _run_statistics(stepper: Stepper, recorder: Recorder, wall: float) -> dict[str, Any]:
+    """What the JSON says of how the run went: time, steps, and each mechanism's figures."""
+    exp = stepper.system.wiring.scenario.experiment
+    out: dict[str, Any] = dict(
+        wall_time_s=time.perf_counter() - wall, steps=stepper.k, n_steps=stepper.n_steps,
+        stop_time_reached=stepper.time(stepper.k) if recorder.n else exp.start)
+    if isinstance(stepper, ControlledStepper):
+        out["step_control"] = stepper.step_statistics()
+    if stepper.pacer is not None:
+        out["real_time"] = stepper.pacer.statistics()
+    groups = {n.name: n.slave.statistics() for n in stepper.system.nodes
+              if hasattr(n.slave, "me_group_statistics")}
+    if groups:  # Model Exchange groups: solver, states, events, RHS evaluations
+        out["model_exchange"] = groups
+    return out
 
 
 def _one_line(lines: list[str]) -> str:
@@ -307,7 +376,8 @@ def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | No
         sets: dict[str, Any] | None = None, fmus: str | None = None,
         progress: Callable[[int, int], None] | None = None,
         result_format: str | Sequence[str] | None = None, keep_data: bool | None = None,
-        writer: str | bool = "auto", swap: dict[str, str | Path] | None = None) -> Result:
+        writer: str | bool = "auto", swap: dict[str, str | Path] | None = None,
+        real_time: float | None = None) -> Result:
     """Run ``scenario`` (a TOML path) and return its :class:`Result`.
 
     ``stop``, ``step``, ``algorithm`` override the experiment; ``sets`` maps
@@ -320,9 +390,10 @@ def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | No
     rows stay in memory and ``Result.data`` is read back from the file on first use).
     Raises ScenarioError on bad input and SimulationError (with ``.result``, the results
     up to the last good step) on failure; an output folder that cannot be written raises
-    :class:`ResultWriteError` (an OSError) before any FMU is loaded.
+    :class:`ResultWriteError` (an OSError) before any FMU is loaded. ``real_time``:
+    pace the run to the wall clock with that factor (:func:`run_wiring`).
     """
     wiring = check_scenario(scenario, stop=stop, step=step, algorithm=algorithm, sets=sets,
                             fmus=fmus, swap=swap)
     return run_wiring(wiring, out=out, progress=progress, result_format=result_format,
-                      keep_data=keep_data, writer=writer)
+                      keep_data=keep_data, writer=writer, real_time=real_time)

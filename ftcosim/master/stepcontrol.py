@@ -380,6 +380,8 @@ class ControlledStepper(Stepper):
                 self.mode = "fixed"
             else:
                 self.snapshot = Snapshot(self.system)
+        if self.pacer is not None:
+            self.pacer.start(self.time(self.k))
         try:
             self._loop()
         finally:
@@ -436,6 +438,8 @@ class ControlledStepper(Stepper):
         fixed_grid = self.ratio == 1 and self.mode == "fixed"
         self.recorder.sample(j if fixed_grid else self.accepted, self.time(j),
                              final=j == self.n_end)
+        if self.pacer is not None:
+            self.pacer.wait(self.time(j))
         if self.progress is not None and self.accepted % 100 == 0:
             self.progress(j, self.n_end)
         self.after_step()

@@ -36,6 +36,7 @@ from ftcosim.master.plan import (
     Record,
     SetInputs,
 )
+from ftcosim.master.realtime import Pacer
 from ftcosim.master.recorder import Recorder
 from ftcosim.master.system import Node, NonFinite, System
 from ftcosim.master.values import apply_in_events, apply_out_events, check_finite
@@ -81,6 +82,9 @@ class Stepper:
         """The compiled loop's Python source (after :meth:`advance` compiled it)."""
         self.stop = StopFlag() if stop is None else stop
         """Set on SIGINT/SIGTERM (:mod:`ftcosim.master.interrupts`); read after each step."""
+        self.pacer: Pacer | None = None
+        """Real-time pacing (:mod:`ftcosim.master.realtime`): each recorded point waits
+        for its wall-clock time."""
         self.recorder: Recorder = None  # type: ignore[assignment] - attach() before running
         if recorder is not None:
             self.attach(recorder)
@@ -248,6 +252,8 @@ class Stepper:
         j = k + 1
         self.k = j
         self.recorder.sample(j, self.t0 + j * self.h, final=j == self.n_steps)
+        if self.pacer is not None:
+            self.pacer.wait(self.t0 + j * self.h)
 
     def tune(self, k: int) -> None:
         """Set tunable parameters whose events start or stop at step k."""
@@ -267,8 +273,12 @@ class Stepper:
         """Run from the current point to the stop time."""
         if self.uses_compiled_loop():
             loop, self.loop_source = compile_loop(self)
+            if self.pacer is not None:
+                self.pacer.start(self.time(self.k))
             loop(self.k, self.n_steps)
             return
+        if self.pacer is not None:
+            self.pacer.start(self.time(self.k))
         n, progress = self.n_steps, self.progress
         tick = max(1, n // 200)
         bounds = set().union(*(pe.boundaries() for pe in self.system.param_events))
