@@ -35,6 +35,8 @@ from __future__ import annotations
 import argparse
 import ast
 import copy
+import datetime
+import hashlib
 import json
 import os
 import shutil
@@ -49,15 +51,18 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
-DEFAULT_MODULES = ("ftcosim/master/events.py", "ftcosim/master/algorithms.py",
-                   "ftcosim/master/system.py", "ftcosim/master/recorder.py",
-                   "ftcosim/master/signals.py", "ftcosim/master/validate.py")
+#: The master core: the step plan and its executors (plan, algorithms, stepper, loopgen,
+#: values), events, system ordering, recording, signal sources, validation.
+DEFAULT_MODULES = tuple(f"ftcosim/master/{m}.py" for m in (
+    "plan", "algorithms", "stepper", "loopgen", "values", "events", "system", "recorder",
+    "signals", "validate"))
 #: Test files run against the mutants: the master's own tests on mock FMUs (the paper
 #: loop tests need the real FMUs built, which would cost a minute per child), and the
 #: tests of streamed results, parameter values, bad input and interrupts.
 DEFAULT_TESTS = "tests/test_master_*.py"
 EXCLUDE_TESTS = ("tests/test_master_paper.py",)
-EXTRA_TESTS = ("tests/test_recorder_stream.py", "tests/test_result_sinks.py",
+EXTRA_TESTS = ("tests/test_mutants_*.py", "tests/test_step_plans.py",
+               "tests/test_recorder_stream.py", "tests/test_result_sinks.py",
                "tests/test_parameter_values.py", "tests/test_bad_inputs.py",
                "tests/test_interrupts.py")
 COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "__pycache__",
@@ -75,6 +80,9 @@ class Mutant:
     before: str
     after: str
     source: str = ""          # the stripped source line, the mutant's stable name
+    function: str = ""        # qualified name of the enclosing def or class ("<module>")
+    context: str = ""         # hash of the line and its code neighbours (entry_context)
+    nth: int = 1              # 1 for the first mutant of this line with this change, 2 ...
     status: str = "pending"   # killed | survived | timeout | uncovered | equivalent
     tests_run: int = 0
     killer: str = ""
@@ -275,6 +283,45 @@ class _Mutator(ast.NodeTransformer):
         return node
 
 
+def _scopes(tree: ast.Module) -> list[tuple[int, int, str]]:
+    """(first line, last line, qualified name) of every def and class."""
+    out: list[tuple[int, int, str]] = []
+
+    def walk(node: ast.AST, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                name = f"{prefix}.{child.name}" if prefix else child.name
+                out.append((child.lineno, child.end_lineno or child.lineno, name))
+                walk(child, name)
+            else:
+                walk(child, prefix)
+
+    walk(tree, "")
+    return out
+
+
+def _function_of(line: int, scopes: list[tuple[int, int, str]]) -> str:
+    inside = [s for s in scopes if s[0] <= line <= s[1]]
+    return max(inside)[2] if inside else "<module>"
+
+
+def entry_context(lines: list[str], line: int) -> str:
+    """8 hex digits naming a line with its neighbours: the nearest code line (not blank,
+    not a comment) before and after it, stripped. An identical line elsewhere in the same
+    function with other neighbours gets another context."""
+    def code(i: int, step: int) -> str:
+        while 0 <= i < len(lines):
+            text = lines[i].strip()
+            if text and not text.startswith("#"):
+                return text
+            i += step
+        return ""
+
+    cur = lines[line - 1].strip() if 0 < line <= len(lines) else ""
+    text = "\n".join((code(line - 2, -1), cur, code(line, 1)))
+    return hashlib.sha1(text.encode()).hexdigest()[:8]
+
+
 def enumerate_mutants(root: Path, modules: list[str]) -> tuple[list[Mutant], dict]:
     mutants, trees = [], {}
     for mod in modules:
@@ -284,50 +331,136 @@ def enumerate_mutants(root: Path, modules: list[str]) -> tuple[list[Mutant], dic
         sites = _Sites()
         sites.visit(tree)
         trees[mod] = (tree, sites.sites)
+        scopes = _scopes(tree)
+        on_line: dict[tuple[int, str, str, str], int] = {}
         for i, (_nid, op, before, after, line) in enumerate(sites.sites):
+            key = (line, op, before, after)
+            on_line[key] = on_line.get(key, 0) + 1
             mutants.append(Mutant(mod, i, line, op, before, after,
-                                  source=lines[line - 1].strip() if line else ""))
+                                  source=lines[line - 1].strip() if line else "",
+                                  function=_function_of(line, scopes),
+                                  context=entry_context(lines, line), nth=on_line[key]))
     return mutants, trees
 
 
 EQUIVALENT = HERE / "equivalent.txt"
+RECHECK_PREFIX = "# last recheck:"
 
 
-def load_equivalent(path: Path = EQUIVALENT) -> dict[tuple[str, str, str, str, str, int], str]:
-    """Reviewed survivors that no test can kill (the program behaves the same), by name.
+@dataclass
+class Entry:
+    """One line of equivalent.txt: the mutant it names and why it changes nothing."""
 
-    One per line: ``module | source line | operator | before -> after | n | reason``, n
-    counting the mutants of the module with the same source line and change (1 for the
-    first); lines starting with # are comments. Matched by text, not index, so they
-    survive edits elsewhere in the module.
+    line: int                 # line number in equivalent.txt
+    key: tuple[str, str, str, str, str, str, int, str]
+    reason: str
+
+    def describe(self) -> str:
+        module, function, source, op, before, after, nth, ctx = self.key
+        return f"{module} | {function} | {source} | {op} | {before} -> {after} | {nth} | {ctx}"
+
+
+def mutant_key(m: Mutant) -> tuple[str, str, str, str, str, str, int, str]:
+    return (m.module, m.function, m.source, m.operator, m.before, m.after, m.nth, m.context)
+
+
+def entry_text(m: Mutant, reason: str = "REASON") -> str:
+    """The equivalent.txt line naming ``m``."""
+    return (f"{m.module} | {m.function} | {m.source} | {m.operator} | {m.before} -> {m.after}"
+            f" | {m.nth} | {m.context} | {reason}")
+
+
+def load_equivalent(path: Path = EQUIVALENT) -> list[Entry]:
+    """Reviewed survivors that no test can kill (the program behaves the same).
+
+    One per line: ``module | function | source line | operator | before -> after | n |
+    context | reason``: ``function`` is the qualified name of the enclosing def or class,
+    ``n`` counts the mutants of that line with the same change (1 for the first, in the
+    line's order), ``context`` is :func:`entry_context` of the line (its text and its code
+    neighbours). Lines starting with # are comments. :func:`match_entries` checks that
+    each entry names exactly one mutant of today's code.
     """
-    out = {}
+    out: list[Entry] = []
     if not path.is_file():
         return out
-    for raw in path.read_text(encoding="utf-8").splitlines():
+    for no, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
         if not raw.strip() or raw.lstrip().startswith("#"):
             continue
         # a source line may hold " | " itself (the or operator): its fields are the middle
         parts = [x.strip() for x in raw.split(" | ")]
-        module, op, change, nth, reason = parts[0], *parts[-4:]
-        source = " | ".join(parts[1:-4])
+        if len(parts) < 8 or " -> " not in parts[-4] or not parts[-3].isdigit():
+            raise SystemExit(f"{path.name}:{no}: not an entry (module | function | source | "
+                             f"operator | before -> after | n | context | reason): {raw[:80]}")
+        module, function = parts[0], parts[1]
+        op, change, nth, ctx, reason = parts[-5:]
+        source = " | ".join(parts[2:-5])
         before, after = (x.strip() for x in change.split(" -> ", 1))
-        out[(module, source, op, before, after, int(nth))] = reason
+        out.append(Entry(no, (module, function, source, op, before, after, int(nth), ctx),
+                         reason))
     return out
 
 
-def mutant_key(m: Mutant, seen: dict) -> tuple[str, str, str, str, str, int]:
-    base = (m.module, m.source, m.operator, m.before, m.after)
-    seen[base] = seen.get(base, 0) + 1
-    return (*base, seen[base])
+def last_recheck(path: Path = EQUIVALENT) -> str:
+    """What the ``# last recheck:`` line of equivalent.txt says (date, commit, how)."""
+    if path.is_file():
+        for raw in path.read_text(encoding="utf-8").splitlines():
+            if raw.startswith(RECHECK_PREFIX):
+                return raw[len(RECHECK_PREFIX):].strip()
+    return "never"
 
 
-def mark_equivalent(mutants: list[Mutant], known: dict) -> None:
-    seen: dict = {}
-    for m in sorted(mutants, key=lambda x: (x.module, x.index)):
-        reason = known.get(mutant_key(m, seen))
-        if reason is not None and m.status in ("survived", "uncovered"):
-            m.status, m.note = "equivalent", reason
+def match_entries(mutants: list[Mutant], entries: list[Entry], modules: list[str],
+                  path: Path = EQUIVALENT) -> tuple[dict[tuple[str, int], Entry], list[str]]:
+    """(mutant id -> its entry, problems): every entry of ``modules`` must name exactly one
+    mutant, and no mutant may be named twice. Entries of other modules are not checked."""
+    by_key: dict[tuple, list[Mutant]] = {}
+    for m in mutants:
+        by_key.setdefault(mutant_key(m), []).append(m)
+    found: dict[tuple[str, int], Entry] = {}
+    problems = []
+    for e in entries:
+        if e.key[0] not in modules:
+            continue
+        hits = by_key.get(e.key, [])
+        if not hits:
+            problems.append(f"{path.name}:{e.line}: matches no mutant of today's code: "
+                            f"{e.describe()}")
+        elif len(hits) > 1:
+            problems.append(f"{path.name}:{e.line}: matches {len(hits)} mutants (lines "
+                            f"{', '.join(str(m.line) for m in hits)}): {e.describe()}")
+        else:
+            mid = (hits[0].module, hits[0].index)
+            if mid in found:
+                problems.append(f"{path.name}:{e.line}: names the same mutant as line "
+                                f"{found[mid].line}: {e.describe()}")
+            found[mid] = e
+    return found, problems
+
+
+def checked_entries(mutants: list[Mutant], modules: list[str],
+                    path: Path = EQUIVALENT) -> dict[tuple[str, int], Entry]:
+    """The entries of ``modules`` by mutant id; exits with one line per stale entry."""
+    found, problems = match_entries(mutants, load_equivalent(path), modules, path)
+    if problems:
+        raise SystemExit("\n".join(problems) + f"\n{len(problems)} stale entries in "
+                         f"{path}: fix or remove them (--list --entries prints the entry of "
+                         "every mutant)")
+    return found
+
+
+def mark_equivalent(mutants: list[Mutant], known: dict[tuple[str, int], Entry],
+                    when: str) -> None:
+    """Listed mutants a run found alive are equivalent; killed ones keep their status and
+    are reported (their entry is wrong)."""
+    for m in mutants:
+        e = known.get((m.module, m.index))
+        if e is None:
+            continue
+        if m.status in ("survived", "uncovered", "equivalent"):
+            m.status, m.note = "equivalent", f"{e.reason} ({when})"
+        elif m.status in ("killed", "timeout"):
+            m.note = (m.note + "; " if m.note else "") + \
+                f"listed in equivalent.txt line {e.line}, but killed: remove the entry"
 
 
 # ---- running --------------------------------------------------------------------------
@@ -500,9 +633,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="write the report again from earlier runs' mutants.json (a later "
                          "file's results replace an earlier one's for the mutants it ran), "
                          "with equivalent.txt as it is now; runs nothing")
+    ap.add_argument("--entries", action="store_true",
+                    help="with --list: print each mutant as its equivalent.txt entry")
+    ap.add_argument("--skip-equivalent", action="store_true",
+                    help="do not run the mutants listed in equivalent.txt (by default they "
+                         "are run like any other: a listed one that a test kills counts as "
+                         "killed and its entry is reported as wrong)")
     ap.add_argument("--check-equivalent", action="store_true",
-                    help="also run the mutants listed in equivalent.txt (a listed one that "
-                         "a test kills counts as killed)")
+                    help="run only the mutants listed in equivalent.txt (with --only: "
+                         "those of them)")
     args = ap.parse_args(argv)
     # Started in the background, a shell leaves SIGINT ignored: let INT and TERM end the
     # run through the cleanup below (the scratch copies are removed).
@@ -511,18 +650,21 @@ def main(argv: list[str] | None = None) -> int:
 
     repo = args.repo.resolve()
     mutants, trees = enumerate_mutants(repo, args.modules)
+    equivalent = repo / EQUIVALENT.relative_to(REPO)
+    listed = checked_entries(mutants, args.modules, equivalent)
     if args.list:
         for m in mutants:
-            print(f"{m.module}:{m.index} line {m.line} {m.operator}: {m.before} -> {m.after}")
-        print(f"{len(mutants)} mutants")
+            mark = " [equivalent]" if (m.module, m.index) in listed else ""
+            print(f"{m.module}:{m.index} {entry_text(m, '')[:-3]}" if args.entries else
+                  f"{m.module}:{m.index} line {m.line} {m.operator}: {m.before} -> "
+                  f"{m.after}{mark}")
+        print(f"{len(mutants)} mutants, {len(listed)} listed as equivalent")
         return 0
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     if args.rescore:
-        return rescore(args.rescore, out, repo)
-    tests = args.tests or sorted(
-        str(p.relative_to(repo)) for p in repo.glob(DEFAULT_TESTS)
-        if str(p.relative_to(repo)) not in EXCLUDE_TESTS) + list(EXTRA_TESTS)
+        return rescore(args.rescore, out, repo, mutants, listed, equivalent)
+    tests = args.tests or default_tests(repo)
 
     tmp = Path(tempfile.mkdtemp(prefix="ftcosim-mutation-"))
     try:
@@ -587,26 +729,39 @@ def main(argv: list[str] | None = None) -> int:
 
         selected = mutants if args.only is None else [
             m for m in mutants if f"{m.module}:{m.index}" in set(args.only)]
-        if not args.check_equivalent:
-            # Reviewed equivalents are not run again (each would run every test reaching it).
-            reviewed = load_equivalent()
-            seen: dict = {}
-            for m in sorted(mutants, key=lambda x: (x.module, x.index)):
-                reason = reviewed.get(mutant_key(m, seen))
-                if reason is not None:
-                    m.status, m.note = "equivalent", reason + " (reviewed; not rerun)"
-            skipped = sum(m.status == "equivalent" for m in selected)
-            print(f"{skipped} mutants reviewed as equivalent are not run "
-                  "(--check-equivalent runs them)", flush=True)
+        if args.check_equivalent:
+            selected = [m for m in selected if (m.module, m.index) in listed]
+        today = datetime.date.today().isoformat()
+        if args.skip_equivalent:
+            # Each listed mutant would run every test reaching it: a quick run skips them.
+            for m in selected:
+                if (m.module, m.index) in listed:
+                    m.status = "equivalent"
+            when = f"not rerun; last recheck: {last_recheck(equivalent)}"
+            print(f"{sum(m.status == 'equivalent' for m in selected)} mutants listed as "
+                  "equivalent are not run (--skip-equivalent)", flush=True)
             selected_run = [m for m in selected if m.status != "equivalent"]
         else:
+            when = f"rechecked {today}"
             selected_run = selected
         _run_mutants(selected_run, trees, scratch, tmp, tests, cov, cover, lines_of, args.jobs,
-                     args.timeout_factor, lambda: _write(out, selected, repo, tests, base))
-        _write(out, selected, repo, tests, base)
+                     args.timeout_factor,
+                     lambda: _write(out, selected, repo, tests, base, listed, when))
+        _write(out, selected, repo, tests, base, listed, when)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0
+
+
+def default_tests(repo: Path) -> list[str]:
+    """The default test files of ``repo`` (globs expanded, EXCLUDE_TESTS left out)."""
+    found: list[str] = []
+    for pattern in (DEFAULT_TESTS, *EXTRA_TESTS):
+        for p in sorted(repo.glob(pattern)):
+            name = str(p.relative_to(repo))
+            if name not in EXCLUDE_TESTS and name not in found:
+                found.append(name)
+    return found
 
 
 def _run_mutants(selected: list[Mutant], trees: dict, scratch: Path, tmp: Path, tests: list[str],
@@ -640,7 +795,10 @@ def _run_mutants(selected: list[Mutant], trees: dict, scratch: Path, tmp: Path, 
             budget = total_time if nodes == ["ALL"] else \
                 sum(cov["durations"].get(x, 5.0) for x in nodes)
             m.tests_run = len(run_nodes)
-            pid = _spawn(lambda a=("-x", *run_nodes), r=slot: _child_pytest(r, list(a)))
+            killer_file = slot.parent / f"{slot.name}.killer"
+            killer_file.unlink(missing_ok=True)
+            pid = _spawn(lambda a=("-x", *run_nodes), r=slot, f=killer_file: _child_pytest(
+                r, list(a), [_Killer(f)]))
             t0 = time.monotonic()
             running[pid] = (m, slot, original, t0, t0 + 30.0 + timeout_factor * budget)
         for pid in list(running):
@@ -651,6 +809,9 @@ def _run_mutants(selected: list[Mutant], trees: dict, scratch: Path, tmp: Path, 
             del running[pid]
             (slot / m.module).write_bytes(original)
             free.append(slot)
+            killer_file = slot.parent / f"{slot.name}.killer"
+            if killer_file.is_file():
+                m.killer = killer_file.read_text()
             m.seconds = round(time.monotonic() - t0, 2)
             if code is None:
                 m.status = "timeout"
@@ -667,6 +828,21 @@ def _run_mutants(selected: list[Mutant], trees: dict, scratch: Path, tmp: Path, 
         time.sleep(0.02)
 
 
+class _Killer:
+    """pytest plugin writing the first failing test's id to ``path`` (the killer)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def pytest_runtest_logreport(self, report) -> None:
+        if report.failed and not self.path.exists():
+            self.path.write_text(report.nodeid)
+
+    def pytest_collectreport(self, report) -> None:
+        if report.failed and not self.path.exists():
+            self.path.write_text(f"{report.nodeid or '<collection>'} (collection)")
+
+
 def _share_mocks(scratch: Path, cache: Path) -> None:
     """Build the mock FMUs once; every child gets them from ``mock_dir`` without a build."""
     code = ("import shutil, sys; sys.path.insert(0, 'tests'); "
@@ -679,23 +855,36 @@ def _share_mocks(scratch: Path, cache: Path) -> None:
     mocks.mock_dir = lambda: cache
 
 
-def rescore(sources: list[Path], out: Path, repo: Path) -> int:
-    """The report again from earlier runs' results, with equivalent.txt as it is now."""
+def rescore(sources: list[Path], out: Path, repo: Path, mutants: list[Mutant],
+            listed: dict[tuple[str, int], Entry], equivalent: Path) -> int:
+    """The report again from earlier runs' results, with equivalent.txt as it is now.
+
+    Results are matched to today's mutants by module and index, and only when the mutant
+    there is the same (line text, operator and change): a stale result is dropped."""
+    today = {(m.module, m.index): m for m in mutants}
     merged: dict[tuple[str, int], Mutant] = {}
     for path in sources:
         for item in json.loads(path.read_text()):
-            m = Mutant(**item)
-            if m.status != "pending" or (m.module, m.index) not in merged:
-                merged[(m.module, m.index)] = m
+            old = Mutant(**item)
+            new = today.get((old.module, old.index))
+            if new is None or (new.source, new.operator, new.before, new.after) != \
+                    (old.source, old.operator, old.before, old.after):
+                continue
+            if old.status != "pending" or (old.module, old.index) not in merged:
+                for field in ("status", "tests_run", "killer", "seconds"):
+                    setattr(new, field, getattr(old, field))
+                new.note = old.note if old.status != "equivalent" else ""
+                merged[(old.module, old.index)] = new
     _write(out, sorted(merged.values(), key=lambda m: (m.module, m.index)), repo, [], None,
-           sources=sources)
+           listed, f"last recheck: {last_recheck(equivalent)}", sources=sources)
     print(f"report: {out / 'report.md'}")
     return 0
 
 
 def _write(out: Path, mutants: list[Mutant], repo: Path, tests: list[str], base: float | None,
+           listed: dict[tuple[str, int], Entry], when: str,
            sources: list[Path] | None = None) -> None:
-    mark_equivalent(mutants, load_equivalent())
+    mark_equivalent(mutants, listed, when)
     (out / "mutants.json").write_text(json.dumps([asdict(m) for m in mutants], indent=1))
     done = [m for m in mutants if m.status != "pending"]
     origin = (f"Checkout: `{repo}`; tests: {', '.join(f'`{t}`' for t in tests)}; "
@@ -721,18 +910,32 @@ def _write(out: Path, mutants: list[Mutant], repo: Path, tests: list[str], base:
     for mod, ms in by_mod.items():
         lines.append(row(mod, ms))
     lines.append(row("**all**", done))
-    lines += ["", "Score = (killed + timeout) / mutants; without equivalent = the same over the "
+    n_eq = sum(m.status == "equivalent" for m in done)
+    dead = sum(m.status in ("killed", "timeout") for m in done)
+    wrong = [m for m in done if (m.module, m.index) in listed
+             and m.status in ("killed", "timeout")]
+    lines += ["", f"Killed / all: {dead} / {len(done)} = {100 * dead / max(1, len(done)):.1f} %; "
+              f"killed / (all - equivalent): {dead} / {len(done) - n_eq} = "
+              f"{100 * dead / max(1, len(done) - n_eq):.1f} %; {n_eq} equivalent ({when}).",
+              "", "Score = (killed + timeout) / mutants; without equivalent = the same over the "
               "mutants not listed as equivalent in equivalent.txt (not covered counts as "
-              "surviving).", "", "## Surviving and not covered mutants", ""]
+              "surviving). A listed mutant counts as equivalent only when this run found it "
+              "alive (unless the run skipped the listed ones).", "",
+              "## Surviving and not covered mutants", ""]
     for m in done:
         if m.status in ("survived", "uncovered"):
-            lines.append(f"- `{m.module}` line {m.line} `{m.source}`, {m.operator}: "
-                         f"`{m.before}` -> `{m.after}` ({m.status})")
+            lines.append(f"- `{m.module}:{m.index}` line {m.line} (`{m.function}`) "
+                         f"`{m.source}`, {m.operator}: `{m.before}` -> `{m.after}` ({m.status})")
+    if wrong:
+        lines += ["", "## Listed as equivalent, but killed (remove their entries)", ""]
+        for m in wrong:
+            lines.append(f"- `{m.module}:{m.index}` line {m.line} `{m.source}`: `{m.before}` "
+                         f"-> `{m.after}`: killed by `{m.killer or '?'}`")
     lines += ["", "## Equivalent mutants (reviewed)", ""]
     for m in done:
         if m.status == "equivalent":
-            lines.append(f"- `{m.module}` line {m.line} `{m.source}`: `{m.before}` -> "
-                         f"`{m.after}`: {m.note}")
+            lines.append(f"- `{m.module}` line {m.line} (`{m.function}`) `{m.source}`: "
+                         f"`{m.before}` -> `{m.after}`: {m.note}")
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 
