@@ -163,8 +163,10 @@ def test_cli_export_and_run(loop_toml: Path, tmp_path: Path,
     text = capsys.readouterr().out
     assert "3 components" in text and "left out (no SSP form): event #1" in text
     assert load_ssp(out).components["plant"].parameters["paper_eq50"] is False
-    assert main(["run", str(out), "--stop", "0.02"]) == 0
+    # --out into tmp_path: the default (out/<name>) is relative to the checkout.
+    assert main(["run", str(out), "--stop", "0.02", "--out", str(tmp_path / "run")]) == 0
     assert "completed 20 steps" in capsys.readouterr().out
+    assert sorted(p.suffix for p in (tmp_path / "run").iterdir()) == [".csv", ".json"]
 
 
 def test_bad_archives_are_scenario_errors(tmp_path: Path, exported: tuple[Path, object]) -> None:

@@ -104,6 +104,14 @@ def _num(text: str) -> float:
         return math.nan
 
 
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError included
+        raise CampaignError(f"{path}: not a campaign file written by ftcosim campaign "
+                            f"({getattr(exc, 'strerror', None) or exc})") from None
+
+
 def load_report_data(folder: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]],
                                                   list[dict[str, str]]]:
     """(manifest, plan, result rows) of a campaign folder; CampaignError when incomplete."""
@@ -111,8 +119,7 @@ def load_report_data(folder: str | Path) -> tuple[dict[str, Any], list[dict[str,
     if not (folder / MANIFEST).is_file():
         raise CampaignError(f"{folder}: no {MANIFEST}; is this a folder written by "
                             "ftcosim campaign?")
-    manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
-    plan = json.loads((folder / PLAN).read_text(encoding="utf-8"))
+    manifest, plan = (_read_json(folder / name) for name in (MANIFEST, PLAN))
     _columns, rows = read_results(folder)
     if not rows:
         raise CampaignError(f"{folder}: results.csv has no finished run yet")

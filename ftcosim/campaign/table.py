@@ -109,28 +109,38 @@ class Table:
         return done
 
     def _write(self, text: str) -> None:
-        self.fh.write(text)
-        self.fh.flush()
-        os.fsync(self.fh.fileno())
+        try:
+            self.fh.write(text)
+            self.fh.flush()
+            os.fsync(self.fh.fileno())
+        except OSError as exc:  # a write error names no file of its own (ENOSPC, EIO)
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from None
 
     def append(self, row: dict[str, Any]) -> None:
         self._write(_line(self.columns, row))
 
     def close(self) -> None:
         if self.fh is not None:
-            self.fh.close()
-            self.fh = None
+            fh, self.fh = self.fh, None
+            try:
+                fh.close()  # flushes what a failed write left in the buffer: may fail again
+            except OSError as exc:
+                raise OSError(exc.errno, exc.strerror, str(self.path)) from None
 
     def compact(self, order: list[str]) -> None:
         """Rewrite sorted by run index with one row per id (atomic replace)."""
         _columns, rows = read_results(self.path.parent)
         by_id = {r["id"]: r for r in rows}
         tmp = self.path.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="", encoding="utf-8") as fh:
-            fh.write(_line(self.columns, {c: c for c in self.columns}))
-            for rid in order:
-                if rid in by_id:
-                    fh.write(_line(self.columns, by_id[rid]))
-            fh.flush()
-            os.fsync(fh.fileno())
+        try:
+            with open(tmp, "w", newline="", encoding="utf-8") as fh:
+                fh.write(_line(self.columns, {c: c for c in self.columns}))
+                for rid in order:
+                    if rid in by_id:
+                        fh.write(_line(self.columns, by_id[rid]))
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)  # the table itself is untouched
+            raise OSError(exc.errno, exc.strerror, str(exc.filename or tmp)) from None
         os.replace(tmp, self.path)

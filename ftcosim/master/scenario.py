@@ -219,6 +219,22 @@ def register_loader(suffix: str, loader: Callable[..., Any]) -> None:
     LOADERS[suffix.lower()] = loader
 
 
+#: Entry-point group of scenario loaders, named by suffix without the dot (pyproject.toml:
+#: ``ssp = "ftcosim.ssp.load:load_ssp"``): found without importing the layer that has it.
+LOADER_GROUP = "ftcosim.scenario_loaders"
+
+
+def _loader_for(suffix: str) -> Callable[..., Any] | None:
+    suffix = suffix.lower()
+    if suffix not in LOADERS and suffix.startswith("."):
+        from importlib.metadata import entry_points
+
+        for ep in entry_points(group=LOADER_GROUP, name=suffix[1:]):
+            register_loader(suffix, ep.load())
+            break
+    return LOADERS.get(suffix)
+
+
 def _deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     # Tables merge key by key; anything else (arrays included) replaces the inherited value.
     out = copy.deepcopy(base)
@@ -776,7 +792,7 @@ def load_scenario(path: str | Path, *, stop: float | None = None, step: float | 
     Raises :class:`ScenarioError` with every schema problem found.
     """
     path = Path(path)
-    loader = LOADERS.get(path.suffix.lower())
+    loader = _loader_for(path.suffix)
     if loader is not None:
         if fmus not in (None, "native"):
             raise ScenarioError(f"{path.name}: fmus = {fmus!r} applies to TOML scenarios "
