@@ -230,7 +230,8 @@ def section_campaign(runs: int, stop: float) -> list[str]:
 
 def memory_child(runs: int, stop: float) -> dict:
     """In this (fresh) process: ``runs`` sequential campaign runs, RSS along the way."""
-    from ftcosim.campaign.campaign import _prepare, load_campaign
+    from ftcosim.campaign.campaign import load_campaign
+    from ftcosim.campaign.folder import prepare as _prepare
     from ftcosim.campaign.metrics import RunTask, execute_run
 
     samples = {}

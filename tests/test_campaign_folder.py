@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from fixtures.scenarios import paper_loop
 
-import ftcosim.campaign.campaign as campaign_module
+import ftcosim.campaign.folder as folder_module
 import ftcosim.master
 from ftcosim.campaign.campaign import (
     LOCK,
@@ -133,7 +133,7 @@ def test_the_lock_names_the_other_process_and_dies_with_it(loop: Path, reference
     out = tmp_path / "out"
     out.mkdir()
     holder = ("import sys; from pathlib import Path; "
-              "from ftcosim.campaign.campaign import FolderLock; "
+              "from ftcosim.campaign.folder import FolderLock; "
               "FolderLock(Path(sys.argv[1])).acquire(); print('locked', flush=True); "
               "sys.stdin.read()")
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
@@ -335,13 +335,13 @@ def test_a_ctrl_c_that_an_fmu_turned_into_a_failure_is_still_no_result(
 def test_without_flock_campaigns_run_unlocked(loop: Path, reference: Path, tmp_path: Path,
                                               monkeypatch) -> None:
     # Windows has no fcntl: the module imports and campaigns run, without the folder lock.
-    code = ("import sys; sys.modules['fcntl'] = None; import ftcosim.campaign.campaign as c; "
+    code = ("import sys; sys.modules['fcntl'] = None; import ftcosim.campaign.folder as c; "
             "print(c.fcntl)")
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                           text=True, timeout=600)  # a hang guard only
     assert (proc.returncode, proc.stdout) == (0, "None\n"), proc.stderr
-    monkeypatch.setattr(campaign_module, "fcntl", None)
+    monkeypatch.setattr(folder_module, "fcntl", None)
     lock = FolderLock(tmp_path)
     lock.acquire()
     assert not (tmp_path / LOCK).exists()

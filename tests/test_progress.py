@@ -13,7 +13,7 @@ import types
 
 import pytest
 
-from ftcosim.campaign.campaign import _Progress
+from ftcosim.campaign.progress import Progress
 from ftcosim.paper.analysis import CASES
 from ftcosim.paper.reproduce import CaseProgress, _Reporter
 
@@ -113,7 +113,7 @@ def test_worker_reporter_sends_at_most_every_interval_and_always_the_end():
 
 def test_campaign_progress_reports_by_time_between_counts():
     out = Stream(tty=False)
-    bar = _Progress(100, 0, stream=out, interval=0.05)
+    bar = Progress(100, 0, stream=out, interval=0.05)
     bar.update(1, 0)  # 1 % : not a 5 % step, nothing by count
     # An event, not a deadline: the ticker thread writes every 0.05 s however slow the
     # machine; the 60 s bound only stops a broken ticker from hanging the suite.
@@ -129,7 +129,7 @@ def test_campaign_progress_reports_by_time_between_counts():
 
 def test_campaign_progress_by_count_still_works():
     out = Stream(tty=False)
-    bar = _Progress(40, 0, stream=out, interval=3600.0)
+    bar = Progress(40, 0, stream=out, interval=3600.0)
     for k in range(1, 41):
         bar.update(k, 0)
     bar.close()
