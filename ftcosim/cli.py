@@ -31,7 +31,8 @@ from ftcosim.master.scenario import parse_sets as _parse_sets
 
 __all__ = ["main", "build_parser", "PLUGIN_MODULES", "info_lines", "result_units", "tidy_times"]
 
-PLUGIN_MODULES = ["ftcosim.paper.reproduce", "ftcosim.campaign.cli", "ftcosim.ssp.export"]
+PLUGIN_MODULES = ["ftcosim.paper.reproduce", "ftcosim.campaign.cli", "ftcosim.ssp.export",
+                  "ftcosim.tuning.cli"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -161,6 +162,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     handlers = tally.attach()
     try:
         wiring = _wiring_for_run(args)
+        if args.isolate:
+            from ftcosim.master.runner import isolate_components
+
+            isolate_components(wiring, args.isolate)
         scenario = wiring.scenario
         folder, stem = Path(args.out), scenario.path.stem
         before = _previous_input(folder, stem)
@@ -218,7 +223,21 @@ def cmd_check(args: argparse.Namespace) -> int:
             md = wiring.models[name]
             print(f"  {name}: {spec.fmu} ({md.modelName}, {md.generationTool}) replaces "
                   f"{spec.replaces}")
+    if args.plan:
+        _print_plan(wiring)
     return EXIT_OK
+
+
+def _print_plan(wiring: Any) -> None:
+    """The step plan of one macro step (docs/architecture.md), one operation a line."""
+    from ftcosim.master.algorithms import get_algorithm
+    from ftcosim.master.system import build_system
+
+    system = build_system(wiring)  # slaves made, nothing loaded or instantiated
+    name = wiring.scenario.experiment.algorithm
+    print(f"step plan ({name}; START = t_k, END = t_k+1):")
+    for line in get_algorithm(name).plan(system).describe().splitlines():
+        print(f"  {line}")
 
 
 def _wrap(text: str, width: int) -> list[str]:
@@ -407,6 +426,10 @@ def _add_core(sub: Any) -> None:
     p.add_argument("--strict", action="store_true",
                    help="exit 3 when a constraint broke or an FMU warned (see the summary "
                         "at the end of the run; [experiment] strict = true)")
+    p.add_argument("--isolate", action="append", metavar="COMP|all", default=[],
+                   help="run this component's FMU (or every FMU: all) in a process of its "
+                        "own, so that its crash or hang ends the run with one line and the "
+                        "results kept (as process = \"separate\"); repeatable")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check", help="validate a scenario without running it",
                        description=_para("Validate a scenario against its FMUs' model "
@@ -415,6 +438,8 @@ def _add_core(sub: Any) -> None:
     p.add_argument("scenario", help="scenario TOML file (docs/scenarios.md) or .ssp archive")
     p.add_argument("--fmu", action="append", metavar="COMP=FMU", default=[], help=_FMU_HELP)
     p.add_argument("--fmus", choices=FMU_FLAVOURS, help=_FMUS_HELP)
+    p.add_argument("--plan", action="store_true",
+                   help="also print the step plan: the operations of one macro step in order")
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("info", help="list an FMU's variables and contract",
                        description=_para("List an FMU's variables (causality, variability, "
@@ -522,6 +547,11 @@ def _interrupted_line(exc: KeyboardInterrupt) -> str:
     if result is None or t is None:
         return "interrupted before the first step; nothing was run"
     files = ", ".join(str(p) for p in getattr(result, "paths", {}).values())
+    during = getattr(exc, "during", None)
+    if during is not None:  # ended inside a call that did not return (the watchdog)
+        at = f" at t = {during[2]:.9g} s" if during[2] is not None else ""
+        return (f"interrupted while component '{during[0]}' was in {during[1]}{at}; results "
+                f"up to t = {t:.9g} s" + (f" in {files}" if files else ""))
     state = "all steps done" if result.status == "completed" else "results up to there"
     return f"interrupted at t = {t:.9g} s; {state}" + (f" in {files}" if files else "")
 
@@ -551,7 +581,7 @@ def _main(argv: list[str] | None) -> int:
             return EXIT_BAD_INPUT
         files = ", ".join(str(p) for p in exc.result.paths.values()) \
             if exc.result is not None else ""
-        if files:
+        if files and not getattr(exc, "files_named", False):
             print(f"ftcosim: partial results in {files}", file=sys.stderr)
         return EXIT_FAILED
     except (OSError, ValueError) as exc:

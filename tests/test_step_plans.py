@@ -230,3 +230,15 @@ def test_publishing_after_propagating_means_no_refresh(chain_system):
 
     plan = _broken(late).plan(chain_system)
     assert all(op.stepped == frozenset() for op in plan if isinstance(op, Propagate))
+
+
+def test_check_prints_the_plan(tmp_path, mocks, capsys):
+    from ftcosim.cli import main
+
+    path = write_chain(tmp_path, mocks, 'stop = 0.2\nalgorithm = "jacobi"', EXTRA)
+    assert main(["check", str(path), "--plan"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    start = out.index("step plan (jacobi; START = t_k, END = t_k+1):")
+    system = build_system(check_scenario(path))
+    assert out[start + 1:] == ["  " + line for line in
+                               Jacobi().plan(system).describe().splitlines()]
