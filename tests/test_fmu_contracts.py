@@ -88,7 +88,9 @@ def drive(inst: Instance, k0: int, n: int) -> list[list[float]]:
 def test_variables_match_interface_table(fmus, name: str) -> None:
     md = read_model_description(str(fmus.path(name)))
     rows = interface_rows(load_interface(name))
-    assert [v.name for v in md.modelVariables] == [r["name"] for r in rows]
+    # the table first; Model Exchange locals (native only) follow: tests/test_me_native.py
+    assert [v.name for v in md.modelVariables][:len(rows)] == [r["name"] for r in rows]
+    assert all(v.causality == "local" for v in md.modelVariables[len(rows):])
     for v, row in zip(md.modelVariables, rows):
         where = f"{name}.{row['name']}"
         assert v.causality == row["causality"], where
@@ -110,7 +112,9 @@ def test_output_dependencies_as_declared(fmus, name: str) -> None:
     outputs = [r for r in load_interface(name).VARIABLES if r["causality"] == "output"]
     assert [u.variable.name for u in md.outputs] == [r["name"] for r in outputs]
     for unknown, row in zip(md.outputs, outputs):
-        assert [d.name for d in unknown.dependencies] == list(row["depends_on"]), row["name"]
+        # inputs as the table says; the states an output reads (ME) are locals
+        assert [d.name for d in unknown.dependencies if d.causality != "local"] == \
+            list(row["depends_on"]), row["name"]
 
 
 @pytest.mark.parametrize("name", component_params())

@@ -8,6 +8,8 @@ are measured figures with a margin (see components/native/README.md, "Model Exch
 """
 from __future__ import annotations
 
+import shutil
+import subprocess
 import zipfile
 from collections.abc import Callable
 from ctypes import POINTER, c_double
@@ -348,3 +350,89 @@ def test_two_plant_me_instances_in_one_process(fmi: int, built: Callable) -> Non
         for inst in (a, b):
             inst.terminate()
             inst.freeInstance()
+
+
+# -- the plain C host: fixed-step Euler with time and state events, env -i, valgrind --------
+HOST_SOURCE = Path(__file__).parent / "c_host" / "me_host.c"
+VALGRIND = shutil.which("valgrind")
+
+
+@pytest.fixture(scope="module")
+def me_hosts(tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
+    from ftcosim.fmubuild.native import fmi_headers
+
+    out = tmp_path_factory.mktemp("me_host")
+    hosts = {}
+    for fmi in (2, 3):
+        exe = out / f"me_host{fmi}"
+        cmd = ["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-pedantic", "-Werror",
+               f"-DFMI_VERSION={fmi}", f"-I{fmi_headers()}", str(HOST_SOURCE), "-o",
+               str(exe), "-ldl"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        hosts[fmi] = exe
+    return hosts
+
+
+def _host_cmd(host: Path, fmu: Path, fmi: int, h: float, stop: float,
+              sets: dict[str, float], tmp: Path) -> list[str]:
+    md = read_model_description(str(fmu))
+    unzipped = tmp / f"{md.modelName}{fmi}"
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(unzipped)
+    folder = "linux64" if fmi == 2 else "x86_64-linux"
+    binary = unzipped / "binaries" / folder / f"{md.modelName}.so"
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    return ["env", "-i", str(host), str(binary), md.guid, repr(h), repr(stop),
+            str(md.numberOfContinuousStates), str(md.numberOfEventIndicators),
+            *(f"{vr[n]}={x!r}" for n, x in sets.items())]
+
+
+def _host_run(cmd: list[str], valgrind: bool = False) -> tuple[np.ndarray, tuple[int, int]]:
+    if valgrind:
+        cmd = [*cmd[:2], VALGRIND, "--error-exitcode=99", "--leak-check=full",
+               "--errors-for-leak-kinds=all", "-q", *cmd[2:]]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.splitlines()
+    events = tuple(int(w) for w in lines[-1].split()[1:])
+    return np.array([[float(w) for w in line.split()] for line in lines[:-1]]), events
+
+
+@pytest.mark.parametrize("fmi", (2, 3))
+def test_c_host_plant_euler_equals_fmpy_loop(fmi: int, built: Callable, me_hosts: dict,
+                                             tmp_path: Path) -> None:
+    """The C host and the same Euler loop over fmpy give the same doubles."""
+    fmu = built("Plant", fmi)
+    rows, events = _host_run(_host_cmd(me_hosts[fmi], fmu, fmi, 1e-3, 0.05,
+                                       {"tau[1]": 1.5}, tmp_path))
+    assert events == (0, 0) and rows.shape == (50, 5)
+    inst, vr = _me_instance(fmu, fmi, "py")
+    try:
+        (inst.setReal if fmi == 2 else inst.setFloat64)([vr["tau[1]"]], [1.5])
+        for k in range(1, 51):
+            t, t_prev = k * 1e-3, (k - 1) * 1e-3
+            x = _states(inst, 4) + (t - t_prev) * _derivatives(inst, fmi, 4)
+            inst.setTime(t)
+            inst.setContinuousStates(_ptr(x), 4)
+            assert rows[k - 1, 0] == t and np.array_equal(rows[k - 1, 1:], x), k
+    finally:
+        inst.terminate()
+        inst.freeInstance()
+
+
+@pytest.mark.parametrize("fmi", (2, 3))
+def test_c_host_controller_state_event_under_valgrind(fmi: int, built: Callable,
+                                                      me_hosts: dict, tmp_path: Path) -> None:
+    """|e1| = 0.5 meets b1(t) = 0.8 exp(-5 t) + 0.2 at t = ln(8/3)/5 = 0.196 s: one state
+    event (barrier_reached latches); the host counted 3 state events in all (other
+    indicators cross too); memcheck finds no error and no leak."""
+    if VALGRIND is None:
+        pytest.skip("valgrind is not installed")
+    fmu = built("Controller", fmi)
+    cmd = _host_cmd(me_hosts[fmi], fmu, fmi, 1e-3, 0.2, {"q[1]": 0.5}, tmp_path)
+    rows, events = _host_run(cmd, valgrind=True)
+    assert events[0] == 0 and events[1] >= 1  # no time events outside mode pd
+    assert rows.shape == (200, 1033) and np.all(np.isfinite(rows))
+    plain, _ = _host_run(cmd)
+    assert np.array_equal(rows, plain)  # valgrind's CPU gives the same doubles
