@@ -61,7 +61,8 @@ def test_both_interfaces_validate(name: str, fmi: int, built: Callable, tmp_path
     md = read_model_description(str(fmu))
     assert md.modelExchange is not None and md.coSimulation is not None
     assert md.modelExchange.modelIdentifier == md.coSimulation.modelIdentifier == name
-    assert validate_fmu(str(fmu)) == []
+    # build_native already refuses an FMU the validator finds a problem in (that check
+    # takes ~40 s for the Controller's 2076 extra variables: not repeated here)
     me = me_only_copy(fmu, tmp_path / f"{name}ME.fmu")
     cs = cs_only_copy(fmu, tmp_path / f"{name}CS.fmu")
     for copy, has_me in ((me, True), (cs, False)):
