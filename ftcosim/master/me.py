@@ -229,6 +229,10 @@ class _MemberMixin:
                                        ctypes.byref(self._terminate)), ci)
         return calls
 
+    def _step_call(self) -> RawCall:
+        # a member is never stepped on its own: the group integrates it
+        return (None, (), "")
+
     def completed(self, call: RawCall) -> tuple[bool, bool]:
         fn, args, name = call
         status = fn(*args)
@@ -355,9 +359,9 @@ class MeGroup(Slave):
         self._ext_last = array("d")
         self._saved: dict[int, _Saved] = {}
         self.events = 0
-        self.state_names = [f"{self.members[i].name}.{d.variable.name}"
-                            for i, (_n, _p, mdm) in enumerate(spec.members)
-                            for d in mdm.derivatives]
+        self.state_names = [
+            f"{self.members[i].name}.{(d.variable.derivative or d.variable).name}"
+            for i, (_n, _p, mdm) in enumerate(spec.members) for d in mdm.derivatives]
 
     # ---- set-up --------------------------------------------------------------------------
     @property
@@ -620,15 +624,17 @@ class MeGroup(Slave):
             self._jump = False
             solver.reset(t)
         self._ext_last = array("d", self.in_mv)
+        self._nonfinite = None
         events = 0
         while True:
             te = self.next_event
             timed = te <= t_end + tol
             t_stop = te if timed else t_end
-            exact = timed or self._has_inputs
+            # never past a time event, nor past the step when held inputs change there
+            bound = min(te, t_end) if self._has_inputs else te
             root = False
             if t_stop - self.t > tol:
-                root = solver.advance(t_stop, exact)
+                root = solver.advance(t_stop, bound)
                 self.t = solver.t
             else:
                 self.t = max(self.t, t_stop)
@@ -638,8 +644,8 @@ class MeGroup(Slave):
                 events += 1
                 if events > MAX_EVENTS_PER_STEP:
                     raise _GroupError(self.name, "event handling", (
-                        f"event storm: more than {MAX_EVENTS_PER_STEP} events between t = "
-                        f"{t:.9g} s and t = {self.t:.9g} s (events closer together than "
+                        f"an event storm: more than {MAX_EVENTS_PER_STEP} events between t = "
+                        f"{t:.9g} s and t = {self.t:.17g} s (events closer together than "
                         f"{solver.name} can step)"))
                 self._event(self.t)
                 solver.reset(self.t)
@@ -696,9 +702,9 @@ class MeGroup(Slave):
                 break
         else:
             who = pending[0] if pending else self.name
-            raise _GroupError(who, "event iteration",
-                              f"does not settle at t = {t:.9g} s: discrete states still change "
-                              f"after {MAX_EVENT_ITERATIONS} rounds of newDiscreteStates")
+            raise _GroupError(who, f"the event iteration at t = {t:.9g} s", (
+                f"no fixed point: discrete states still change after {MAX_EVENT_ITERATIONS} "
+                "rounds of newDiscreteStates/updateDiscreteStates"))
         for m in self.members:
             m.enter_continuous_time_mode()
         for m, calls in zip(self.members, self._me):
@@ -785,7 +791,7 @@ class _NoSolver(OdeSolver):
     def reset(self, t: float) -> None:
         self.t = t
 
-    def advance(self, t_stop: float, exact: bool) -> bool:
+    def advance(self, t_stop: float, bound: float) -> bool:
         self.t = t_stop
         return False
 

@@ -55,11 +55,11 @@ class OdeSolver(ABC):
         a rollback): the solver keeps no history across a discontinuity."""
 
     @abstractmethod
-    def advance(self, t_stop: float, exact: bool) -> bool:
+    def advance(self, t_stop: float, bound: float) -> bool:
         """Integrate to ``t_stop`` or to the first root before it; ``x`` then holds the
-        states at ``self.t``. Returns True when a root stopped it. ``exact``: do not step
-        past ``t_stop`` (an input or the model changes there); else the solver may step
-        past it and interpolate. Raises :class:`SolverFailed`."""
+        states at ``self.t``. Returns True when a root stopped it. ``bound`` (>= t_stop):
+        never step past it (a time event, or a held input that changes there); up to it
+        the solver may step past ``t_stop`` and interpolate. Raises :class:`SolverFailed`."""
 
     @abstractmethod
     def statistics(self) -> dict[str, int]:
@@ -126,6 +126,7 @@ def _api() -> dict[str, Any]:
         (lib.sundials_cvode, "CVodeSetStopTime"): (I, [P, D]),
         (lib.sundials_cvode, "CVodeClearStopTime"): (I, [P]),
         (lib.sundials_cvode, "CVodeSetNoInactiveRootWarn"): (I, [P]),
+        (lib.sundials_cvode, "CVodeSetMaxHnilWarns"): (I, [P, I]),
         (lib.sundials_cvode, "CVode"): (I, [P, D, P, P, I]),
         (lib.sundials_cvode, "CVodeGetRootInfo"): (I, [P, P]),
         (lib.sundials_cvode, "CVodeGetReturnFlagName"): (ctypes.c_char_p, [L]),
@@ -198,6 +199,8 @@ class CVodeSolver(OdeSolver):
         if math.isfinite(self.max_step):
             self._check(api["CVodeSetMaxStep"](self._mem, self.max_step), "CVodeSetMaxStep")
         api["CVodeSetMaxNumSteps"](self._mem, _MAX_NUM_STEPS)
+        # no "t + h = t" warnings on stdout (near a singularity: the error that follows says it)
+        api["CVodeSetMaxHnilWarns"](self._mem, -1)
         self._tret = ctypes.c_double()
         self._roots = (ctypes.c_int * max(1, self.nz))()
         self._stop_set = False
@@ -247,10 +250,10 @@ class CVodeSolver(OdeSolver):
         self._check(self._api["CVodeReInit"](self._mem, t, self._y), "CVodeReInit")
         self._stop_set = False
 
-    def advance(self, t_stop: float, exact: bool) -> bool:
+    def advance(self, t_stop: float, bound: float) -> bool:
         api = self._api
-        if exact:
-            self._check(api["CVodeSetStopTime"](self._mem, t_stop), "CVodeSetStopTime")
+        if math.isfinite(bound):
+            self._check(api["CVodeSetStopTime"](self._mem, bound), "CVodeSetStopTime")
             self._stop_set = True
         elif self._stop_set and "CVodeClearStopTime" in api:
             api["CVodeClearStopTime"](self._mem)
@@ -335,10 +338,8 @@ class ScipySolver(OdeSolver):
             return self._np.zeros(1)
         self._xv[:] = y
         status = self.rhs(t)
-        if status < 0:
-            raise _Abort
-        if status > 0:  # a non-finite derivative: let solve_ivp's step control see it
-            return self._np.full(self.nx, math.nan)
+        if status != 0:  # failed, or a non-finite derivative (which would loop solve_ivp's
+            raise _Abort  # step control forever: NaN compares false): stop here
         return self._dxv.copy()
 
     def _indicator(self, i: int) -> Callable[[float, Any], float]:
@@ -355,7 +356,7 @@ class ScipySolver(OdeSolver):
         g.terminal = True  # type: ignore[attr-defined]
         return g
 
-    def advance(self, t_stop: float, exact: bool) -> bool:
+    def advance(self, t_stop: float, bound: float) -> bool:
         from scipy.integrate import solve_ivp
 
         events = []
@@ -385,7 +386,7 @@ class ScipySolver(OdeSolver):
                 self.t, self._state = self._past_root(sol.sol, t_ev, watched[hit],
                                                       before[watched[hit]])
         except _Abort:
-            raise SolverFailed("right-hand side", "failed", self.t) from None
+            raise SolverFailed("solve_ivp", "the right-hand side failed", self.t) from None
         if not root:
             self.t, self._state = t_stop, self._np.array(sol.y[:, -1])
         if self.nx:
