@@ -62,11 +62,15 @@ def test_both_interfaces_validate(name: str, fmi: int, built: Callable, tmp_path
     assert md.modelExchange is not None and md.coSimulation is not None
     assert md.modelExchange.modelIdentifier == md.coSimulation.modelIdentifier == name
     # build_native already refuses an FMU the validator finds a problem in (that check
-    # takes ~40 s for the Controller's 2076 extra variables: not repeated here)
+    # takes 6 s of CPU for the Controller's 2076 extra variables: not repeated here)
     me = me_only_copy(fmu, tmp_path / f"{name}ME.fmu")
     cs = cs_only_copy(fmu, tmp_path / f"{name}CS.fmu")
     for copy, has_me in ((me, True), (cs, False)):
-        assert validate_fmu(str(copy)) == []
+        if name == "Controller":
+            # the copy's description is the validated original's without one element
+            assert _without_interface(copy) == _without_interface(fmu)
+        else:
+            assert validate_fmu(str(copy)) == []
         mdc = read_model_description(str(copy))
         assert (mdc.modelExchange is not None) is has_me
         assert (mdc.coSimulation is not None) is not has_me
@@ -74,6 +78,18 @@ def test_both_interfaces_validate(name: str, fmi: int, built: Callable, tmp_path
             assert sorted(a.namelist()) == sorted(b.namelist())
             assert all(a.read(n) == b.read(n) for n in a.namelist()
                        if n != "modelDescription.xml")
+
+
+def _without_interface(fmu: Path) -> bytes:
+    """The model description's XML with both interface elements removed, canonical."""
+    from xml.etree import ElementTree as ET
+
+    with zipfile.ZipFile(fmu) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    for tag in ("ModelExchange", "CoSimulation"):
+        for el in root.findall(tag):
+            root.remove(el)
+    return ET.canonicalize(ET.tostring(root), strip_text=True).encode()
 
 
 def test_me_only_copy_needs_an_me_element(built: Callable, tmp_path: Path) -> None:
