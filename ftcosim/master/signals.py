@@ -123,7 +123,7 @@ def make_sources(kind: str, params: dict[str, Any], n: int) -> list[Any]:
                     raise ValueError(f"table column index {col} out of range 1..{len(header) - 1}")
                 cols.append(col)
             elif isinstance(col, str) and col in header[1:]:
-                cols.append(header.index(col))
+                cols.append(header.index(col, 1))  # a value column, even if named as time
             else:
                 raise ValueError(f"table column {col!r} not in {header[1:]}")
         if n > 1 and not isinstance(column, list) and len(header) - 1 >= n:

@@ -50,6 +50,20 @@ class NonFinite(Exception):
         self.names = names
         super().__init__(f"{node.name}: non-finite output {', '.join(names)}")
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Pickled (a worker process, copy.copy): the node's name travels, not its FMU.
+        return _non_finite, (self.node.name, self.names)
+
+
+def _non_finite(name: str, names: list[str]) -> NonFinite:
+    return NonFinite(_NodeName(name), names)  # type: ignore[arg-type]
+
+
+class _NodeName(NamedTuple):
+    """What an unpickled :class:`NonFinite` keeps of its node."""
+
+    name: str
+
 
 class Route(NamedTuple):
     """Where some of a node's outputs go: ``(output index, input index of dst)`` pairs."""

@@ -22,7 +22,7 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 from ftcosim.master.errors import ScenarioError
-from ftcosim.master.events import Event, to_index
+from ftcosim.master.events import NEVER, Event, to_index
 from ftcosim.master.scenario import Scenario, load_scenario
 from ftcosim.master.signals import make_sources
 
@@ -64,9 +64,11 @@ class Wiring:
     """component -> "cs" or "me": the FMU interface the master runs (:mod:`mespec`)."""
 
 
-#: Archives whose every member was read back with a good CRC, by (path, size, mtime): the
-#: check reads the whole FMU (a few ms), and a campaign checks the same FMUs for every run.
-_SOUND_ARCHIVES: set[tuple[str, int, int]] = set()
+#: Archives whose every member was read back with a good CRC, by (path, size, mtime,
+#: ctime): the check reads the whole FMU (a few ms), and a campaign checks the same FMUs
+#: for every run. The ctime changes with every write, even one that keeps size and mtime
+#: (os.utime itself sets it), so a rewritten archive is read again.
+_SOUND_ARCHIVES: set[tuple[str, int, int, int]] = set()
 #: What zipfile and zlib raise for a damaged archive or member (no common base class).
 _ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError,
                OSError, ValueError, KeyError)
@@ -79,7 +81,7 @@ def _check_archive(path: Path) -> None:
     is loaded, so a damaged member anywhere would fail the run only then.
     """
     st = path.stat()
-    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns, st.st_ctime_ns)
     if key in _SOUND_ARCHIVES:
         return
     member = None
@@ -105,15 +107,14 @@ def _declared_version(path: Path) -> str:
 
     try:
         with zipfile.ZipFile(path) as z, z.open("modelDescription.xml") as fh:
-            root = next((el for _event, el in ET.iterparse(fh, events=("start",))), None)
+            # A document without an element raises ParseError ("no element found") here.
+            root = next(el for _event, el in ET.iterparse(fh, events=("start",)))
     except KeyError:
         raise ValueError(f"{path.name} has no modelDescription.xml at the archive root") \
             from None
     except (ET.ParseError, LookupError) as exc:  # LookupError: an unknown encoding
         raise ValueError(f"unreadable modelDescription.xml in {path.name}: not well-formed "
                          f"XML: {exc}") from None
-    if root is None:
-        raise ValueError(f"unreadable modelDescription.xml in {path.name}: no element")
     if root.tag != "fmiModelDescription":
         raise ValueError(f"unreadable modelDescription.xml in {path.name}: root element "
                          f"<{root.tag}>, expected <fmiModelDescription>")
@@ -474,33 +475,27 @@ def _check_connections(c: _Ctx, wiring: Wiring, drivers: dict[str, str]) -> None
         for sv, dv in zip(svars, dvars):
             sname, dname = f"{sc}.{sv.name}", f"{dc}.{dv.name}"
             w = f"connection '{sname}' -> '{dname}'"
-            ok = True
+            before = len(c.problems)
             if sv.causality != "output":
                 kind = "an input" if sv.causality == "input" else f"a {sv.causality}"
                 c.add(f"{w}: source '{sname}' is {kind}, must be an output")
-                ok = False
             if dv.causality != "input":
                 kind = "an output" if dv.causality == "output" else f"a {dv.causality}"
                 c.add(f"{w}: destination '{dname}' is {kind}, must be an input")
-                ok = False
             if sv.type != dv.type:
                 c.add(f"{w}: type mismatch: {sv.type} -> {dv.type}")
-                ok = False
             elif sv.type != "Real":
                 c.add(f"{w}: only Real connections are supported (this is {sv.type})")
-                ok = False
             su, du = _unit(sv), _unit(dv)
             if su and du and su != du:
                 c.add(f"{w}: unit mismatch: '{sname}' [{su}] -> '{dname}' [{du}]")
-                ok = False
             if dv.causality == "input":
                 if dname in drivers:
                     c.add(f"input '{dname}' is driven twice: by {drivers[dname]} "
                           f"and by connection from '{sname}'")
-                    ok = False
                 else:
                     drivers[dname] = f"connection from '{sname}'"
-            if ok:
+            if len(c.problems) == before:  # a connection with a problem is never kept
                 wiring.connections.append((Port(sc, sv), Port(dc, dv)))
 
 
@@ -530,13 +525,32 @@ def _check_signals(c: _Ctx, wiring: Wiring, drivers: dict[str, str]) -> None:
             wiring.signals.append((Port(comp, var), source))
 
 
-def _steps(exp: Any) -> int | None:
-    """The number of steps of the grid; None when the schema refused step, start or stop
-    (said there; the partial scenario of a ScenarioError still gets its wiring checked)."""
+def _step_count(exp: Any) -> float | None:
+    """``(stop - start) / step``, or None when the schema refused step, start or stop (said
+    there; the partial scenario of a ScenarioError still gets its wiring checked)."""
     if not (exp.step > 0.0 and exp.stop > exp.start):
         return None
-    n = (exp.stop - exp.start) / exp.step + 1e-9
-    return math.floor(n) if math.isfinite(n) else None
+    return (exp.stop - exp.start) / exp.step
+
+
+def _grid_problem(exp: Any) -> str | None:
+    """Why an ``[experiment]`` the schema accepted has no grid ``t = start + k * step`` that
+    integers can count (events use NEVER as "beyond every grid point"), or None."""
+    n = _step_count(exp)
+    if n is None or n < NEVER:
+        return None
+    where = f"[experiment] start = {exp.start!r}, stop = {exp.stop!r}, step = {exp.step!r}"
+    if math.isinf(n):
+        return f"{where}: (stop - start) / step overflows: no grid of steps can span it"
+    return (f"{where}: {n:.3g} steps, more than the {NEVER - 1:.3g} a grid can count "
+            f"(a larger step or a shorter run)")
+
+
+def _steps(exp: Any) -> int | None:
+    """The number of steps of the grid; None without one (the schema refused it, or
+    :func:`_grid_problem` does)."""
+    n = _step_count(exp)
+    return None if n is None or math.isinf(n) else math.floor(n + 1e-9)
 
 
 def _check_events(c: _Ctx, wiring: Wiring) -> None:
@@ -673,6 +687,9 @@ def check(scenario: Scenario) -> Wiring:
     if order is not None and sorted(order) != sorted(declared):
         c.add(f"[experiment] order {order} must list every component exactly once: "
               f"{', '.join(declared)}")
+    grid = _grid_problem(scenario.experiment)
+    if grid is not None:
+        c.add(grid)
     if not c.problems:
         loop = find_algebraic_loop(wiring)
         if loop:
