@@ -161,6 +161,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     handlers = tally.attach()
     try:
         wiring = _wiring_for_run(args)
+        if args.isolate:
+            from ftcosim.master.runner import isolate_components
+
+            isolate_components(wiring, args.isolate)
         scenario = wiring.scenario
         folder, stem = Path(args.out), scenario.path.stem
         before = _previous_input(folder, stem)
@@ -421,6 +425,10 @@ def _add_core(sub: Any) -> None:
     p.add_argument("--strict", action="store_true",
                    help="exit 3 when a constraint broke or an FMU warned (see the summary "
                         "at the end of the run; [experiment] strict = true)")
+    p.add_argument("--isolate", action="append", metavar="COMP|all", default=[],
+                   help="run this component's FMU (or every FMU: all) in a process of its "
+                        "own, so that its crash or hang ends the run with one line and the "
+                        "results kept (as process = \"separate\"); repeatable")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check", help="validate a scenario without running it",
                        description=_para("Validate a scenario against its FMUs' model "

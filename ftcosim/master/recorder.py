@@ -745,7 +745,29 @@ class Recorder:
             self.flush()
         return True
 
+    def last_point_time(self) -> float:
+        """Time of the last completed point (recorded or held), NaN before the first."""
+        if self.pending >= 0 and not self._closed:
+            return float(self._t[self._i])
+        return self._last_t
+
     # ---- chunks --------------------------------------------------------------------------
+    def flush_due(self) -> None:
+        """Hand the rows recorded so far to the sinks now (a timed flush, between steps),
+        keeping the held point (``record.every`` > 1) where :meth:`commit_pending` finds it."""
+        i = self._i
+        if self._closed or not i:
+            return
+        held = None
+        if self.pending >= 0:
+            held = (self._t[i], self._f[i].copy(), [chunk[i].copy() for _v, chunk, _c in
+                                                    self._groups])
+        self.flush()
+        if held is not None:
+            self._t[0], self._f[0] = held[0], held[1]
+            for (_v, chunk, _c), row in zip(self._groups, held[2]):
+                chunk[0] = row
+
     def _block(self, rows: int) -> np.ndarray:
         block = np.empty((rows, len(self.names)))
         block[:, 0] = self._t[:rows]
@@ -894,11 +916,29 @@ class StatusFile:
         self.path = Path(path)
         text = json.dumps(_jsonable(meta), indent=2) + "\n"
         data = text.encode("utf-8") + b" " * JSON_RESERVE + b"\n"
+        self._size = len(text.encode("utf-8"))
         f = _RawFile(self.path)
         try:
             f.append(data)
         finally:
             f.close()
+
+    def update(self, meta: dict[str, Any]) -> None:
+        """Rewrite the JSON in place during the run (``running``, the last time written);
+        padded with spaces over the previous text, so the file stays valid JSON throughout."""
+        data = (json.dumps(_jsonable(meta), indent=2) + "\n").encode("utf-8")
+        data += b" " * max(0, self._size - len(data))
+        try:
+            fd = os.open(self.path, os.O_WRONLY)
+        except OSError as exc:
+            raise _write_error(self.path, exc) from None
+        try:
+            os.pwrite(fd, data, 0)
+        except OSError as exc:
+            raise _write_error(self.path, exc) from None
+        finally:
+            os.close(fd)
+        self._size = len(data)
 
     def finalise(self, meta: dict[str, Any]) -> None:
         data = (json.dumps(_jsonable(meta), indent=2) + "\n").encode("utf-8")

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 import platform
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -239,6 +240,7 @@ def _run_deferred(wiring: Wiring, flag: StopFlag, opts: RunOptions) -> Result:
     error: SimulationError | None = None
     write_error: ResultWriteError | None = None
     interrupted: Interrupted | None = None
+    guard = _guard(system, stepper, recorder, flag, status_file, meta, paths, wall)
     try:
         stepper.check_stop()
         stepper.initialise()
@@ -251,21 +253,24 @@ def _run_deferred(wiring: Wiring, flag: StopFlag, opts: RunOptions) -> Result:
     except ResultWriteError as exc:
         write_error = exc
     except Interrupted as exc:
-        interrupted = exc
+        interrupted, error = _stopped(exc, guard, stepper, flag)
     except BaseException:
         # Interrupted (KeyboardInterrupt, SystemExit): free the FMUs, keep the results up to
         # the last completed step, mark the JSON, and let the interruption go on.
         system.free()
+        guard.stop()
         _finish(stepper, recorder, status_file, meta, wall, "interrupted", None, None)
         raise
     finally:
         system.free()
+        guard.stop()
     if interrupted is not None:
         status = "interrupted"
     else:
         status = "completed" if error is None and write_error is None else "failed"
     write_error = _finish(stepper, recorder, status_file, meta, wall, status, error,
                           write_error)
+    _name_kept(error, recorder, paths)
     if write_error is not None and error is None:
         t = stepper.time(stepper.k)
         error = SimulationError(f"writing results failed at t = {t:.9g} s: {write_error}",
@@ -345,6 +350,101 @@ def _run_statistics(stepper: Stepper, recorder: Recorder, wall: float) -> dict[s
     return out
 
 
+#: SimulationError.status of a component whose process ended (isolate.ComponentLost.kind)
+#: or of a run ended by its run_timeout.
+_LOST_KINDS = ("crashed", "call_timeout", "run_timeout")
+
+
+def _kept(recorder: Recorder, paths: dict[str, Path]) -> str:
+    """``; results up to t = ... s in <files>`` (or that none were kept)."""
+    t = recorder.last_point_time()
+    files = ", ".join(str(p) for p in paths.values())
+    if t != t:  # NaN: no point was completed
+        return "; no results" + (f" in {files}" if files else "")
+    return f"; results up to t = {t:.9g} s" + (f" in {files}" if files else "")
+
+
+def _name_kept(error: SimulationError | None, recorder: Recorder,
+               paths: dict[str, Path]) -> None:
+    """The one line of a lost component or timed-out run names what is kept, and where."""
+    if error is None or error.status not in _LOST_KINDS:
+        return
+    error.args = (str(error) + _kept(recorder, paths),)
+    error.files_named = True  # type: ignore[attr-defined]
+
+
+def _stopped(exc: Interrupted, guard: Any, stepper: Stepper,
+             flag: StopFlag) -> tuple[Interrupted | None, SimulationError | None]:
+    """A stop at a step boundary: an interruption, or the run_timeout passed between calls."""
+    if guard.timed_out:
+        t = stepper.time(stepper.k)
+        flag.signum = 0
+        return None, SimulationError(f"the run did not end within {guard.timed_out}; "
+                                     f"stopped at t = {t:.9g} s", time=t, status="run_timeout")
+    if exc.time is None and exc.during is not None and stepper.recorder.n:
+        exc.time = stepper.recorder.last_point_time()
+    return exc, None
+
+
+def _guard(system: Any, stepper: Stepper, recorder: Recorder, flag: StopFlag,
+           status_file: StatusFile | None, meta: dict[str, Any], paths: dict[str, Path],
+           wall: float) -> Any:
+    """The run's watchdog (timeouts, Ctrl-C on a call that does not return, timed flushes)
+    and crash handler; an emergency end writes what :func:`_finish` would."""
+    from ftcosim.master.watchdog import start_guard
+
+    def finish(status: str, line: str) -> str:
+        t = recorder.last_point_time()
+        try:
+            _finish(stepper, recorder, status_file, meta, wall, status,
+                    SimulationError(line), None)
+        finally:
+            if status_file is not None and t == t:
+                meta.update(status=status, error=line, stop_time_reached=t)
+                try:
+                    status_file.finalise(meta)
+                except ResultWriteError:
+                    pass
+        return _kept(recorder, paths)
+
+    def on_due() -> None:
+        recorder.flush_due()
+        if status_file is not None:
+            t = recorder.last_point_time()
+            status_file.update({**meta, "status": "running",
+                                "time_written": None if t != t else t})
+
+    if status_file is not None:
+        flag.on_due = on_due
+    return start_guard(system, recorder, flag, finish if status_file is not None or
+                       threading.current_thread() is threading.main_thread() else None,
+                       flush=status_file is not None)
+
+
+def isolate_components(wiring: Wiring, which: str | Sequence[str] | None) -> Wiring:
+    """``wiring`` with the components ``which`` (names, comma-separated names, or
+    ``"all"``) run in processes of their own (``ftcosim run --isolate``), as if their
+    scenario said ``process = "separate"``. Unknown names raise ScenarioError."""
+    from dataclasses import replace
+
+    from ftcosim.master.errors import ScenarioError
+
+    if not which:
+        return wiring
+    names = [n.strip() for part in ([which] if isinstance(which, str) else which)
+             for n in part.split(",") if n.strip()]
+    comps = wiring.scenario.components
+    if "all" in names:
+        names = list(comps)
+    unknown = [n for n in names if n not in comps]
+    if unknown:
+        raise ScenarioError([f"--isolate {n}: no component '{n}' in {wiring.scenario.label}; "
+                             f"components: {', '.join(comps)}" for n in unknown])
+    for n in names:
+        comps[n] = replace(comps[n], process="separate")
+    return wiring
+
+
 def _one_line(lines: list[str]) -> str:
     # Python tracebacks arrive as multi-line log messages; the error must stay one line.
     return " | ".join(" ".join(line.split()) for line in lines)
@@ -354,6 +454,12 @@ def _simulation_error(exc: Exception, stepper: Stepper) -> SimulationError:
     initialised = stepper.recorder.n > 0
     t = stepper.time(stepper.k)
     when = f"t = {t:.9g} s" if initialised else "initialisation"
+    from ftcosim.master.isolate import ComponentLost
+
+    if isinstance(exc, ComponentLost):
+        return SimulationError(exc.describe(None if exc.time is not None else when),
+                               component=exc.component, time=exc.time if exc.time is not None
+                               else t, status=exc.kind, log=exc.log)
     if isinstance(exc, FmiCallFailed):
         tail = _one_line(exc.log[-3:]) if exc.log else "no log messages"
         msg = (f"component '{exc.component}' failed at {when}: {exc.function} returned "
@@ -377,7 +483,7 @@ def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | No
         progress: Callable[[int, int], None] | None = None,
         result_format: str | Sequence[str] | None = None, keep_data: bool | None = None,
         writer: str | bool = "auto", swap: dict[str, str | Path] | None = None,
-        real_time: float | None = None) -> Result:
+        real_time: float | None = None, isolate: str | Sequence[str] | None = None) -> Result:
     """Run ``scenario`` (a TOML path) and return its :class:`Result`.
 
     ``stop``, ``step``, ``algorithm`` override the experiment; ``sets`` maps
@@ -391,9 +497,11 @@ def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | No
     Raises ScenarioError on bad input and SimulationError (with ``.result``, the results
     up to the last good step) on failure; an output folder that cannot be written raises
     :class:`ResultWriteError` (an OSError) before any FMU is loaded. ``real_time``:
-    pace the run to the wall clock with that factor (:func:`run_wiring`).
+    pace the run to the wall clock with that factor (:func:`run_wiring`). ``isolate``:
+    components (names, or ``"all"``) run in processes of their own (:func:`isolate_components`).
     """
     wiring = check_scenario(scenario, stop=stop, step=step, algorithm=algorithm, sets=sets,
                             fmus=fmus, swap=swap)
+    isolate_components(wiring, isolate)
     return run_wiring(wiring, out=out, progress=progress, result_format=result_format,
                       keep_data=keep_data, writer=writer, real_time=real_time)
