@@ -43,7 +43,11 @@ DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
 }
 _DIST_OPTIONAL = {"choice": {"p"}}
 _TOP_KEYS = {"description", "scenario", "seed", "samples", "out", "experiment", "set", "axes",
-             "random", "metrics", "report"}
+             "random", "metrics", "report", "campaign"}
+#: ``[campaign]``: ``isolate = true`` runs every FMU of every run in a process of its own
+#: (a crash or hang is a failed row, the campaign goes on, ``--workers 0`` included);
+#: ``run_timeout = S`` ends a run after S s of wall time (docs/scenarios.md).
+_CAMPAIGN_KEYS = {"isolate", "run_timeout"}
 _REPORT_KEYS = {"x", "y", "by", "metric"}
 _VAR_KEYS = {"name", "target", "targets", "plus", "description"}
 _AXIS_KEYS = _VAR_KEYS | {"values", "range"}
@@ -90,6 +94,8 @@ class Campaign:
     out: Path | None
     runs: list[Run]
     report: dict[str, str] = field(default_factory=dict)  # campaign-report defaults
+    isolate: bool = False
+    """``[campaign] isolate``: every component with ``process = "separate"``."""
 
     @property
     def label(self) -> str:
@@ -412,12 +418,21 @@ def load_campaign(path: str | Path) -> Campaign:
     for key, value in report.items():
         if key != "metric" and value not in names:
             p.add(f"[report] {key} = {value!r}: no such axis or random variable")
+    guard = p.keys(doc.get("campaign", {}), _CAMPAIGN_KEYS, "[campaign]")
+    isolate = guard.get("isolate", False)
+    if not isinstance(isolate, bool):
+        p.add(f"[campaign] isolate = {isolate!r} must be true or false")
+        isolate = False
+    experiment = dict(experiment)
+    if "run_timeout" in guard:  # checked with the scenario's keys when the runs load
+        experiment["run_timeout"] = guard["run_timeout"]
     runs = _expand(p, variables, dict(fixed), samples) if not p.problems else []
     if p.problems:
         raise CampaignError(p.problems)
     return Campaign(path.resolve(), str(doc.get("description", "")), scenario, seed, samples,
-                    dict(experiment), dict(fixed), variables, metrics, every,
-                    (path.parent / out).resolve() if out else None, runs, dict(report))
+                    experiment, dict(fixed), variables, metrics, every,
+                    (path.parent / out).resolve() if out else None, runs, dict(report),
+                    isolate)
 
 
 def toml_value(value: Any) -> str:
@@ -446,4 +461,9 @@ def derived_scenario(c: Campaign) -> str:
         lines.append("")
     lines += ["[record]", f"variables = {toml_value(c.metrics.recorded())}",
               f"every = {c.every}", ""]
+    if c.isolate:
+        from ftcosim.master import load_scenario
+
+        for name in load_scenario(c.scenario).components:
+            lines += [f"[components.{toml_value(name)}]", 'process = "separate"', ""]
     return "\n".join(lines)

@@ -273,9 +273,35 @@ def live_hosts() -> list[Host]:
         return list(_LIVE)
 
 
-def _acquire(path: Path) -> Host:
+def _key(path: Path) -> tuple[Any, ...]:
     st = path.stat()
-    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    return (str(path.resolve()), st.st_mtime_ns, st.st_size)
+
+
+def prestart(path: Path) -> None:
+    """Start a child for ``path`` now unless one is idle, so that the children of a run
+    start side by side (a child takes 0.5 to 2 s to import fmpy and numpy) rather than one
+    after the other at instantiation."""
+    try:
+        key = _key(path)
+    except OSError:
+        return  # instantiate reports it
+    with _LOCK:
+        if any(h.alive() for h in _IDLE.get(key, [])):
+            return
+        if not _LIVE:
+            atexit.register(shutdown_hosts)
+    try:
+        host = Host(key)
+    except OSError:
+        return
+    with _LOCK:
+        _LIVE.add(host)
+        _IDLE.setdefault(key, []).append(host)
+
+
+def _acquire(path: Path) -> Host:
+    key = _key(path)
     with _LOCK:
         idle = _IDLE.get(key, [])
         while idle:
@@ -344,7 +370,7 @@ class IsolatedSlave(Slave):
         self._failed_as: str | None = None
         self._shm_out: memoryview | None = None
         self._n_readers = 0
-        self._reads = 0
+        prestart(path)
 
     # ---- calls -------------------------------------------------------------------------
     def _lost(self, function: str) -> BaseException:
