@@ -2,9 +2,10 @@
 """Build the component FMUs (default: all 16); fails on any compiler or validator problem.
 
 Native C FMUs (what every scenario uses): FMI 2.0 in fmus/, FMI 3.0 in fmus/fmi3/, each
-with a linux64 binary (system C compiler) and a win64 binary (mingw-w64 cross compiler
-x86_64-w64-mingw32-gcc; without it: linux64 only and one warning, unless --platform win64
-asks for it, which is then an error). pythonfmu FMUs of the same components (the Python
+with a linux64 binary (system C compiler), a win64 binary (mingw-w64 cross compiler
+x86_64-w64-mingw32-gcc) and an aarch64 Linux binary (aarch64-linux-gnu-gcc); a cross
+compiler that is missing: no binary of its platform and one warning, unless --platform
+names it, which is then an error. pythonfmu FMUs of the same components (the Python
 models inside): FMI 2.0 in fmus/python/, FMI 3.0 in fmus/python/fmi3/.
 """
 from __future__ import annotations
@@ -20,7 +21,7 @@ from ftcosim.fmubuild.flavours import FLAVOURS, build_flavour  # noqa: E402
 from ftcosim.fmubuild.native import (  # noqa: E402
     TARGETS,
     build_native_all,
-    no_win64_message,
+    no_cross_message,
     resolve_platforms,
 )
 
@@ -41,10 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", nargs="+", choices=sorted(COMPONENTS), metavar="NAME",
                         help=f"build only these ({', '.join(COMPONENTS)})")
     parser.add_argument("--platform", nargs="+", choices=list(TARGETS), metavar="NAME",
-                        help="binaries of the native FMUs (linux64, win64); linux64 is "
-                             "always built, a platform named here without its compiler "
-                             "is an error (default: linux64, and win64 when "
-                             "x86_64-w64-mingw32-gcc is installed, else one warning)")
+                        help="binaries of the native FMUs (linux64, win64, aarch64); linux64 "
+                             "is always built, a platform named here without its "
+                             "compiler is an error (default: linux64, and win64 / aarch64 "
+                             "when x86_64-w64-mingw32-gcc / aarch64-linux-gnu-gcc is "
+                             "installed, else one warning)")
     parser.add_argument("--stale", action="store_true",
                         help="skip FMUs already built from the current sources "
                              "(and with every binary asked for)")
@@ -56,8 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         platforms: tuple[str, ...] = ()
         if any(f.kind == "native" for f in flavours):
             platforms = resolve_platforms(args.platform, warn=False)
-            if args.platform is None and "win64" not in platforms:
-                print(f"build_fmus.py: warning: {no_win64_message()}", file=sys.stderr)
+            if args.platform is None and no_cross_message():
+                print(f"build_fmus.py: warning: {no_cross_message()}", file=sys.stderr)
         for flavour in flavours:
             if flavour.kind == "native":
                 paths = build_native_all(flavour.dest(root), args.only, fmi=flavour.fmi,

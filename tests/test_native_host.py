@@ -85,8 +85,9 @@ class Target:
 class Targets:
     """Builds each (component, FMI version) FMU the first time a test asks for it."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, **build: object) -> None:
         self.root = root
+        self.build = build  # more keywords of build_native (platforms, validate)
         self._done: dict[tuple[str, int], Target | BaseException] = {}
 
     def __call__(self, name: str, fmi: int) -> Target:
@@ -103,7 +104,7 @@ class Targets:
 
     def _build(self, name: str, fmi: int) -> Target:
         dest = self.root / f"fmi{fmi}"
-        fmu = build_native(name, dest, fmi=fmi)
+        fmu = build_native(name, dest, fmi=fmi, **self.build)
         unzipped = dest / f"{name}.unzipped"
         with zipfile.ZipFile(fmu) as zf:
             zf.extractall(unzipped)

@@ -313,9 +313,10 @@ def test_win64_binaries_are_in_every_fmu_and_validate(targets: nh.Targets) -> No
             fmu = target.unzipped.parent / f"{name}.fmu"
             with zipfile.ZipFile(fmu) as zf:
                 binaries = sorted(n for n in zf.namelist() if n.startswith("binaries/"))
-            assert binaries == sorted([
-                f"binaries/{TARGETS['linux64'].folders[fmi]}/{name}.so",
-                f"binaries/{WIN.folders[fmi]}/{name}.dll"]), binaries
+            # (and aarch64's when its cross compiler is installed: tests/test_aarch64.py)
+            assert binaries == sorted(
+                f"binaries/{TARGETS[t].folders[fmi]}/{name}{TARGETS[t].suffix}"
+                for t in native.resolve_platforms(None, warn=False)), binaries
             assert validate_fmu(str(fmu)) == []
 
 
@@ -389,7 +390,8 @@ def _build_fmus(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess:
 def test_without_cross_compiler_linux_builds_and_win64_is_an_error(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     missing = "x86_64-w64-mingw32-gcc-not-installed"
-    env = {**os.environ, "WIN64_CC": missing}
+    # no cross compiler at all (aarch64's too): the one warning line names both
+    env = {**os.environ, "WIN64_CC": missing, "AARCH64_CC": "aarch64-linux-gnu-gcc-not-here"}
     common = ("--flavour", "native", "--only", "Reference")
     # asked for by name: an error naming the compiler, nothing built
     proc = _build_fmus(*common, "--platform", "win64", "--dest", str(tmp_path / "w"), env=env)
@@ -413,6 +415,7 @@ def test_without_cross_compiler_linux_builds_and_win64_is_an_error(
         assert is_stale_native("Reference", folder, fmi, platforms=("linux64", "win64"))
     # the library: the same error, and one warning for the default
     monkeypatch.setenv("WIN64_CC", missing)
+    monkeypatch.setenv("AARCH64_CC", env["AARCH64_CC"])
     with pytest.raises(BuildError, match=re.escape(missing)):
         build_native("Reference", tmp_path / "lib", platforms=("win64",))
     monkeypatch.setattr(native, "_warned_no_win64", False)
@@ -420,5 +423,5 @@ def test_without_cross_compiler_linux_builds_and_win64_is_an_error(
         warnings.simplefilter("always")
         assert native.default_platforms() == ("linux64",)
         assert native.default_platforms() == ("linux64",)
-    assert [str(w.message) for w in caught] == [native.no_win64_message()]  # once
+    assert [str(w.message) for w in caught] == [native.no_cross_message()]  # once
     assert missing in str(caught[0].message)

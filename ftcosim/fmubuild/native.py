@@ -8,7 +8,8 @@ holds every file needed to compile it elsewhere (FMI 2: ``SourceFiles`` in the m
 description; FMI 3: ``sources/buildDescription.xml``), and binaries are compiled here,
 warnings as errors, only FMI symbols exported: linux64 with the system C compiler, and
 win64 with the mingw-w64 cross compiler when it is installed (static runtime: the DLL
-needs only Windows system DLLs).
+needs only Windows system DLLs), and aarch64 Linux with Debian's gcc-aarch64-linux-gnu
+when it is installed (the linux64 flags; the library needs only libc and libm).
 """
 from __future__ import annotations
 
@@ -42,7 +43,8 @@ from ftcosim.fmubuild.me_description import add_model_exchange2, add_model_excha
 __all__ = ["NATIVE_DIR", "CFLAGS", "PLATFORMS", "WIN64_CFLAGS", "WIN64_LDFLAGS", "TARGETS",
            "Target", "LOG_CATEGORIES", "build_native", "build_native_all", "native_token",
            "is_stale_native", "model_source", "source_files", "fmi_headers",
-           "compile_binary", "default_platforms", "resolve_platforms", "cross_compiler"]
+           "compile_binary", "default_platforms", "resolve_platforms", "cross_compiler",
+           "AARCH64_CC", "AARCH64_FOLDER", "cross_compilers", "no_cross_message"]
 
 NATIVE_DIR = COMPONENTS_DIR / "native"
 #: The shared layer, in compile order; the front-end of the FMI version comes next.
@@ -70,6 +72,12 @@ WIN64_LDFLAGS = ("-static", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp",
 #: The cross compiler's default name (Debian/Ubuntu: gcc-mingw-w64-x86-64); WIN64_CC
 #: in the environment overrides it.
 WIN64_CC = "x86_64-w64-mingw32-gcc"
+#: aarch64 Linux (Debian/Ubuntu: gcc-aarch64-linux-gnu); AARCH64_CC overrides it.
+AARCH64_CC = "aarch64-linux-gnu-gcc"
+#: Binary folder of aarch64 Linux in FMI 3.0 (platform tuple) and in FMI 2.0 too: FMI
+#: 2.0.4 standardises linux64 as 64-bit *x86* only and says "for any other platforms the
+#: platform tuples defined in the FMI 3.0 Specification ... should be used".
+AARCH64_FOLDER = "aarch64-linux"
 
 
 @dataclass(frozen=True)
@@ -92,7 +100,13 @@ TARGETS = {
     "win64": Target("win64", {2: "win64", 3: "x86_64-windows"}, ".dll", "WIN64_CC",
                     WIN64_CC, WIN64_CFLAGS, WIN64_LDFLAGS,
                     "apt-get install gcc-mingw-w64-x86-64, or set WIN64_CC"),
+    # The linux64 flags: an ELF shared object like the linux64 one, -fvisibility=hidden.
+    "aarch64": Target("aarch64", {2: AARCH64_FOLDER, 3: AARCH64_FOLDER}, ".so", "AARCH64_CC",
+                      AARCH64_CC, CFLAGS, (),
+                      "apt-get install gcc-aarch64-linux-gnu, or set AARCH64_CC"),
 }
+#: The platforms built only when their (cross) compiler is installed.
+CROSS = ("win64", "aarch64")
 LOG_CATEGORIES = (
     ("logStatusWarning", "Messages with Warning status"),
     ("logStatusDiscard", "Messages with Discard status"),
@@ -238,29 +252,47 @@ def _compiler(cc: str | None, target: str = "linux64") -> str:
     return found
 
 
-def cross_compiler() -> str | None:
-    """The win64 cross compiler's path, or None when it is not installed."""
-    return shutil.which(os.environ.get("WIN64_CC") or WIN64_CC)
+def cross_compiler(target: str = "win64") -> str | None:
+    """The cross compiler's path of ``target`` (win64, aarch64), or None when it is not
+    installed."""
+    t = TARGETS[target]
+    return shutil.which(os.environ.get(t.cc_env) or t.cc_default)
+
+
+def cross_compilers() -> dict[str, str | None]:
+    """Every cross platform and its compiler's path (None: not installed)."""
+    return {t: cross_compiler(t) for t in CROSS}
 
 
 _warned_no_win64 = False
 
 
 def default_platforms(warn: bool = True) -> tuple[str, ...]:
-    """linux64, and win64 when its cross compiler is installed (else one warning, once)."""
+    """linux64, and each cross platform whose compiler is installed (for the others one
+    warning, once)."""
     global _warned_no_win64
-    if cross_compiler() is not None:
-        return ("linux64", "win64")
-    if warn and not _warned_no_win64:
+    found = cross_compilers()
+    if warn and not _warned_no_win64 and None in found.values():
         _warned_no_win64 = True
-        warnings.warn(no_win64_message(), stacklevel=3)
-    return ("linux64",)
+        warnings.warn(no_cross_message(), stacklevel=3)
+    return ("linux64", *(t for t in CROSS if found[t] is not None))
 
 
 def no_win64_message() -> str:
     cc = os.environ.get("WIN64_CC") or WIN64_CC
     return (f"{cc} not found: native FMUs get linux64 binaries only, no win64 "
             f"({TARGETS['win64'].hint})")
+
+
+def no_cross_message() -> str:
+    """One line for every cross compiler not installed ('' when all are)."""
+    parts = []
+    for t, cc in cross_compilers().items():
+        if cc is None:
+            name = os.environ.get(TARGETS[t].cc_env) or TARGETS[t].cc_default
+            parts.append(f"{name} not found: native FMUs get no {t} binaries "
+                         f"({TARGETS[t].hint})")
+    return "; ".join(parts)
 
 
 def resolve_platforms(platforms: tuple[str, ...] | list[str] | None,
@@ -322,11 +354,14 @@ def _zip(fmu: Path, files: dict[str, bytes]) -> None:
 
 
 def build_native(name: str, dest: Path, fmi: int = 2, cc: str | None = None,
-                 platforms: tuple[str, ...] | list[str] | None = None) -> Path:
+                 platforms: tuple[str, ...] | list[str] | None = None,
+                 validate: bool = True) -> Path:
     """Build ``dest/<name>.fmu``: a native FMI ``fmi`` (2 or 3) source FMU with binaries.
 
-    ``platforms``: see :func:`resolve_platforms` (default: linux64, and win64 when the
-    cross compiler is installed); ``cc`` is the linux64 compiler.
+    ``platforms``: see :func:`resolve_platforms` (default: linux64, and each cross
+    platform whose compiler is installed); ``cc`` is the linux64 compiler. ``validate``:
+    fmpy's validator (minutes on the Controller's ME variables); only tests that check
+    other things of FMUs validated elsewhere turn it off.
     """
     from fmpy.validation import validate_fmu
 
@@ -365,7 +400,7 @@ def build_native(name: str, dest: Path, fmi: int = 2, cc: str | None = None,
             files[f"documentation/{path.relative_to(doc).as_posix()}"] = path.read_bytes()
     fmu = dest / f"{name}.fmu"
     _zip(fmu, files)
-    problems = validate_fmu(str(fmu))
+    problems = validate_fmu(str(fmu)) if validate else []
     if problems:
         raise BuildError(f"{fmu}: fmpy.validation.validate_fmu reports {len(problems)} "
                          "problem(s): " + "; ".join(problems))

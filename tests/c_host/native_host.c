@@ -6,6 +6,8 @@
  * Windows (LoadLibrary instead of dlopen, binaries/win64 or x86_64-windows, .dll):
  *        x86_64-w64-mingw32-gcc -std=c99 -DFMI_VERSION=2 (or 3) -I<fmpy/c-code> \
  *            native_host.c -o host.exe      (UNZIPDIR then is a Windows path, e.g. Z:\tmp\x)
+ * aarch64 Linux (binaries/aarch64-linux, FMI 2 and 3): aarch64-linux-gnu-gcc, same line;
+ *        run it with qemu-aarch64 -L /usr/aarch64-linux-gnu where there is no such CPU.
  * usage: native_host UNZIPDIR MODEL_IDENTIFIER TOKEN [SCRIPT]   (no SCRIPT or "-": stdin)
  *
  * The script has one command per line; words are separated by blanks and '#' starts a
@@ -71,6 +73,8 @@ typedef fmi2Integer EnumValue;
 typedef fmi2Boolean BoolValue;
 #ifdef _WIN32
 #define PLATFORM "win64"
+#elif defined(__aarch64__)
+#define PLATFORM "aarch64-linux" /* FMI 2.0.4: the FMI 3 tuple for non-x86 platforms */
 #else
 #define PLATFORM "linux64"
 #endif
@@ -88,6 +92,8 @@ typedef fmi3Int64 EnumValue;
 typedef fmi3Boolean BoolValue;
 #ifdef _WIN32
 #define PLATFORM "x86_64-windows"
+#elif defined(__aarch64__)
+#define PLATFORM "aarch64-linux"
 #else
 #define PLATFORM "x86_64-linux"
 #endif
