@@ -164,16 +164,19 @@ def _enum_notes(report: ExportReport, name: str, settings: list[tuple[Any, Any]]
 
 def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | None = None,
                integer_enums: bool = False,
-               swap: dict[str, str | Path] | None = None) -> ExportReport:
+               swap: dict[str, str | Path] | None = None,
+               python_signals: bool = False) -> ExportReport:
     """Write ``scenario`` (TOML) as the SSP 1.0 archive ``out``; return what was done.
 
     With ``integer_enums`` the archive's copies of FMI 2.0 FMUs declare their Enumeration
     variables as Integer (:func:`integer_enum_copy`), so that libcosim can set them.
     ``swap`` replaces components' FMUs (``--fmu comp=path``, as for ``ftcosim run``); the
-    settings a new FMU lacks are left out and named in ``notes``.
+    settings a new FMU lacks are left out and named in ``notes``. The signal sources
+    become a native (C) Signals FMU, or with ``python_signals`` the pythonfmu one (whose
+    importer then needs Python with pythonfmu's runtime).
     Raises ScenarioError if the scenario is invalid.
     """
-    from ftcosim.fmubuild.sourcefmu import SignalOutput, build_signals_fmu, source_spec
+    from ftcosim.fmubuild.sourcefmu import SignalOutput, source_spec
     from ftcosim.master.validate import check
 
     sc = load_scenario(scenario, sets=sets, swap=swap)
@@ -233,8 +236,8 @@ def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | 
         while sig_arc in files:  # a component FMU of that name already
             sig_arc = sig_arc.replace(".fmu", "_.fmu")
         with tempfile.TemporaryDirectory(prefix="ftcosim-ssp-") as tmp:
-            fmu = build_signals_fmu(outputs, Path(tmp) / "Signals.fmu", scenario=sc.path.name,
-                                    experiment=(exp.start, exp.stop, exp.step))
+            fmu = _build_signals(outputs, Path(tmp) / "Signals.fmu", sc, python_signals,
+                                 report, sig_name)
             files[sig_arc] = fmu.read_bytes()
             # Connectors and units from its model description, as for any other FMU.
             sig_md = read_model_description(str(fmu))
@@ -270,6 +273,21 @@ def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | 
             zf.writestr(arc, data if isinstance(data, bytes) else Path(data).read_bytes())
     validate_archive(out)
     return report
+
+
+def _build_signals(outputs: list[Any], dest: Path, sc: Scenario, python: bool,
+                   report: ExportReport, name: str) -> Path:
+    """The Signals FMU: native (C) by default, pythonfmu on request (noted)."""
+    from ftcosim.fmubuild.nativesignals import build_native_signals_fmu
+    from ftcosim.fmubuild.sourcefmu import build_signals_fmu
+
+    exp = sc.experiment
+    build = build_signals_fmu if python else build_native_signals_fmu
+    if python:
+        report.notes.append(f"{name} is a pythonfmu FMU (--python-signals): its importer "
+                            "needs Python with numpy and pythonfmu's runtime")
+    return build(outputs, dest, scenario=sc.path.name,
+                 experiment=(exp.start, exp.stop, exp.step))
 
 
 def _connectors(comp: ET.Element, md: Any, units: dict[str, Any], report: ExportReport,
@@ -333,7 +351,8 @@ _EXAMPLES = """examples:
 def cmd_export_ssp(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output else Path(args.scenario).with_suffix(".ssp")
     report = export_ssp(args.scenario, out, sets=parse_sets(args.set),
-                        integer_enums=args.integer_enums, swap=parse_swaps(args.fmu))
+                        integer_enums=args.integer_enums, swap=parse_swaps(args.fmu),
+                        python_signals=args.python_signals)
     print(f"wrote {report.path}: {len(report.components)} components "
           f"({', '.join(report.components)}), {report.connections} connections"
           + (f"; signal sources as generated FMU component '{report.signals_fmu}'"
@@ -364,6 +383,8 @@ def register(sub: Any) -> None:
     p.add_argument("--integer-enums", action="store_true",
                    help="declare Enumeration variables Integer in the archive's FMI 2.0 FMU "
                         "copies, so that libcosim (which ignores Enumerations) sets them")
+    p.add_argument("--python-signals", action="store_true",
+                   help="signal sources as a pythonfmu FMU instead of the native (C) one")
     p.set_defaults(func=cmd_export_ssp)
 
 
