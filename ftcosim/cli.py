@@ -32,7 +32,7 @@ from ftcosim.master.scenario import parse_sets as _parse_sets
 __all__ = ["main", "build_parser", "PLUGIN_MODULES", "info_lines", "result_units", "tidy_times"]
 
 PLUGIN_MODULES = ["ftcosim.paper.reproduce", "ftcosim.campaign.cli", "ftcosim.ssp.export",
-                  "ftcosim.ssp.container"]
+                  "ftcosim.ssp.container", "ftcosim.tuning.cli"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 

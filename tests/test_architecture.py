@@ -21,10 +21,11 @@ ALLOWED = {
     "ftcosim.paper": {"ftcosim.master", "ftcosim.fmubuild"},
     "ftcosim.campaign": {"ftcosim.master", "ftcosim.cli"},
     "ftcosim.results": {"ftcosim.master"},
+    "ftcosim.tuning": {"ftcosim.master", "ftcosim.campaign"},
     "ftcosim.cli": {"ftcosim.master", "ftcosim.results"},
 }
 #: Layers that may use the master only through its public API (ftcosim.master itself).
-PUBLIC_API_ONLY = ("ftcosim.paper", "ftcosim.campaign", "ftcosim.results")
+PUBLIC_API_ONLY = ("ftcosim.paper", "ftcosim.campaign", "ftcosim.results", "ftcosim.tuning")
 
 
 def _modules() -> dict[str, Path]:
