@@ -262,6 +262,9 @@ def _has_fileno(stream: Any) -> bool:
         return False
 
 
+GATE = threading.Lock()
+"""Held by the watchdog while it writes rows during a long isolated call: the call's
+return waits for it, so the recorder is never touched from two threads at once."""
 _IDLE: dict[tuple[Any, ...], list[Host]] = {}
 _LIVE: set[Host] = set()
 _LOCK = threading.Lock()
@@ -436,6 +439,9 @@ class IsolatedSlave(Slave):
         except (_Lost, OSError):
             raise self._lost(function) from None
         finally:
+            if GATE.locked():  # the watchdog is writing rows: wait until it is done
+                with GATE:
+                    pass
             self.busy = None
         if op & proto.SET:
             st = host.ints[proto.SET_ST]

@@ -261,12 +261,25 @@ class Watchdog:
             if self.flush and now - last_flush >= FLUSH_INTERVAL:
                 self.flag.due = True
                 last_flush = now
+                self._flush_during_call()
             try:
                 self._check(now)
             except Exception:  # noqa: BLE001 - a watchdog bug must not end the run
                 import logging
 
                 logging.getLogger("ftcosim").exception("watchdog")
+
+    def _flush_during_call(self) -> None:
+        """Rows to disk now if the main thread waits on an isolated child (it cannot touch
+        the recorder before passing the gate); in process, at the next step boundary."""
+        if self.flag.on_due is None or not any(getattr(s, "busy", None) for s in self.slaves):
+            return
+        from ftcosim.master.isolate import GATE
+
+        with GATE:
+            if any(getattr(s, "busy", None) for s in self.slaves) and self.flag.due:
+                self.flag.due = False
+                self.flag.on_due()
 
     def _check(self, now: float) -> None:
         call = self.call(now)
