@@ -144,3 +144,36 @@ def test_the_archive_as_a_container_runs_in_the_c_host_under_env_i(paper_ssp: Pa
     ours = run(paper_ssp).data
     np.testing.assert_array_equal(got, np.column_stack([ours["plant.q[1]"][1:],
                                                         ours["plant.q[2]"][1:]]))
+
+
+_ECOS = """
+import json, sys
+from ecospy import EcosSimulation
+sim = EcosSimulation(step_size=1e-3, ssp_path=sys.argv[1])
+sim.init(0, sys.argv[2]) if len(sys.argv) > 2 else sim.init()
+flags = [sim.get_bool("plant::paper_eq50"), sim.get_bool("controller::paper_eq50")]
+sim.step(10)
+print(json.dumps({"flags": flags, "q": sim.get_real("plant::q[1]")}))
+sim.terminate()
+sim.free()
+"""
+
+
+def test_ecos_applies_the_bindings_when_the_shared_set_is_named(paper_ssp: Path) -> None:
+    """ecos (ecospy 0.7.2) applies one parameter set, the one named at init: every .ssv
+    of ours is named "parameters", so init(0, "parameters") applies them all."""
+    try:
+        import ecospy  # noqa: F401  (loads libtbb.so.12)
+    except (ImportError, OSError) as exc:
+        pytest.skip(f"ecospy not usable: {exc}")
+
+    def ecos(*args: str) -> dict:
+        proc = subprocess.run([sys.executable, "-c", _ECOS, str(paper_ssp), *args],
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout.splitlines()[-1])
+
+    assert ecos()["flags"] == [False, False]  # not asked: the FMUs' own start values
+    named = ecos("parameters")
+    assert named["flags"] == [True, True]
+    assert np.isfinite(named["q"])

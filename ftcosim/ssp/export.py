@@ -36,6 +36,7 @@ __all__ = ["ExportReport", "export_ssp", "integer_enum_copy", "register", "add_s
            "cmd_export_ssp"]
 
 SIGNALS = "signals"
+PARAMETER_SET = "parameters"
 
 _CONNECTOR_TYPES = ("Real", "Integer", "Boolean", "String")  # libcosim rejects the others
 
@@ -214,7 +215,9 @@ def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | 
         _enum_notes(report, name, settings, rewrite)
         if settings:
             ssv = f"resources/{name}.ssv"
-            files[ssv] = _ssv(f"{name} parameters", settings)
+            # One set name for every component: ecos applies only the set named in
+            # init(), so a shared name lets init(0, "parameters") apply them all.
+            files[ssv] = _ssv(PARAMETER_SET, settings)
             bindings = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
             ET.SubElement(bindings, _q("ssd", "ParameterBinding"), source=ssv)
 
@@ -248,6 +251,7 @@ def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | 
         report.components.append(sig_name)
         report.connections += len(wiring.signals)
     report.left_out = [_describe_event(i + 1, ev) for i, ev in enumerate(sc.events)]
+    report.notes += _ecos_notes(wiring.settings)
 
     if pairs:
         conns = ET.SubElement(system, _q("ssd", "Connections"))
@@ -273,6 +277,14 @@ def export_ssp(scenario: str | Path, out: str | Path, *, sets: dict[str, Any] | 
             zf.writestr(arc, data if isinstance(data, bytes) else Path(data).read_bytes())
     validate_archive(out)
     return report
+
+
+def _ecos_notes(settings: dict[str, list[Any]]) -> list[str]:
+    """ecos (ecospy 0.7) applies one parameter set, the one named in ``init``."""
+    if not any(settings.values()):
+        return []
+    return [f'ecos applies the parameter bindings only when asked: '
+            f'EcosSimulation(...).init(0, "{PARAMETER_SET}")']
 
 
 def _build_signals(outputs: list[Any], dest: Path, sc: Scenario, python: bool,
