@@ -169,7 +169,8 @@ def test_ecos_applies_the_bindings_when_the_shared_set_is_named(paper_ssp: Path)
 
     def ecos(*args: str) -> dict:
         proc = subprocess.run([sys.executable, "-c", _ECOS, str(paper_ssp), *args],
-                              capture_output=True, text=True, timeout=120)
+                              capture_output=True, text=True, timeout=120,
+                              cwd=paper_ssp.parent)  # whatever ecos writes stays there
         assert proc.returncode == 0, proc.stderr
         return json.loads(proc.stdout.splitlines()[-1])
 
