@@ -516,11 +516,24 @@ def _fork(fn, timeout: float) -> tuple[int | None, float]:
     """Run ``fn()`` in a forked child and wait; exit code None on timeout."""
     t0 = time.monotonic()
     pid = _spawn(fn)
-    while True:
-        finished, code = _reap(pid, t0 + timeout)
-        if finished:
-            return code, time.monotonic() - t0
-        time.sleep(0.02)
+    try:
+        while True:
+            finished, code = _reap(pid, t0 + timeout)
+            if finished:
+                pid = 0
+                return code, time.monotonic() - t0
+            time.sleep(0.02)
+    finally:
+        if pid:  # interrupted (Ctrl-C, SIGTERM): the child must not outlive the run
+            _kill(pid)
+
+
+def _kill(pid: int) -> None:
+    try:
+        os.killpg(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    except (ProcessLookupError, ChildProcessError):
+        pass
 
 
 class _Tracer:
@@ -777,6 +790,17 @@ def _run_mutants(selected: list[Mutant], trees: dict, scratch: Path, tmp: Path, 
     free = list(slots)
     running: dict[int, tuple[Mutant, Path, bytes, float, float]] = {}
     queue = list(selected)
+    try:
+        _run_queue(queue, running, free, selected, trees, tests, cov, cover, lines_of,
+                   total_time, timeout_factor, report)
+    finally:
+        for pid in list(running):  # interrupted: no child outlives the run
+            _kill(pid)
+
+
+def _run_queue(queue: list[Mutant], running: dict, free: list[Path], selected: list[Mutant],
+               trees: dict, tests: list[str], cov: dict, cover: dict, lines_of: dict,
+               total_time: float, timeout_factor: float, report: Any) -> None:
     done_count = 0
     while queue or running:
         while queue and free:
