@@ -9,7 +9,9 @@ description; FMI 3: ``sources/buildDescription.xml``), and binaries are compiled
 warnings as errors, only FMI symbols exported: linux64 with the system C compiler, and
 win64 with the mingw-w64 cross compiler when it is installed (static runtime: the DLL
 needs only Windows system DLLs), and aarch64 Linux with Debian's gcc-aarch64-linux-gnu
-when it is installed (the linux64 flags; the library needs only libc and libm).
+when it is installed (the linux64 flags; the library needs only libc and libm). Each FMU
+also describes itself (:mod:`ftcosim.fmubuild.selfdoc`): documentation/index.html, icon,
+display units, FMI 3 terminals, FMI-LS-REF reference results.
 """
 from __future__ import annotations
 
@@ -39,6 +41,8 @@ from ftcosim.fmubuild.build import (
 from ftcosim.fmubuild.build3 import _insert_definitions, _structure, _variable
 from ftcosim.fmubuild.cconfig import config_header
 from ftcosim.fmubuild.me_description import add_model_exchange2, add_model_exchange3
+from ftcosim.fmubuild.selfdoc import add_display_units, fmu_files
+from ftcosim.fmubuild.selfdoc import inputs as selfdoc_inputs
 
 __all__ = ["NATIVE_DIR", "CFLAGS", "PLATFORMS", "WIN64_CFLAGS", "WIN64_LDFLAGS", "TARGETS",
            "Target", "LOG_CATEGORIES", "build_native", "build_native_all", "native_token",
@@ -153,7 +157,8 @@ def native_token(name: str, fmi: int) -> str:
     digest = hashlib.sha256(f"native fmi{fmi} {flags}".encode())
     for path in [itf_file, *source_files(name, fmi), *(NATIVE_DIR / h for h in HEADERS),
                  Path(__file__), Path(config_header.__code__.co_filename),
-                 Path(add_model_exchange2.__code__.co_filename)]:
+                 Path(add_model_exchange2.__code__.co_filename),
+                 *selfdoc_inputs(name)]:  # documentation, icon, terminals, references
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     return "{" + str(uuid.uuid5(_NAMESPACE, digest.hexdigest())) + "}"
@@ -198,6 +203,7 @@ def model_description2(itf: ModuleType, token: str, c_files: list[str]) -> bytes
                                      needs_execution_tool=False)
     root = ET.fromstring(xml)
     add_model_exchange2(root, itf)  # the same binary serves both interfaces
+    add_display_units(root)
     return pretty_xml(root)
 
 
@@ -226,6 +232,7 @@ def model_description3(itf: ModuleType, token: str) -> bytes:
     _structure(ET.SubElement(root, "ModelStructure"), rows, first_vr=1)
     _insert_definitions(root, [*rows, {"unit": "s"}], getattr(itf, "ENUMERATIONS", {}))
     add_model_exchange3(root, itf)  # the same binary serves both interfaces
+    add_display_units(root)
     return pretty_xml(root)
 
 
@@ -394,10 +401,8 @@ def build_native(name: str, dest: Path, fmi: int = 2, cc: str | None = None,
     files.update({f"sources/{k}": v for k, v in sorted(sources.items())})
     if fmi == 3:
         files["sources/buildDescription.xml"] = build_description3(itf.MODEL_NAME, c_files)
-    doc = COMPONENTS_DIR / COMPONENTS[name].folder / "documentation"
-    for path in sorted(doc.rglob("*")) if doc.is_dir() else []:
-        if path.is_file():
-            files[f"documentation/{path.relative_to(doc).as_posix()}"] = path.read_bytes()
+    # documentation/index.html, icon, FMI 3 terminals, FMI-LS-REF reference results
+    files.update(fmu_files(name, itf, fmi))
     fmu = dest / f"{name}.fmu"
     _zip(fmu, files)
     problems = validate_fmu(str(fmu)) if validate else []
