@@ -687,8 +687,9 @@ def main(argv: list[str] | None = None) -> int:
         (tmp / "t").mkdir()
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
         # Native FMUs the tests build get linux64 binaries only (no cross build per child):
-        # no master module depends on the win64 binaries.
+        # no master module depends on the win64 or aarch64 binaries.
         os.environ["WIN64_CC"] = "ftcosim-mutation-no-cross-compiler"
+        os.environ["AARCH64_CC"] = "ftcosim-mutation-no-cross-compiler"
         os.environ["PYTHONDONTWRITEBYTECODE"] = "1"
         os.environ["MPLBACKEND"] = "Agg"
         tempfile.tempdir = None
