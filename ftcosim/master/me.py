@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import attrs
+import numpy as np
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 from ftcosim.master.fmi2 import Fmi2Slave
@@ -70,6 +71,8 @@ class GroupSpec:
     """Connections inside the group: (source member, output, destination member, input)."""
     settings: Any
     """The experiment's :class:`~ftcosim.master.mespec.MeSettings`."""
+    signals: list[tuple[int, str, Any]] = field(default_factory=list)
+    """Signals evaluated at every right-hand-side evaluation: (member, input, source)."""
 
 
 class _GroupDescription(ModelDescription):
@@ -114,6 +117,7 @@ def group_model_exchange(wiring: Wiring) -> Wiring:
     settings = dict(wiring.settings)
     components: dict[str, Any] = {}
     made: dict[str, Any] = {}
+    inside: set[tuple[str, str]] = set()
     for members in groups:
         name = GROUP_SEPARATOR.join(members)
         variables: list[tuple[int, ScalarVariable]] = []
@@ -130,6 +134,15 @@ def group_model_exchange(wiring: Wiring) -> Wiring:
                     if s.component in members and d.component in members]
         spec = GroupSpec([(m, scenario.components[m].fmu, wiring.models[m]) for m in members],
                          variables, internal, scenario.experiment.model_exchange)
+        if _closed(wiring, members):
+            # Nothing of the co-simulation drives the group: its signals are functions of
+            # time inside the ODE (held over a step they would make the right-hand side
+            # jump at every point). A group driven by CS outputs holds its signals too, as
+            # a CS FMU does, so that it sees what its co-simulation partners see.
+            spec.signals = [(members.index(p.component), p.var.name, src)
+                            for p, src in wiring.signals if p.component in members]
+            inside.update((p.component, p.var.name) for p, _ in wiring.signals
+                          if p.component in members)
         md = _GroupDescription(fmiVersion="ME group", modelName=name,
                                generationTool="ftcosim.master.me", modelVariables=own)
         md.me_group = spec
@@ -164,13 +177,21 @@ def group_model_exchange(wiring: Wiring) -> Wiring:
     connections = [(port(s), port(d)) for s, d in wiring.connections
                    if not (s.component in home and home[s.component] == home.get(d.component))]
     out = Wiring(grouped, models, connections,
-                 [(port(p), src) for p, src in wiring.signals],
+                 [(port(p), src) for p, src in wiring.signals
+                  if (p.component, p.var.name) not in inside],
                  [(port(p), ev) for p, ev in wiring.events],
                  [port(p) for p in wiring.record], settings, feedthrough,
                  wiring.warnings, wiring.dropped)
     out.interfaces = {n: ("group" if n in made else wiring.interfaces.get(n, "cs"))
                       for n in components}
     return out
+
+
+def _closed(wiring: Wiring, members: list[str]) -> bool:
+    """No connection from outside and no input event drives a member."""
+    return not any(d.component in members and s.component not in members
+                   for s, d in wiring.connections) and not any(
+        p.component in members and ev.is_input for p, ev in wiring.events)
 
 
 def _group_feedthrough(wiring: Wiring, members: list[str],
@@ -370,6 +391,7 @@ class MeGroup(Slave):
 
     def instantiate(self, start: float, stop: float) -> None:
         self.t = start
+        self._time.value = start
         self._stop_time = stop
         for m in self.members:
             m.instantiate(start, stop)
@@ -437,6 +459,8 @@ class MeGroup(Slave):
         for p, vr in enumerate(in_vrs):
             i, var = self.spec.variables[vr]
             sources[i].append((need(ins, i, var.name), ("ext", p)))
+        for j, (i, name, _src) in enumerate(self.spec.signals):
+            sources[i].append((need(ins, i, name), ("sig", j)))
         exposed = []
         for p, vr in enumerate(out_vrs):
             i, var = self.spec.variables[vr]
@@ -476,18 +500,7 @@ class MeGroup(Slave):
         """The group's evaluations as Python functions written for this group (as the
         master's compiled loop is): no loop, list or dict per evaluation."""
         order, early = self._order()
-        ns: dict[str, Any] = {"T": self._time, "EXT": self.in_mv, "OUT": self.out_mv,
-                              "FAIL": self._fail, "NONFINITE": self._nonfinite_derivative,
-                              "DXMV": double_view(self.dx)}
-        for i, m in enumerate(self.members):
-            ns[f"IN{i}"], ns[f"O{i}"] = m.in_mv, m.out_mv
-            calls = dict(self._me[i])
-            if m.in_mv is not None and len(m.in_mv):
-                calls["set"] = m.set_call
-            if m.out_mv is not None and len(m.out_mv):
-                calls["get"] = m.get_call
-            for key, (fn, args, name) in calls.items():
-                ns[f"F{i}_{key}"], ns[f"A{i}_{key}"], ns[f"N{i}_{key}"] = fn, args, name
+        ns = self._namespace()
 
         def call(i: int, key: str, fail: str = "return FAIL") -> list[str]:
             if f"F{i}_{key}" not in ns:
@@ -501,12 +514,12 @@ class MeGroup(Slave):
                 lines.append("T.value = t")
                 for i in range(len(self.members)):
                     lines += call(i, "time") + call(i, "states")
+            elif self.spec.signals:
+                lines.append("t = T.value")
             for i in sorted(early):
                 lines += call(i, "get")
             for i in order:
-                for pos, src in sources[i]:
-                    lines.append(f"IN{i}[{pos}] = " + (f"EXT[{src[1]}]" if src[0] == "ext"
-                                                       else f"O{src[1]}[{src[2]}]"))
+                lines += [f"IN{i}[{pos}] = {_value_of(src)}" for pos, src in sources[i]]
                 lines += call(i, "set") + call(i, "get")
                 if tail:
                     lines += call(i, tail)
@@ -514,7 +527,7 @@ class MeGroup(Slave):
 
         bodies = {
             "rhs": route(True, "derivatives") + [
-                "s = sum(DXMV)", "if s - s != 0.0: return NONFINITE(t)", "return 0"],
+                "s = float(ADD(DX))", "if s - s != 0.0: return NONFINITE(t)", "return 0"],
             "roots": route(True, "indicators") + ["return 0"],
             "place": route(True, "") + ["return 0"],
             "route": route(False, "") + ["return 0"],
@@ -528,6 +541,24 @@ class MeGroup(Slave):
         self.source = text
         self._rhs, self._roots, self._place = ns["rhs"], ns["roots"], ns["place"]
         self._route, self._expose = ns["route"], ns["expose"]
+
+    def _namespace(self) -> dict[str, Any]:
+        """The objects the evaluations' names stand for (buffers, raw calls, signals)."""
+        ns: dict[str, Any] = {"T": self._time, "EXT": self.in_mv, "OUT": self.out_mv,
+                              "FAIL": self._fail, "NONFINITE": self._nonfinite_derivative,
+                              "DX": np.ctypeslib.as_array(self.dx), "ADD": np.add.reduce}
+        for j, (_i, _name, src) in enumerate(self.spec.signals):
+            ns[f"SIG{j}"] = src
+        for i, m in enumerate(self.members):
+            ns[f"IN{i}"], ns[f"O{i}"] = m.in_mv, m.out_mv
+            calls = dict(self._me[i])
+            if m.in_mv is not None and len(m.in_mv):
+                calls["set"] = m.set_call
+            if m.out_mv is not None and len(m.out_mv):
+                calls["get"] = m.get_call
+            for key, (fn, args, name) in calls.items():
+                ns[f"F{i}_{key}"], ns[f"A{i}_{key}"], ns[f"N{i}_{key}"] = fn, args, name
+        return ns
 
     def _fail(self, i: int, function: str, status: int) -> int:
         self._error = self.members[i].failure(function, status)
@@ -778,6 +809,16 @@ class MeGroup(Slave):
                 errors.append(exc)
         if errors:
             raise errors[0]
+
+
+def _value_of(source: tuple[Any, ...]) -> str:
+    """The expression of a member input's value: a group input, a signal, another
+    member's output."""
+    if source[0] == "ext":
+        return f"EXT[{source[1]}]"
+    if source[0] == "sig":
+        return f"SIG{source[1]}(t)"
+    return f"O{source[1]}[{source[2]}]"
 
 
 class _NoSolver(OdeSolver):
