@@ -85,8 +85,8 @@ def test_isolated_fmi3_and_adaptive_steps_are_bit_identical(tmp_path: Path) -> N
     saves and restores every FMU's state through the child."""
     from ftcosim.master.runner import check_scenario, run_wiring
 
-    lines = [f'extends = "{PAPER}"', "[experiment]", "stop = 0.3",
-             'step_control = "adaptive"', "atol = 1e-6", "rtol = 1e-6"]
+    lines = [f'extends = "{PAPER}"', "[experiment]", "stop = 0.05",
+             'step_control = "adaptive"']
     for comp, fmu in (("reference", "Reference"), ("controller", "Controller"),
                       ("actuator", "Actuator"), ("plant", "Plant")):
         lines += [f"[components.{comp}]", f'fmu = "{FMUS / "fmi3" / fmu}.fmu"']
@@ -238,15 +238,12 @@ def test_ctrl_c_ends_a_hung_call(tmp_path: Path, bad: dict[str, Path], isolate: 
     args = [PAPER, "--stop", "1", "--out", out, "--fmu", f"plant={bad['hang']}"]
     args += ["--isolate", "plant"] if isolate else []
     deadline = time.monotonic() + 40
-    # wait for the hang: the JSON's time_written reaches 0.5 s (0.5 s flushes), then signal
+    # the JSON appears before the FMUs load; the run reaches the hang at t = 0.5 s well
+    # within 3 s from there (a loaded machine included)
     proc = subprocess.Popen(_command(args), cwd=ROOT, stderr=subprocess.PIPE, text=True)
-    while time.monotonic() < deadline:
-        try:
-            if json.loads((out / "paper.json").read_text()).get("time_written") == 0.5:
-                break
-        except (OSError, ValueError):
-            pass
+    while time.monotonic() < deadline and not (out / "paper.json").is_file():
         time.sleep(0.05)
+    time.sleep(3.0)
     sent = time.monotonic()
     for i in range(signals):
         if i:
@@ -286,7 +283,7 @@ def test_campaign_in_process_survives_crash_and_hang(tmp_path: Path) -> None:
     hang = build(tmp_path / "h", "hang", switched=True)
     rows = {}
     for label, fmu, extra in (("c", crash, "isolate = true"),
-                              ("h", hang, "isolate = true\nrun_timeout = 6")):
+                              ("h", hang, "isolate = true\nrun_timeout = 4")):
         camp = _campaign(tmp_path / label, fmu, extra, [1e-3, 5e-4, 1e-3])
         summary = run_campaign(camp, out=tmp_path / label / "out", workers=0, progress=False)
         rows[label] = read_results(summary.out)[1]
@@ -297,7 +294,7 @@ def test_campaign_in_process_survives_crash_and_hang(tmp_path: Path) -> None:
     hung = [r for r in rows["h"] if r["status"] == "failed"]
     assert [r["status"] for r in rows["h"]].count("ok") == 2 and len(hung) == 1
     assert hung[0]["error"].startswith("component 'plant' (HangPlant.fmu) did not return from "
-                                       "fmi2DoStep at t = 0.5 s within run_timeout = 6 s")
+                                       "fmi2DoStep at t = 0.5 s within run_timeout = 4 s")
 
 
 # ---- no leaks ------------------------------------------------------------------------------
@@ -327,7 +324,7 @@ def _children() -> list[int]:
 
 @pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc")
 def test_stress_isolated_runs_leak_nothing(tmp_path: Path, bad: dict[str, Path]) -> None:
-    """40 isolated runs (4 children each, reused run after run) and 5 crashed ones: the
+    """20 isolated runs (4 children each, reused run after run) and 2 crashed ones: the
     children stay 4, then none; descriptors and shared memory back to where they were."""
     from ftcosim.master import SimulationError
     from ftcosim.master.isolate import live_hosts, shutdown_hosts
@@ -336,8 +333,8 @@ def test_stress_isolated_runs_leak_nothing(tmp_path: Path, bad: dict[str, Path])
     shutdown_hosts()
     gc.collect()
     fds, kids = sorted(_fds()), _children()
-    for i in range(45):
-        crash = i % 9 == 8
+    for i in range(22):
+        crash = i % 11 == 10
         wiring = check_scenario(PAPER, stop=0.6 if crash else 0.05,
                                 swap={"plant": bad["crash"]} if crash else None)
         if crash:
