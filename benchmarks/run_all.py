@@ -14,6 +14,9 @@
    /proc/self/statm, in a fresh child process; goal < 50 MB).
 7. ``ftcosim reproduce``: the five 20 s Table 2 cases on two processes (goal <= 15 s),
    beside the sum of the five runs' own wall times.
+8. Model Exchange (``me_speed.section``): the paper loop as one ME system (CVode Adams,
+   rtol 1e-8) beside the fixed-step CS loop (goal <= 3x), and the master's cost per
+   right-hand-side evaluation against the FMUs' own calls (goal <= 2x).
 
 Figures are ratios measured within this one invocation, so they compare like with like on
 whatever machine runs it. Not a test: it always writes what it measured.
@@ -40,13 +43,14 @@ ROOT = HERE.parent
 sys.path[:0] = [str(ROOT), str(HERE)]
 
 import master_overhead  # noqa: E402
+import me_speed  # noqa: E402
 import speed  # noqa: E402
 import step_cost  # noqa: E402
 
 PAPER = ROOT / "scenarios" / "paper.toml"
 MEMORY_GOAL_MB = 50.0
 SECTIONS = ("speed", "step", "overhead", "libcosim", "monolithic", "campaign", "memory",
-            "reproduce")
+            "reproduce", "me")
 
 
 def rss_mb() -> float:
@@ -354,6 +358,8 @@ def main(argv: list[str] | None = None) -> int:
             parts.append(section_campaign(args.campaign_runs, args.campaign_stop))
         elif name == "reproduce":
             parts.append(section_reproduce(args.stop))
+        elif name == "me":
+            parts.append(me_speed.section(args.stop))
         else:
             parts.append(section_memory(args.memory_runs, args.memory_stop))
     head = ["# Benchmark results", "",
