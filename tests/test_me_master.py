@@ -368,3 +368,9 @@ fmu = "{plant}"
     # dq follows to 5e-10 except where the controller amplifies a 1e-10 difference of q
     # a millionfold (t = 4.75 s here, 11.68 s in 20 s): measured 9.9e-6 rad/s
     assert ddq < 3e-5
+
+
+def test_info_of_an_me_only_fmu(probe, capsys):
+    assert main(["info", str(probe)]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == \
+        "MeProbe.fmu: MeProbe  FMI 2.0 ME  model identifier MeProbe"
