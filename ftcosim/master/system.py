@@ -28,7 +28,7 @@ def open_slave(name: str, path: Path, md: ModelDescription, process: str = "same
     """The slave class for the FMU's FMI version (validation has rejected others);
     ``process = "separate"``: the FMU in a child process (:mod:`isolate`)."""
     if hasattr(md, "me_group"):  # Model Exchange components as one slave (me.py)
-        from ftcosim.master.me import MeGroup
+        from ftcosim.master.megroup import MeGroup
 
         return MeGroup(name, path, md)
     if process == "separate":
