@@ -354,8 +354,8 @@ def test_me_only_plant_in_the_paper_loop(tmp_path):
 extends = "{ROOT / 'scenarios' / 'paper.toml'}"
 [experiment]
 stop = 6.0
-me_rtol = 1e-12
-me_atol = 1e-14
+me_rtol = 1e-10
+me_atol = 1e-12
 [components.plant]
 fmu = "{plant}"
 """, "paper_me_plant.toml")
@@ -364,9 +364,12 @@ fmu = "{plant}"
     assert got.meta["model_exchange"]["plant"]["states"] == 4
     dq = max(np.abs(got[f"plant.q[{i}]"] - cs[f"plant.q[{i}]"]).max() for i in (1, 2))
     ddq = max(np.abs(got[f"plant.dq[{i}]"] - cs[f"plant.dq[{i}]"]).max() for i in (1, 2))
-    assert dq < 1e-8  # measured 1.6e-10 rad (20 s: 5.0e-10)
-    # dq follows to 5e-10 except where the controller amplifies a 1e-10 difference of q
-    # a millionfold (t = 4.75 s here, 11.68 s in 20 s): measured 9.9e-6 rad/s
+    # the issue's goal: max abs(dq) <= 1e-6 rad at rtol 1e-10; measured 4.2e-8 rad (the
+    # same over 20 s; 5.0e-10 at rtol 1e-12: the error is CVode's, restarted every step)
+    assert dq <= 1e-6
+    # the joint rates follow to 1.4e-7 rad/s except where the controller is very sensitive
+    # for a moment (t = 4.75 s: 9.9e-6 rad/s; at 11.68 s of 20 s a 5e-10 rad difference of
+    # q moved controller.v[2] by 3.8e-4 and dq[2] by 9.2e-6 rad/s)
     assert ddq < 3e-5
 
 
@@ -374,3 +377,20 @@ def test_info_of_an_me_only_fmu(probe, capsys):
     assert main(["info", str(probe)]) == 0
     assert capsys.readouterr().out.splitlines()[0] == \
         "MeProbe.fmu: MeProbe  FMI 2.0 ME  model identifier MeProbe"
+
+
+def test_paper_loop_as_one_me_system():
+    paper_me = ROOT / "scenarios" / "paper_me.toml"
+    if b"<ModelExchange" not in zipfile.ZipFile(ROOT / "fmus" / "Controller.fmu").read(
+            "modelDescription.xml"):
+        pytest.skip("the native FMUs have no Model Exchange interface yet")
+    me = ftcosim.run(paper_me, stop=0.2)
+    cs = ftcosim.run(ROOT / "scenarios" / "paper.toml", stop=0.2)
+    stats = me.meta["model_exchange"]["reference+controller+actuator+plant"]
+    assert (stats["solver"], stats["states"], stats["event_indicators"]) == \
+        ("CVode ADAMS", 1036, 12)
+    assert me.meta["step_order"] == ["reference+controller+actuator+plant"]
+    assert me.names == cs.names  # the same columns, named as the components' own
+    # the co-simulation's zero-order hold against the continuous loop: measured 5.4e-5 rad
+    dq = max(np.abs(me[f"plant.q[{i}]"] - cs[f"plant.q[{i}]"]).max() for i in (1, 2))
+    assert 1e-7 < dq < 1e-4
