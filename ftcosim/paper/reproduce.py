@@ -54,6 +54,11 @@ PLANT_MODELS: dict[str, dict[str, Any]] = {
     "corrected": {"plant.paper_eq50": False, "controller.paper_eq50": False},
 }
 
+#: Scenario sets of ``--preset``: the principled defaults (the default), or the constants
+#: the paper leaves open calibrated to its Table 2 (tuning/table2_calibration.toml;
+#: calibrated, not derived: docs/paper-notes.md, section 7).
+PRESETS: dict[str, str] = {"defaults": "paper_{mode}", "calibrated": "paper_calibrated_{mode}"}
+
 #: Result columns the analysis reads, by instance name in the paper scenarios.
 COLUMNS = {
     "q1": "plant.q[1]", "q2": "plant.q[2]",
@@ -459,11 +464,32 @@ def _run_all(pool: ProcessPoolExecutor, futures: dict[Any, str], bar: CaseProgre
     return done
 
 
+def preset_stems(preset: str, log: Any = None) -> list[str]:
+    """The scenario stems of the five cases under ``preset`` (:data:`PRESETS`); says which
+    through ``log`` unless they are the defaults."""
+    if preset not in PRESETS:
+        raise ValueError(f"preset {preset!r} must be one of {', '.join(PRESETS)}")
+    stems = [PRESETS[preset].format(mode=mode) for _s, mode, _l in CASES]
+    if log is not None and _preset_note(preset):
+        log(f"{_preset_note(preset)[:-2]}: {', '.join(f'{s}.toml' for s in stems)}")
+    return stems
+
+
+def _preset_note(preset: str) -> str:
+    """The line table2.md gets for a preset other than the defaults ("" for them)."""
+    return "" if preset == "defaults" else (f"Preset {preset}: the constants the paper leaves "
+                                            "open calibrated to Table 2, not derived.\n")
+
+
 def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
               plant_model: str = "printed", build: bool = True,
               log: Any = print, fmus: str = "native",
-              progress: bool | CaseProgress = False) -> dict[str, CaseMetrics]:
+              progress: bool | CaseProgress = False,
+              preset: str = "defaults") -> dict[str, CaseMetrics]:
     """Run the five cases and write every report into ``out``; return the metrics.
+
+    ``preset = "calibrated"`` runs ``scenarios/paper_calibrated_<mode>.toml`` (see
+    :data:`PRESETS`) instead of ``paper_<mode>.toml``.
 
     ``fmus = "python"`` runs the pythonfmu twins (``fmus/python/``) instead of the native
     FMUs (same equations; about 7x slower). ``progress``: True shows per-case progress on
@@ -490,7 +516,7 @@ def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
         for path in build_flavour(flavour, FMU_DIR, only_stale=True):
             log(f"built {path}")
     sets = PLANT_MODELS[plant_model]
-    stems = [stem for stem, _m, _l in CASES]
+    stems = preset_stems(preset, log)
     bar = progress if isinstance(progress, CaseProgress) else (
         CaseProgress(stems) if progress else None)
     ctx = multiprocessing.get_context("spawn")
@@ -501,7 +527,7 @@ def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
         with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
                                  initializer=_init_worker, initargs=(q,)) as pool:
             futures = {pool.submit(_run_case, stem, mode, str(runs_dir), stop, sets, fmus): stem
-                       for stem, mode, _label in CASES}
+                       for stem, (_s, mode, _label) in zip(stems, CASES)}
             # Five runs on two processes leave one idle at the end: the report fills it.
             feasible = pool.submit(feasibility_markdown, U_M, 20.0, plant_model)
             done = _run_all(pool, futures, bar, q, log)
@@ -533,7 +559,8 @@ def reproduce(out: str | Path, jobs: int = 2, stop: float | None = None,
             header = (f"# Table 2: max |e1| during the actuator faults\n\nPlant model: "
                       f"{plant_model}; {horizon}; co-simulation of the component FMUs "
                       f"({fmus}), h = 1 ms.\n"
-                      "Run status: " + ", ".join(f"{r.stem} {r.status} ({r.wall_s:.1f} s)"
+                      + _preset_note(preset)
+                      + "Run status: " + ", ".join(f"{r.stem} {r.status} ({r.wall_s:.1f} s)"
                                                  for r in runs)
                       + f"; wall time of the five runs: {wall:.1f} s.\n\n")
             (out / "table2.md").write_text(header + table2_report(metrics, stop))
@@ -593,6 +620,9 @@ def register(sub: Any) -> None:
     p.add_argument("--no-build", action="store_true", help="do not rebuild stale FMUs")
     p.add_argument("--fmus", choices=("native", "python"), default="native",
                    help="native C FMUs (default) or their pythonfmu twins")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="defaults",
+                   help="the principled defaults (default) or the constants the paper leaves "
+                        "open calibrated to Table 2 (scenarios/paper_calibrated_*.toml)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=cmd_reproduce)
 
@@ -605,7 +635,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     try:
         metrics = reproduce(out, jobs=args.jobs, stop=args.stop, plant_model=args.plant_model,
                             build=not args.no_build, log=log, fmus=args.fmus,
-                            progress=not args.quiet)
+                            progress=not args.quiet, preset=args.preset)
         status = 0
     except CasesFailed as exc:
         metrics, status = exc.metrics, 1

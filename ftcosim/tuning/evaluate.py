@@ -55,26 +55,16 @@ class AllFailed(TuningError):
 
 
 def _toml(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    return repr(value) if isinstance(value, float) else str(value)
+    from ftcosim.campaign.spec import toml_value
+
+    return toml_value(value)
 
 
 def derived_scenario(c: Campaign, label: str) -> str:
-    """The cases' base scenario plus their experiment and the signals the metrics read."""
-    lines = [f"# Written by ftcosim tune from {label}; rewritten on every start.",
-             f"extends = {_toml(str(c.scenario))}", ""]
-    if c.experiment:
-        lines.append("[experiment]")
-        lines += [f"{k} = {_toml(v)}" for k, v in c.experiment.items()]
-        lines.append("")
-    lines += ["[record]", f"variables = {_toml(c.metrics.recorded())}", f"every = {c.every}",
-              ""]
-    return "\n".join(lines)
+    """The campaign's own derived scenario (experiment, recorded signals, isolation)."""
+    from ftcosim.campaign.spec import derived_scenario as campaign_scenario
+
+    return campaign_scenario(c)
 
 
 def _bound(sv: Any, key: str) -> float | None:
@@ -415,7 +405,6 @@ class Evaluator:
         b = self.best()
         best = "-" if b is None else (f"{b.objective:.6g}" if b.feasible else
                                       f"{b.penalised:.3g} (infeasible)")
-        el = time.perf_counter() - self.progress.t0
         eta = "--:--"
         total = self.t.evaluations
         if self.new_runs and self.budget:
@@ -423,8 +412,7 @@ class Evaluator:
             left = max(total - searched, 0) * per_point
             eta = f"{int(left) // 60:02d}:{int(left) % 60:02d}"
         self.progress.show(f"{searched}/{total} evaluations ({self.new_runs} runs now, "
-                           f"{len(self.cache)} in the table), best {best}, "
-                           f"{int(el) // 60:02d}:{int(el) % 60:02d} elapsed, eta {eta}")
+                           f"{len(self.cache)} in the table), best {best}, eta {eta}")
 
     def mapper(self, phase: str) -> Callable[[Callable[[Any], float], Any], list[float]]:
         """The ``workers`` map of scipy's differential_evolution: a whole population per

@@ -217,8 +217,8 @@ def write_report(folder: Path, t: Tuning, ev: Evaluator, hv: Evaluator | None,
         hevs = ([("start", hb[st.key])] if st and st.key in hb else []) + \
             ([("best", hb[b.key])] if b.key in hb else [])
         lines += ["## Held-out cases (not in the tuning set)", "",
-                  f"Cases of `{Path(t.holdout.path).name}`: the start and the best point "
-                  "once each.", ""] + _case_table(t, t.holdout_cases, cols, hevs) + [""]
+                  f"Cases of {t.holdout_source}: the start and the best point once each.",
+                  ""] + _case_table(t, t.holdout_cases, cols, hevs) + [""]
         for label, e in hevs:
             state = "feasible" if e.feasible else \
                 "INFEASIBLE: " + describe_infeasible(t, e, t.holdout_cases)

@@ -20,7 +20,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from ftcosim.campaign.campaign import Campaign, load_campaign
+from ftcosim.campaign.campaign import Campaign, Run, load_campaign
 from ftcosim.campaign.metrics import METRICS, metric_columns
 from ftcosim.campaign.table import CampaignError
 from ftcosim.master import SchemaChecker
@@ -33,8 +33,9 @@ class TuningError(CampaignError):
     """A tuning file, or the folder it writes, is invalid (exit code 2)."""
 
 
-_TOP = {"description", "campaign", "scenario", "out", "seed", "parameters", "objective",
-        "constraints", "optimizer", "budget", "holdout", "report", "experiment"}
+_TOP = {"description", "campaign", "scenario", "cases", "out", "seed", "parameters",
+        "objective", "constraints", "optimizer", "budget", "holdout", "report", "experiment"}
+_CASE = {"name", "set", "description"}
 _PARAM = {"name", "target", "targets", "low", "high", "scale", "type", "values", "start",
           "description"}
 _OBJECTIVE = {"metric", "over", "targets", "weights"}
@@ -153,6 +154,7 @@ class Tuning:
     holdout_cases: list[str] = field(default_factory=list)
     sensitivity: int = 2  # one-at-a-time points each side of the optimum
     source: str = ""  # the file's campaign or scenario entry, as written
+    holdout_source: str = ""
 
     @property
     def label(self) -> str:
@@ -175,11 +177,12 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def case_names(c: Campaign) -> list[str]:
-    """A readable, unique name per run: its axis values joined (``ffdsc``, ``stuck-0.4``)."""
+def case_names(c: Campaign, single: str = "") -> list[str]:
+    """A readable, unique name per run: its axis values joined (``ffdsc``, ``stuck-0.4``);
+    ``single`` names the one run of a plain scenario (its file's stem)."""
     names = []
     for r in c.runs:
-        name = "-".join(str(v) for v in r.values.values()) or f"case{r.index}"
+        name = "-".join(str(v) for v in r.values.values()) or single or f"case{r.index}"
         names.append(name if name not in names else f"{name}#{r.index}")
     return names
 
@@ -336,11 +339,43 @@ def _scenario_campaign(path: Path, scenario: str, experiment: dict[str, Any],
     return load_campaign(f)
 
 
+def _inline_cases(p: SchemaChecker, c: Campaign, specs: Any, where: str) -> Campaign:
+    """The scenario's one run replaced by the file's ``[[cases]]``: a name and settings each
+    (cases a grid cannot express: a stuck fault here, a float fault there)."""
+    if not isinstance(specs, list) or not specs:
+        p.add(f"{where} must be a non-empty array of tables ([[{where}]])")
+        return c
+    runs, names = [], []
+    for i, spec in enumerate(specs, start=1):
+        spec = p.keys(spec, _CASE, f"[[{where}]] #{i}")
+        name, sets = spec.get("name"), spec.get("set", {})
+        if not isinstance(name, str) or not name or name in names:
+            p.add(f"[[{where}]] #{i}: needs a unique name")
+            continue
+        if not isinstance(sets, dict) or not all(isinstance(k, str) and "." in k
+                                                 for k in sets):
+            p.add(f"[[{where}]] '{name}': set must be a table of \"comp.var\" = value")
+            continue
+        names.append(name)
+        digest = hashlib.sha256(json.dumps(sets, sort_keys=True).encode()).hexdigest()[:10]
+        runs.append(Run(i - 1, f"{i - 1:03d}-{digest}", {"case": name}, dict(sets)))
+    c.runs = runs
+    return c
+
+
 def _load_cases(p: SchemaChecker, doc: dict[str, Any], path: Path, key: str,
                 work: Path) -> Campaign | None:
     try:
-        if key == "scenario":
-            return _scenario_campaign(path, doc["scenario"], doc.get("experiment", {}), work)
+        if key == "scenario" or (key == "holdout" and isinstance(doc[key], list)):
+            c = _scenario_campaign(path, doc["scenario"], doc.get("experiment", {}), work)
+            if key == "holdout":
+                return _inline_cases(p, c, doc[key], "holdout")
+            if "cases" in doc:
+                return _inline_cases(p, c, doc["cases"], "cases")
+            return c
+        if key == "holdout" and "scenario" not in doc and not isinstance(doc[key], str):
+            p.add("holdout must be a campaign file (or, with 'scenario', [[holdout]] cases)")
+            return None
         c = load_campaign(path.parent / doc[key])
     except CampaignError as exc:
         for problem in exc.problems:
@@ -394,6 +429,8 @@ def load_tuning(path: str | Path, work: Path) -> Tuning:
         raise TuningError(f"{path.name}: give exactly one of 'campaign' (the cases to be "
                           "robust against) or 'scenario' (one case)")
     key = "campaign" if "campaign" in doc else "scenario"
+    if "cases" in doc and key != "scenario":
+        p.add("[[cases]] go with 'scenario'; a campaign brings its own runs")
     c = _load_cases(p, doc, path, key, work)
     params = [x for x in (_parameter(p, s, i) for i, s in
                           enumerate(doc.get("parameters", []), start=1)) if x]
@@ -421,7 +458,8 @@ def load_tuning(path: str | Path, work: Path) -> Tuning:
     out = doc.get("out")
     if p.problems or c is None:
         raise TuningError(p.problems)
-    t = Tuning(path.resolve(), str(doc.get("description", "")), c, case_names(c), params,
+    single = Path(doc["scenario"]).stem if key == "scenario" and "cases" not in doc else ""
+    t = Tuning(path.resolve(), str(doc.get("description", "")), c, case_names(c, single), params,
                metric, over, targets, weights, constraints, int(seed), optimizer, evaluations,
                wall, (path.parent / out).resolve() if isinstance(out, str) else None,
                holdout, case_names(holdout) if holdout else [], sens, f"{key} = {doc[key]}")
@@ -430,6 +468,9 @@ def load_tuning(path: str | Path, work: Path) -> Tuning:
         k for r in c.runs for k in r.sets}
     for tg in sorted(overlap):
         p.add(f"target '{tg}' is both tuned and set by the cases' campaign")
+    if holdout is not None:
+        t.holdout_source = (f"`{doc['holdout']}`" if isinstance(doc["holdout"], str)
+                            else "the file's [[holdout]]")
     if p.problems:
         raise TuningError(p.problems)
     return t

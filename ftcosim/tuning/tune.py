@@ -89,6 +89,8 @@ def _prepare_cases(t: Tuning, c: Any, work: Path, name: str) -> tuple[str, Any, 
     trial = work / name
     trial.write_text(text, encoding="utf-8")
     wiring = check_scenario(trial, sets=c.runs[0].sets if c.runs else None)
+    for run in c.runs[1:50]:  # every case's own settings (inline cases are unchecked so far)
+        check_scenario(trial, sets=run.sets)
     return text, wiring, model_limits(c, wiring)
 
 
@@ -307,6 +309,10 @@ def _run_locked(t: Tuning, folder: Path, text: str, limits: tuple, hold: Any,
     ev = Evaluator(t, t.campaign, t.cases, str(folder / SCENARIO), limits, folder / RESULTS,
                    folder / TIMINGS, workers, scheduler, executor, bar, t.evaluations)
     hv = None
+    # Before the first run: a folder with rows always says which tuning they belong to.
+    _write_atomic(folder / STATE, json.dumps({"fingerprint": t.fingerprint(),
+                                              "tuning": str(t.path), "status": "running"},
+                                             indent=2) + "\n")
     t0 = time.perf_counter()
     if t.wall is not None and not rerun:
         ev.deadline = t0 + t.wall
