@@ -646,6 +646,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="write the report again from earlier runs' mutants.json (a later "
                          "file's results replace an earlier one's for the mutants it ran), "
                          "with equivalent.txt as it is now; runs nothing")
+    ap.add_argument("--deselect", nargs="+", default=[], metavar="NODEID",
+                    help="leave these tests out (pytest node ids), e.g. a test that fails "
+                         "on the unmutated code for a reason of its own (named in the report)")
     ap.add_argument("--entries", action="store_true",
                     help="with --list: print each mutant as its equivalent.txt entry")
     ap.add_argument("--skip-equivalent", action="store_true",
@@ -677,7 +680,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.rescore:
         return rescore(args.rescore, out, repo, mutants, listed, equivalent)
-    tests = args.tests or default_tests(repo)
+    tests = (args.tests or default_tests(repo)) + [f"--deselect={d}" for d in args.deselect]
 
     tmp = Path(tempfile.mkdtemp(prefix="ftcosim-mutation-"))
     try:
