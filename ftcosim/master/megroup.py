@@ -175,8 +175,8 @@ class MeGroup(Slave):
         self._has_inputs = bool(in_vrs)
         self._ext_last = array("d", self.in_mv)
         self._compile(sources, exposed)
-        self.set_call = (self._set_fn, (), self.SET_NAME)
-        self.get_call = (self._get_fn, (), self.GET_NAME)
+        self.set_call = RawCall(self._set_fn, (), self.SET_NAME)
+        self.get_call = RawCall(self._get_fn, (), self.GET_NAME)
         self.step_call = self._step_call()
 
     def _order(self) -> tuple[list[int], set[int]]:
@@ -313,7 +313,7 @@ class MeGroup(Slave):
         return self._expose()
 
     def _step_call(self) -> RawCall:
-        return (self._step_fn, (self.t_arg, self.h_arg), self.STEP_NAME)
+        return RawCall(self._step_fn, (self.t_arg, self.h_arg), self.STEP_NAME)
 
     def _step_fn(self, t_arg: Any, h_arg: Any) -> int:
         try:

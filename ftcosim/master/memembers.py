@@ -37,23 +37,26 @@ class _MemberMixin:
         nx, nz = self.nx, self.nz  # type: ignore[attr-defined]
         fn = self._fn  # type: ignore[attr-defined]
         st, sx, gd, gz, gx, gn, ci = self.ME_NAMES
-        size = ctypes.c_size_t
-        calls = {"time": (fn(st), (self._c, t), st)}
+        c = self._c
+
+        def at(buf: Any, offset: int, n: int) -> tuple[Any, ...]:
+            return (c, ctypes.byref(buf, 8 * offset), ctypes.c_size_t(n))
+
+        calls = {"time": RawCall(fn(st), (c, t), st)}
         if nx:
-            calls["states"] = (fn(sx), (self._c, ctypes.byref(x, 8 * x_off), size(nx)), sx)
-            calls["derivatives"] = (fn(gd), (self._c, ctypes.byref(dx, 8 * x_off), size(nx)),
-                                    gd)
-            calls["get_states"] = (fn(gx), (self._c, ctypes.byref(x, 8 * x_off), size(nx)), gx)
+            calls["states"] = RawCall(fn(sx), at(x, x_off, nx), sx)
+            calls["derivatives"] = RawCall(fn(gd), at(dx, x_off, nx), gd)
+            calls["get_states"] = RawCall(fn(gx), at(x, x_off, nx), gx)
         if nz:
-            calls["indicators"] = (fn(gz), (self._c, ctypes.byref(z, 8 * z_off), size(nz)), gz)
+            calls["indicators"] = RawCall(fn(gz), at(z, z_off, nz), gz)
         self._enter, self._terminate = self.BOOL(), self.BOOL()
-        calls["completed"] = (fn(ci), (self._c, self.BOOL(0), ctypes.byref(self._enter),
-                                       ctypes.byref(self._terminate)), ci)
+        calls["completed"] = RawCall(fn(ci), (c, self.BOOL(0), ctypes.byref(self._enter),
+                                              ctypes.byref(self._terminate)), ci)
         return calls
 
     def _step_call(self) -> RawCall:
         # a member is never stepped on its own: the group integrates it
-        return (None, (), "")
+        return RawCall(None, (), "")
 
     def completed(self, call: RawCall) -> tuple[bool, bool]:
         fn, args, name = call
