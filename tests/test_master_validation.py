@@ -189,10 +189,12 @@ def test_extends_cycle(tmp_path, mocks, capsys):
 def test_unknown_key(tmp_path, mocks, capsys):
     path = write(tmp_path, mocks, BASE.replace("step = 0.1", "step = 0.1\nstpo = 2"),
                  base=False)
+    from ftcosim.master.scenario import _EXPERIMENT_KEYS  # every layer adds its keys
+
+    assert {"stop", "interface", "me_solver", "step_control"} <= _EXPERIMENT_KEYS
     assert errors_of(path, capsys) == [
-        "s.toml: unknown key 'stpo' in [experiment]; allowed: algorithm, atol, event_times, "
-        "extrapolation, fmus, max_step, min_step, order, rtol, start, step, step_control, "
-        "stop"]
+        "s.toml: unknown key 'stpo' in [experiment]; did you mean 'stop'? allowed: "
+        + ", ".join(sorted(_EXPERIMENT_KEYS))]
 
 
 def test_algebraic_loop_is_named(tmp_path, mocks, capsys):
