@@ -90,8 +90,9 @@ def _sensitivity(path: Path, t: Tuning, ev: Evaluator, b: Evaluation) -> None:
                 ax.axvline(_num(p, e.values[p.name]), color="tab:red", lw=0.8, ls=":")
         ax.plot([_num(p, b.values[p.name])], [b.objective], "*", color="k", ms=11,
                 label="best")
-        if p.log:
-            ax.set_xscale("log")
+        # Linear x even for log-scale parameters: the profile spans a factor of about 1.2,
+        # inside one decade, where a log axis would show no tick label at all.
+        ax.ticklabel_format(axis="y", useOffset=False)
         if p.kind == "choice":
             ax.set_xticks(range(len(p.values)), [str(v) for v in p.values])
         if feas:  # zoom onto the profile: the scatter of the whole search would flatten it
@@ -100,23 +101,21 @@ def _sensitivity(path: Path, t: Tuning, ev: Evaluator, b: Evaluation) -> None:
             pad = 0.15 * (hi - lo) if hi > lo else 0.1 * abs(hi) + 1e-12
             ax.set_ylim(lo - pad, hi + pad)
             xl = [_num(p, e.values[p.name]) for e in line]
-            if not p.log and max(xl) > min(xl):
+            if max(xl) > min(xl):
                 padx = 0.2 * (max(xl) - min(xl))
                 ax.set_xlim(min(xl) - padx, max(xl) + padx)
-            elif p.log and max(xl) > min(xl) > 0:
-                ax.set_xlim(min(xl) / 1.15, max(xl) * 1.15)
         ax.set_xlabel(p.name + (f" ({p.targets[0]})" if p.name != p.targets[0] else ""),
                       fontsize=8)
         ax.set_ylabel("objective", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
         if k == 0:
-            ax.legend(fontsize=6)
+            ax.legend(fontsize=6, loc="best", framealpha=0.6)
     for k in range(n, rows * cols):
         axes[k // cols][k % cols].axis("off")
     fig.suptitle(f"{t.label}: objective around the best point, one parameter at a time "
                  f"(red dotted: infeasible)", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -169,9 +168,15 @@ def write_report(folder: Path, t: Tuning, ev: Evaluator, hv: Evaluator | None,
         paths.append(folder / SENSITIVITY)
         _sensitivity(paths[-1], t, ev, b)
     hist = [e for e in ev.history if e.phase in _SEARCH]
-    cpu_use = (f"{100 * summary.cpu_s / (summary.wall_s * summary.workers):.0f} % of "
-               f"{summary.workers} workers" if summary.new_runs and summary.wall_s > 0
-               else "- (nothing ran in the last call)")
+    calls = summary.calls or []
+    runs = sum(c["runs"] for c in calls)
+    wall = sum(c["wall_s"] for c in calls)
+    cpu = sum(c["cpu_s"] for c in calls)
+    slots = sum(c["wall_s"] * max(c["workers"], 1) for c in calls)
+    ran = (f"{runs} runs simulated in {len(calls)} call{'s' if len(calls) != 1 else ''}: "
+           f"{wall:.1f} s wall, {cpu:.1f} CPU-s in the runs, CPU use "
+           f"{100 * cpu / slots:.0f} % of the workers" if calls and slots > 0 else
+           "no run simulated")
     what = ("max relative error |ours / target - 1| over the targets" if t.targets and
             t.over == "max" else f"{t.over} over the targets of |ours / target - 1|"
             if t.targets else f"{t.over} of {t.metric} over the cases")
@@ -191,8 +196,7 @@ def write_report(folder: Path, t: Tuning, ev: Evaluator, hv: Evaluator | None,
              f"Status: {summary.status}. Evaluations: {len(hist)} in the search "
              f"({sum(1 for e in hist if e.feasible)} feasible), "
              f"{sum(1 for e in ev.history if e.phase == 'sensitivity')} for the sensitivity"
-             f"; runs in the table: {len(ev.cache)}; last call: {summary.new_runs} runs in "
-             f"{summary.wall_s:.1f} s wall, CPU use {cpu_use}.",
+             f"; runs in the table: {len(ev.cache)}; {ran}.",
              "", f"**Best objective: {_fmt(b.objective)}** (evaluation {b.number}, "
              f"{'feasible' if b.feasible else 'INFEASIBLE'})"
              + (f"; start point: {_fmt(st.objective)}" if st else "") + ".", "",

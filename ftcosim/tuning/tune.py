@@ -13,7 +13,7 @@ import json
 import os
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +58,7 @@ class TuneSummary:
     cpu_s: float
     workers: int
     rerun: bool = False  # finished earlier: nothing was run
+    calls: list = field(default_factory=list)  # every call that ran something, so far
 
     def line(self, label: str) -> str:
         if self.best is None:
@@ -310,9 +311,9 @@ def _run_locked(t: Tuning, folder: Path, text: str, limits: tuple, hold: Any,
                    folder / TIMINGS, workers, scheduler, executor, bar, t.evaluations)
     hv = None
     # Before the first run: a folder with rows always says which tuning they belong to.
-    _write_atomic(folder / STATE, json.dumps({"fingerprint": t.fingerprint(),
+    _write_atomic(folder / STATE, json.dumps({**(state or {}), "fingerprint": t.fingerprint(),
                                               "tuning": str(t.path), "status": "running"},
-                                             indent=2) + "\n")
+                                             indent=2, default=str) + "\n")
     t0 = time.perf_counter()
     if t.wall is not None and not rerun:
         ev.deadline = t0 + t.wall
@@ -346,7 +347,9 @@ def _run_locked(t: Tuning, folder: Path, text: str, limits: tuple, hold: Any,
     except WallSpent:
         status, final = "wall", "wall"
     except (KeyboardInterrupt, AllFailed, TuningError):
-        _state(folder, t, ev, "interrupted", phase)
+        _state(folder, t, ev, "interrupted", phase, {"calls": list((state or {}).get(
+            "calls", [])) + [{"runs": ev.new_runs, "wall_s": time.perf_counter() - t0,
+                              "cpu_s": ev.cpu_s, "workers": ev.n_workers or 0}]})
         _write_evaluations(folder, t, ev)
         raise
     finally:
@@ -368,9 +371,13 @@ def _run_locked(t: Tuning, folder: Path, text: str, limits: tuple, hold: Any,
     _write_evaluations(folder, t, ev)
     if b is not None:
         _write_atomic(folder / BEST, best_scenario(t, folder, b.values, b.objective))
+    calls = list((state or {}).get("calls", []))
+    if ev.new_runs:  # the calls that simulated something, for the report's figures
+        calls.append({"runs": ev.new_runs, "wall_s": wall, "cpu_s": ev.cpu_s,
+                      "workers": summary.workers})
+    summary.calls = calls
     _state(folder, t, ev, "finished" if final == "finished" else final, "done",
-           {"result": status, "wall_s_last_call": wall, "cpu_s_last_call": ev.cpu_s,
-            "runs_last_call": ev.new_runs})
+           {"result": status, "calls": calls})
     if report:
         from ftcosim.tuning.report import write_report
 
