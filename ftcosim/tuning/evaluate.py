@@ -389,6 +389,7 @@ class Evaluator:
                 if math.isfinite(cpu_s):
                     self.cpu_s += cpu_s
                     self.run_wall_s += wall_s
+                self._report(show=False)
         finally:
             self.exec_wall_s += time.perf_counter() - t0
 
@@ -398,7 +399,9 @@ class Evaluator:
         pool = [e for e in self.history if e.phase in phases]
         return min(pool, key=lambda e: (e.penalised, e.number)) if pool else None
 
-    def _report(self) -> None:
+    def _report(self, show: bool = True) -> None:
+        """The progress line; ``show`` False only updates what the 5 s heartbeat prints
+        (within a batch, run by run)."""
         if self.progress is None:
             return
         searched = sum(1 for e in self.history if e.phase in ("start", "search", "polish"))
@@ -411,8 +414,12 @@ class Evaluator:
             per_point = self.exec_wall_s / max(self.new_runs, 1) * len(self.cases)
             left = max(total - searched, 0) * per_point
             eta = f"{int(left) // 60:02d}:{int(left) % 60:02d}"
-        self.progress.show(f"{searched}/{total} evaluations ({self.new_runs} runs now, "
-                           f"{len(self.cache)} in the table), best {best}, eta {eta}")
+        text = (f"{searched}/{total} evaluations ({self.new_runs} runs now, "
+                f"{len(self.cache)} in the table), best {best}, eta {eta}")
+        if show:
+            self.progress.show(text)
+        else:
+            self.progress.text = text
 
     def mapper(self, phase: str) -> Callable[[Callable[[Any], float], Any], list[float]]:
         """The ``workers`` map of scipy's differential_evolution: a whole population per
