@@ -725,24 +725,7 @@ def main(argv: list[str] | None = None) -> int:
         total_time = sum(cov["durations"].values())
         print(f"baseline: {len(cov['durations'])} tests pass in {base:.0f} s", flush=True)
 
-        # Mutants are written with ast.unparse: the unmutated module written that way must
-        # pass its tests, or every mutant of it would look killed.
-        for mod, (tree, _s) in trees.items():
-            nodes = sorted({n for (m_, _l), ns in cover.items() if m_ == mod for n in ns}
-                           - {"<collection>", "<between>"})
-            target = scratch / mod
-            original = target.read_bytes()
-            target.write_text(ast.unparse(tree), encoding="utf-8")
-            try:
-                args_ = ["-x", *(nodes or tests)]
-                code, secs = _fork(lambda a=args_: _child_pytest(scratch, a),
-                                   60.0 + 5 * total_time)
-            finally:
-                target.write_bytes(original)
-            if code != 0:
-                raise SystemExit(f"{mod}: the unparsed, unmutated module fails its tests "
-                                 f"(exit {code})")
-            print(f"identity check {mod}: {len(nodes)} tests pass ({secs:.0f} s)", flush=True)
+        _identity_check(scratch, trees, cover, tests, total_time)
 
         selected = mutants if args.only is None else [
             m for m in mutants if f"{m.module}:{m.index}" in set(args.only)]
@@ -768,6 +751,37 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0
+
+
+def _identity_check(scratch: Path, trees: dict, cover: dict, tests: list[str],
+                    total_time: float) -> None:
+    """Mutants are written with ast.unparse: the unmutated modules written that way must
+    pass their tests, or every mutant of them would look killed. All at once first (one
+    run of the tests reaching any of them); module by module only to name the one that
+    fails."""
+    def identity(mods: list[str]) -> tuple[int | None, float, int]:
+        nodes = sorted({n for (m_, _l), ns in cover.items() if m_ in mods for n in ns}
+                       - {"<collection>", "<between>"})
+        originals = {m_: (scratch / m_).read_bytes() for m_ in mods}
+        try:
+            for m_ in mods:
+                (scratch / m_).write_text(ast.unparse(trees[m_][0]), encoding="utf-8")
+            args_ = ["-x", *(nodes or tests)]
+            code, secs = _fork(lambda a=args_: _child_pytest(scratch, a),
+                               60.0 + 5 * total_time)
+        finally:
+            for m_, data in originals.items():
+                (scratch / m_).write_bytes(data)
+        return code, secs, len(nodes)
+
+    code, secs, n_nodes = identity(list(trees))
+    if code != 0:
+        for mod in trees:
+            if identity([mod])[0] != 0:
+                raise SystemExit(f"{mod}: the unparsed, unmutated module fails its tests")
+        raise SystemExit("the unparsed, unmutated modules fail their tests together")
+    print(f"identity check: {len(trees)} modules as unparsed, {n_nodes} tests pass "
+          f"({secs:.0f} s)", flush=True)
 
 
 def default_tests(repo: Path) -> list[str]:
