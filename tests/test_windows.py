@@ -323,7 +323,9 @@ def test_win64_binaries_are_in_every_fmu_and_validate(targets: nh.Targets) -> No
 @needs_mingw
 def test_win64_build_is_reproducible(tmp_path: Path, targets: nh.Targets) -> None:
     first = targets("Actuator", 3).unzipped.parent / "Actuator.fmu"
-    again = build_native("Actuator", tmp_path, fmi=3, platforms=("linux64", "win64"))
+    # the same platforms as the first build (every cross compiler installed: aarch64 too)
+    again = build_native("Actuator", tmp_path, fmi=3)
+    assert "binaries/x86_64-windows/Actuator.dll" in zipfile.ZipFile(again).namelist()
     assert again.read_bytes() == first.read_bytes()  # no PE time stamp, no path in it
 
 
