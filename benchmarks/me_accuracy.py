@@ -41,8 +41,29 @@ COLUMNS = ["plant.q[1]", "plant.q[2]", "plant.dq[1]", "plant.dq[2]", "controller
            "actuator.tau_sd[2]"]
 
 
+def run_mono(mode: str, stop: float) -> dict:
+    """The monolithic reference (the same model functions as one ODE, DOP853, rtol 1e-10),
+    on the 1 ms grid, in the columns of a run."""
+    from ftcosim.paper.monolithic import simulate
+
+    t = time.perf_counter()
+    rec = simulate(mode, t_end=stop, paper_eq50=True,
+                   t_eval=np.arange(int(round(stop / 1e-3)) + 1) * 1e-3, rtol=1e-10,
+                   atol=1e-12)
+    wall = time.perf_counter() - t
+    data = {"time": rec["t"]}
+    for i in (1, 2):
+        data[f"plant.q[{i}]"], data[f"plant.dq[{i}]"] = rec["q"][:, i - 1], rec["dq"][:, i - 1]
+        data[f"controller.e1[{i}]"] = rec["e1"][:, i - 1]
+        data[f"controller.b1[{i}]"] = rec["b1"]
+        data[f"actuator.tau_sd[{i}]"] = rec["tau_sd"][:, i - 1]
+    return {"mode": mode, "kind": "mono", "wall": wall, "data": data}
+
+
 def run_one(job: tuple[str, str, str, float, str]) -> dict:
     mode, kind, stem, stop, folder = job
+    if kind == "mono":
+        return run_mono(mode, stop)
     import ftcosim
 
     keys = {"cs": "", "me": ME_KEYS, "adaptive": ADAPTIVE_KEYS}[kind]
@@ -79,6 +100,28 @@ def deviation(a: dict, b: dict, names: list[str]) -> float:
     return max(float(np.max(np.abs(a["data"][n][ok] - b["data"][n][idx[ok]]))) for n in names)
 
 
+NOTES = """### Reading the Model Exchange tables
+
+- **The ME run reproduces the monolithic Table 2**: every entry agrees to 1e-4 rad or
+  better (the largest gap: PD joint 1, 0.25799 against 0.25791), MB included, whose
+  co-simulation is 4x off on joint 1. Two references built independently (the FMUs' C
+  models with CVode in the master; the Python model functions with scipy's DOP853) agree,
+  so neither carries an error of its own making into Table 2.
+- **Trajectories**: ME - monolithic max abs(dq) is 5e-8 rad (Uncompensated) and 3e-7 rad
+  (F-FDSC), the solvers' tolerances; F-DSC (7e-4), PD (3e-4) and MB (3e-2, the
+  ill-conditioned case above) differ by more while their Table 2 entries still agree to
+  1e-4; why is not analysed yet.
+- **The co-simulation's error is the same against either reference**: CS - ME equals the
+  GS column of the monolithic table above (2.68e-4 and 2.13e-4 rad): the zero-order hold
+  of the torque at h = 1 ms.
+- **Cost**: the ME run makes 3 to 23 right-hand-side and 2.6 to 13 event-indicator
+  evaluations per millisecond (Adams steps are bounded by the loop's fast mode); its wall
+  is 7x to 60x the co-simulation's and 4x to 11x below the monolithic Python model's
+  (PD excepted: 2.2x above). Adaptive co-simulation (tolerance 0.1) brings the error
+  against the ME run from 2.1e-4 to 1.4e-4 rad with 1.6x the FMU doSteps.
+"""
+
+
 def report(runs: list[dict], stop: float, took: float) -> list[str]:
     by = {(r["mode"], r["kind"]): r for r in runs}
     lines = [ME_BEGIN, "## Model Exchange reference: the paper loop as one ME system", "",
@@ -91,20 +134,27 @@ def report(runs: list[dict], stop: float, took: float) -> list[str]:
              "beside the monolithic run above (which shares the Python model functions). "
              f"Generation took {took:.0f} s on 2 processes of a shared 2-core machine.", "",
              "### Table 2 through CVode", "",
-             "| case | ME e11 [rad] | ME e12 [rad] | CS h = 1 ms e11 | CS e12 | "
-             "CS - ME, max abs(dq) [rad] | ME RHS / event-indicator evaluations | "
-             "ME wall [s] | CS wall [s] |", "|---|---|---|---|---|---|---|---|---|"]
+             "max abs(e1_i) in the fault windows [rad] of the ME run, the monolithic run and "
+             "the co-simulation (Gauss-Seidel, h = 1 ms); max abs(dq) [rad]: the largest "
+             "deviation of q from the ME run on the 1 ms grid.", "",
+             "| case | joint | ME | monolithic | CS | ME - monolithic, max abs(dq) | "
+             "CS - ME, max abs(dq) | ME RHS / event-indicator evaluations | ME wall [s] | "
+             "monolithic wall [s] | CS wall [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for _stem, mode, label in CASES:
-        me, cs = by.get((mode, "me")), by.get((mode, "cs"))
-        if me is None or cs is None:
+        me, cs, mono = by.get((mode, "me")), by.get((mode, "cs")), by.get((mode, "mono"))
+        if me is None or cs is None or mono is None:
             continue
-        m, c = metrics(me), metrics(cs)
-        dq = deviation(cs, me, ["plant.q[1]", "plant.q[2]"])
+        m, c, r = metrics(me), metrics(cs), metrics(mono)
+        q = ["plant.q[1]", "plant.q[2]"]
+        dq_cs, dq_mono = deviation(cs, me, q), deviation(mono, me, q)
         s = me["solver"]
-        lines.append(f"| {label} | {m.fault_max[0]:.4f} | {m.fault_max[1]:.4f} | "
-                     f"{c.fault_max[0]:.4f} | {c.fault_max[1]:.4f} | {dq:.2e} | "
-                     f"{s['rhs_evaluations']} / {s['root_evaluations']} | {me['wall']:.1f} | "
-                     f"{cs['wall']:.1f} |")
+        for j in (0, 1):
+            tail = (f"{dq_mono:.2e} | {dq_cs:.2e} | {s['rhs_evaluations']} / "
+                    f"{s['root_evaluations']} | {me['wall']:.1f} | {mono['wall']:.1f} | "
+                    f"{cs['wall']:.1f} |") if j == 0 else "| | | | | |"
+            lines.append(f"| {label if j == 0 else ''} | {j + 1} | {m.fault_max[j]:.5f} | "
+                         f"{r.fault_max[j]:.5f} | {c.fault_max[j]:.5f} | {tail}")
     ff = [(k, by.get(("ffdsc", k))) for k in ("cs", "adaptive")]
     me = by.get(("ffdsc", "me"))
     if me is not None:
@@ -128,7 +178,7 @@ def report(runs: list[dict], stop: float, took: float) -> list[str]:
                 f"{deviation(r, me, ['plant.dq[1]', 'plant.dq[2]']):.2e} | "
                 f"{deviation(r, me, ['controller.e1[1]', 'controller.e1[2]']):.2e} | "
                 f"{steps} | {r['wall']:.1f} |")
-    lines += ["", ME_END]
+    lines += ["", NOTES.rstrip("\n"), "", ME_END]
     return lines
 
 
@@ -155,8 +205,8 @@ def main() -> int:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="ftcosim-me-accuracy-") as folder:
         jobs = [(mode, kind, stem, args.stop, folder) for stem, mode, _l in CASES
-                for kind in ("me", "cs")] + [("ffdsc", "adaptive", "paper_ffdsc", args.stop,
-                                               folder)]
+                for kind in ("me", "mono", "cs")] + [("ffdsc", "adaptive", "paper_ffdsc",
+                                                       args.stop, folder)]
         with ProcessPoolExecutor(args.jobs) as pool:
             runs = list(pool.map(run_one, jobs))
     lines = report(runs, args.stop, time.perf_counter() - t0)
