@@ -230,6 +230,26 @@ def test_rollback_under_adaptive_steps(tmp_path, probe):
     assert np.abs(res["p.x"] - exact).max() < 1e-3
 
 
+def test_step_event(tmp_path, probe):
+    path = scenario(tmp_path, f"""
+[experiment]
+stop = 1.0
+step = 0.01
+me_rtol = 1e-10
+me_atol = 1e-12
+[components.p]
+fmu = "{probe}"
+parameters = {{ mode = 5 }}
+""")
+    res = ftcosim.run(path)
+    t, x = res["time"], res["p.x"]
+    # completedIntegratorStep at the end of the segment reaching t = 0.5 asks for the
+    # event; x jumps by 1 there (the point shows the value after it)
+    expected = np.where(t < 0.5 - 1e-9, np.exp(-t), (math.exp(-0.5) + 1) * np.exp(0.5 - t))
+    assert np.abs(x - expected).max() < 1e-8
+    assert res.meta["model_exchange"]["p"]["events"] == 2  # the initial one and this
+
+
 # ---- bad input -----------------------------------------------------------------------------------
 def _fails(tmp_path: Path, probe: Path, mode: int, capsys: pytest.CaptureFixture[str],
            solver: str = "cvode-bdf") -> tuple[str, np.ndarray]:
