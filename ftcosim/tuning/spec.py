@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -154,6 +155,7 @@ class Tuning:
     holdout_cases: list[str] = field(default_factory=list)
     sensitivity: int = 2  # one-at-a-time points each side of the optimum
     source: str = ""  # the file's campaign or scenario entry, as written
+    fmus: tuple[tuple[str, str], ...] = ()  # (component, GUID), set once checked
     holdout_source: str = ""
 
     @property
@@ -166,11 +168,22 @@ class Tuning:
                "over": self.over, "targets": [vars(t) for t in self.targets],
                "weights": self.weights, "constraints": [vars(c) for c in self.constraints],
                "seed": self.seed, "optimizer": self.optimizer,
-               "campaign": self.source, "scenario": str(self.campaign.scenario),
+               # Relative paths: a folder moved with its checkout still resumes; the FMUs
+               # count by GUID, so rebuilt FMUs of another interface refuse the old rows.
+               "campaign": self.source,
+               "scenario": _relative(self.campaign.scenario, self.path.parent),
+               "fmus": list(self.fmus),
                "fixed": self.campaign.fixed, "experiment": self.campaign.experiment,
                "runs": [r.sets for r in self.campaign.runs], "sensitivity": self.sensitivity}
         text = json.dumps(doc, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _relative(path: Path, start: Path) -> str:
+    try:
+        return os.path.relpath(path, start)
+    except ValueError:  # another drive (Windows)
+        return str(path)
 
 
 def _is_number(x: Any) -> bool:

@@ -259,6 +259,7 @@ def run_tuning(path: str | Path, *, out: str | Path | None = None,
         t = load_tuning(path, work)
         text, wiring, limits = _prepare_cases(t, t.campaign, work, SCENARIO)
         problems = check_fmus(t, wiring)
+        t.fmus = tuple(sorted((n, str(md.guid)) for n, md in wiring.models.items()))
         hold = None
         if t.holdout is not None:
             hold = _prepare_cases(t, t.holdout, work, HOLDOUT_SCENARIO)
