@@ -901,22 +901,27 @@ def rescore(sources: list[Path], out: Path, repo: Path, mutants: list[Mutant],
             listed: dict[tuple[str, int], Entry], equivalent: Path) -> int:
     """The report again from earlier runs' results, with equivalent.txt as it is now.
 
-    Results are matched to today's mutants by module and index, and only when the mutant
-    there is the same (line text, operator and change): a stale result is dropped."""
+    Results are matched to today's mutants by their entry key (function, line, change,
+    context), else by module and index, and only when the mutant there is the same (line
+    text, operator and change): a stale result is dropped."""
     today = {(m.module, m.index): m for m in mutants}
+    by_key: dict[tuple, list[Mutant]] = {}
+    for m in mutants:
+        by_key.setdefault(mutant_key(m), []).append(m)
     merged: dict[tuple[str, int], Mutant] = {}
     for path in sources:
         for item in json.loads(path.read_text()):
             old = Mutant(**item)
-            new = today.get((old.module, old.index))
+            same = by_key.get(mutant_key(old), [])  # the mutant moved: an edit above it
+            new = same[0] if len(same) == 1 else today.get((old.module, old.index))
             if new is None or (new.source, new.operator, new.before, new.after) != \
                     (old.source, old.operator, old.before, old.after):
                 continue
-            if old.status != "pending" or (old.module, old.index) not in merged:
+            if old.status != "pending" or (new.module, new.index) not in merged:
                 for field in ("status", "tests_run", "killer", "seconds"):
                     setattr(new, field, getattr(old, field))
                 new.note = old.note if old.status != "equivalent" else ""
-                merged[(old.module, old.index)] = new
+                merged[(new.module, new.index)] = new
     _write(out, sorted(merged.values(), key=lambda m: (m.module, m.index)), repo, [], None,
            listed, f"last recheck: {last_recheck(equivalent)}", sources=sources)
     print(f"report: {out / 'report.md'}")

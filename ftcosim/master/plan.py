@@ -201,7 +201,7 @@ def _check(algorithm: str, system: System, ops: list[Op]) -> None:
         kind = _kind(op)
         _check_op(algorithm, op, kind, lambda k, n=op.node.name: (k, n) in seen)
         if (kind, op.node.name) in seen and kind not in ("SetInputs@END", "Propagate"):
-            _fail(algorithm, _RULE_OF.get(kind, 1), f"{kind} {op.node.name} appears twice")
+            _fail(algorithm, _RULE_OF[kind], f"{kind} {op.node.name} appears twice")
         seen.setdefault((kind, op.node.name), pos)
     for node in system.nodes:
         done = {k for k, n in seen if n == node.name}
