@@ -12,15 +12,21 @@ fixed-step co-simulation loop, and the master's cost per right-hand-side evaluat
    calls alone (the same raw calls on the same prebuilt arguments, in a plain loop), at
    the initial point, best of --repeat. Goal: master cost <= 2x the FMUs' own calls.
 
+With ``--callgrind``, the same evaluation counted in instructions: two callgrind runs of
+this script's ``--rhs-loop N`` (N = 0 and 300 evaluations as CVode calls them), their
+difference per evaluation split into the FMUs' own code (their libraries and libm) and the
+rest (the master, ctypes, Python).
+
 Not a timed test: run it by hand and read the figures.
 
-    python benchmarks/me_speed.py [--stop 20] [--repeat 3]
+    python benchmarks/me_speed.py [--stop 20] [--repeat 3] [--callgrind]
 """
 from __future__ import annotations
 
 import argparse
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -102,7 +108,50 @@ def rhs_cost(repeat: int, n: int = 2000) -> dict[str, float]:
     return out
 
 
-def section(stop: float = 20.0, repeat: int = 3) -> list[str]:
+def rhs_loop(n: int) -> None:
+    """``n`` evaluations as CVode calls them (what --callgrind counts)."""
+    wiring = check_scenario(PAPER_ME, stop=0.01)
+    system = build_system(wiring)
+    stepper = Stepper(system, None)
+    stepper.attach(Recorder(system, stepper.n_steps, 1))
+    stepper.initialise()
+    solver = system.nodes[0].slave.solver
+    for k in range(n):
+        solver._f(1e-9 * k, solver._y, solver._tol, None)
+
+
+def callgrind(n: int = 300) -> dict[str, float]:
+    """Instructions per evaluation: total, inside the FMUs (their .so and libm), the rest."""
+    import re
+    import subprocess
+
+    counts = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for runs in (0, n):
+            out = Path(tmp) / f"cg.{runs}"
+            subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+                            sys.executable, __file__, "--rhs-loop", str(runs)], check=True,
+                           capture_output=True)
+            text = subprocess.run(["callgrind_annotate", "--inclusive=no", "--threshold=100",
+                                   str(out)], check=True, capture_output=True,
+                                  text=True).stdout
+            total = fmu = 0
+            for line in text.splitlines():
+                m = re.match(r"^\s*([\d,]+)\s+(.*)$", line)
+                if not m:
+                    continue
+                ir = int(m.group(1).replace(",", ""))
+                if "PROGRAM TOTALS" in m.group(2):
+                    total = ir
+                elif re.search(r"(Controller|Plant|Actuator|Reference)\.so|libm[.-]", line):
+                    fmu += ir
+            counts[runs] = (total, fmu)
+    total = (counts[n][0] - counts[0][0]) / n
+    fmu = (counts[n][1] - counts[0][1]) / n
+    return {"total": total, "fmu": fmu, "rest": total - fmu}
+
+
+def section(stop: float = 20.0, repeat: int = 3, instructions: bool = False) -> list[str]:
     """The report's lines (also section 8 of benchmarks/run_all.py)."""
     cs_wall, cs_cpu, _ = timed_run(PAPER, stop, repeat)
     me_wall, me_cpu, meta = timed_run(PAPER_ME, stop, repeat)
@@ -111,7 +160,7 @@ def section(stop: float = 20.0, repeat: int = 3) -> list[str]:
     cost = rhs_cost(repeat)
     over = cost["group_rhs_us"] / cost["fmu_calls_us"]
     call = cost["solver_callback_us"] / cost["fmu_calls_us"]
-    return [
+    lines = [
         f"## 8. Model Exchange: the paper loop as one ME system ({stop:g} s, best of "
         f"{repeat}; benchmarks/me_speed.py)", "",
         "| run | wall [s] | CPU [s] |", "|---|---:|---:|",
@@ -134,15 +183,33 @@ def section(stop: float = 20.0, repeat: int = 3) -> list[str]:
         f"{cost['solver_callback_us']:.1f} |", "",
         f"**Master cost per evaluation: {over:.2f}x the FMUs' own calls** (goal <= 2x: "
         f"{'met' if over <= 2 else 'NOT met'}); with CVode's callback {call:.2f}x."]
+    if instructions:
+        cg = callgrind()
+        ratio = cg["total"] / cg["fmu"]
+        lines += ["", "Instructions per evaluation as CVode calls it (callgrind, 300 "
+                  "evaluations less none):", "",
+                  "| where | instructions |", "|---|---:|",
+                  f"| inside the FMUs (their libraries, libm) | {cg['fmu']:,.0f} |",
+                  f"| the rest (ME group, ctypes, Python) | {cg['rest']:,.0f} |",
+                  f"| total | {cg['total']:,.0f} |", "",
+                  f"**In instructions: {ratio:.2f}x the FMUs' own** (goal <= 2x: "
+                  f"{'met' if ratio <= 2 else 'NOT met'}); Python's instructions are cheaper "
+                  "per cycle than the models' arithmetic, hence the lower ratio in time."]
+    return lines
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stop", type=float, default=20.0)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--callgrind", action="store_true")
+    ap.add_argument("--rhs-loop", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.rhs_loop is not None:
+        rhs_loop(args.rhs_loop)
+        return 0
     print(f"# Model Exchange speed, load average {os.getloadavg()[0]:.2f}\n")
-    print("\n".join(section(args.stop, args.repeat)))
+    print("\n".join(section(args.stop, args.repeat, args.callgrind)))
     return 0
 
 
