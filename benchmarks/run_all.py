@@ -16,7 +16,8 @@
    beside the sum of the five runs' own wall times.
 8. Model Exchange (``me_speed.section``): the paper loop as one ME system (CVode Adams,
    rtol 1e-8) beside the fixed-step CS loop (goal <= 3x), and the master's cost per
-   right-hand-side evaluation against the FMUs' own calls (goal <= 2x).
+   right-hand-side evaluation against the FMUs' own calls (goal <= 2x; in instructions
+   with --callgrind).
 
 Figures are ratios measured within this one invocation, so they compare like with like on
 whatever machine runs it. Not a test: it always writes what it measured.
@@ -359,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
         elif name == "reproduce":
             parts.append(section_reproduce(args.stop))
         elif name == "me":
-            parts.append(me_speed.section(args.stop))
+            parts.append(me_speed.section(args.stop, instructions=args.callgrind))
         else:
             parts.append(section_memory(args.memory_runs, args.memory_stop))
     head = ["# Benchmark results", "",
