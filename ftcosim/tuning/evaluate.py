@@ -416,6 +416,8 @@ class Evaluator:
             eta = f"{int(left) // 60:02d}:{int(left) % 60:02d}"
         text = (f"{searched}/{total} evaluations ({self.new_runs} runs now, "
                 f"{len(self.cache)} in the table), best {best}, eta {eta}")
+        if not self.budget:  # the held-out cases: no search, a few runs
+            text = f"held-out cases: {self.new_runs} runs now, {len(self.cache)} in their table"
         if show:
             self.progress.show(text)
         else:
