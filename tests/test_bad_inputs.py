@@ -227,7 +227,7 @@ def test_error_text_with_a_newline_stays_on_one_line(tmp_path, mocks, capsys) ->
     code, lines = outcome(["check", str(path)], capsys)
     assert code == 2
     assert lines == ["ftcosim: error: s.toml: unknown key 'every other' in [record]; "
-                     "allowed: every, format, variables"]
+                     "did you mean 'every'? allowed: every, format, interval, variables"]
     assert one_line("a\n  b\r\n\nc ") == "a b c"
 
 

@@ -69,15 +69,17 @@ def chain(tmp_path: Path, mocks: Path, stop: float = 1.0, extra: str = "") -> Pa
                        SINE + textwrap.dedent(extra))
 
 
-def test_csv_is_what_savetxt_writes(tmp_path):
+def test_csv_holds_the_shortest_text_of_each_double(tmp_path):
     rng = np.random.default_rng(3)
     plain = rng.normal(size=(500, 5)) * 10.0 ** rng.integers(-300, 300, size=(500, 5))
     plain[3, 1], plain[7, 2], plain[9, 0] = np.nan, np.inf, -0.0
     plain[10] = [0.0, 1.0, -1.0, 1e-320, 123456789.0]
+    plain[11] = [0.003, 0.1 + 0.2, 1e-05, 5e-324, 1.7976931348623157e308]
     names = ["time", 'a "quoted" name', "x[1]", "y.z", "w"]
     header = ",".join('"' + n.replace('"', '""') + '"' for n in names)
-    np.savetxt(tmp_path / "ref.csv", plain, fmt="%.17g", delimiter=",", header=header,
-               comments="")
+    lines = [header] + [",".join(repr(float(x)) for x in row) for row in plain]
+    (tmp_path / "ref.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    assert lines[12] == "0.003,0.30000000000000004,1e-05,5e-324,1.7976931348623157e+308"
     data = np.ascontiguousarray(plain).view([(n, "f8") for n in names]).reshape(-1)
     write_csv(tmp_path / "ours.csv", data)
     assert (tmp_path / "ours.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()

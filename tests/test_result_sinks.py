@@ -217,12 +217,12 @@ def _umask() -> int:
 
 def test_csv_after_a_failed_write_ends_on_its_last_complete_row(tmp_path, monkeypatch):
     sink = CsvSink(tmp_path / "r.csv", ["time", "x"])
-    monkeypatch.setattr(recorder_module.os, "write", Failing(6))  # '0,1\n0.' of 2 rows
+    monkeypatch.setattr(recorder_module.os, "write", Failing(10))  # '0.0,1.0\n0.' of 2 rows
     with pytest.raises(ResultWriteError):
         sink.write(np.array([[0.0, 1.0], [0.5, 2.0]]))
     monkeypatch.undo()
     sink.abort()
-    assert (tmp_path / "r.csv").read_text() == '"time","x"\n0,1\n'
+    assert (tmp_path / "r.csv").read_text() == '"time","x"\n0.0,1.0\n'
 
 
 class Interrupting(Failing):
@@ -235,7 +235,7 @@ class Interrupting(Failing):
 
 
 @pytest.mark.parametrize("kind,rows,good_bytes", [
-    (CsvSink, np.array([[0.0, 1.0], [0.5, 2.0]]), len('"time","x"\n0,1\n')),
+    (CsvSink, np.array([[0.0, 1.0], [0.5, 2.0]]), len('"time","x"\n0.0,1.0\n')),
     (NpySink, np.array([[0.0, 1.0], [0.5, 2.0]]), None)])
 def test_abort_after_an_interrupted_write_ends_on_the_last_complete_row(tmp_path, monkeypatch,
                                                                          kind, rows,
@@ -251,7 +251,7 @@ def test_abort_after_an_interrupted_write_ends_on_the_last_complete_row(tmp_path
     sink.abort()
     if kind is CsvSink:
         assert path.stat().st_size == good_bytes
-        assert path.read_text() == '"time","x"\n0,1\n'
+        assert path.read_text() == '"time","x"\n0.0,1.0\n'
     else:
         assert list(np.load(path)["x"]) == [1.0]
         assert path.stat().st_size == len(_npy_header(sink.dtype, 0)) + 16
@@ -343,7 +343,7 @@ def test_the_writer_process_gets_each_block_as_it_is_written(tmp_path):
     try:
         sink.write(np.array([[0.0, 1.5]]))
         deadline = time.monotonic() + 60
-        while (tmp_path / "r.csv").read_text() != '"time","x"\n0,1.5\n':
+        while (tmp_path / "r.csv").read_text() != '"time","x"\n0.0,1.5\n':
             assert time.monotonic() < deadline, "the row never reached the file"
             time.sleep(0.01)
     finally:
@@ -526,11 +526,11 @@ def test_write_csv_that_fails_ends_on_its_last_complete_row(tmp_path, monkeypatc
 
     data = np.array([(0.0, 1.0), (0.5, 2.0)], dtype=[("time", "f8"), ("x", "f8")])
     before = fds(tmp_path)
-    monkeypatch.setattr(recorder_module.os, "write", Interrupting(len('"time","x"\n0,1\n0.')))
+    monkeypatch.setattr(recorder_module.os, "write", Interrupting(len('"time","x"\n0.0,1.0\n0.')))
     with pytest.raises(KeyboardInterrupt):
         write_csv(tmp_path / "w.csv", data)
     monkeypatch.undo()
-    assert (tmp_path / "w.csv").read_text() == '"time","x"\n0,1\n'
+    assert (tmp_path / "w.csv").read_text() == '"time","x"\n0.0,1.0\n'
     assert fds(tmp_path) == before == 0  # the file was closed
 
 

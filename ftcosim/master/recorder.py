@@ -13,8 +13,9 @@ on its last good step whatever ``record.every`` is (:meth:`Recorder.commit_pendi
 
 Files (``<stem>`` = the scenario's file name without suffix):
 
-* ``csv`` (default): a quoted header, time first (FMI cross-check rules), ``%.17g`` (every
-  double round-trips); each chunk is formatted in one batch and written at once, so a
+* ``csv`` (default): a quoted header, time first (FMI cross-check rules), every double in
+  the shortest text that reads back to it (Python's ``repr``: ``0.003``, not
+  ``0.0030000000000000001``); each chunk is formatted in one batch and written at once, so a
   kill loses at most the last chunk; a failed write is cut back to the last complete row.
 * ``npy``: one structured array (the dtype of :attr:`Result.data`), its header rewritten
   after every chunk, so the file loads with ``numpy.load`` at any time during the run.
@@ -174,11 +175,10 @@ class _RawFile:
 
 
 class CsvSink:
-    """The result CSV: a quoted header line, then rows of ``%.17g`` values, ``,``-separated.
-
-    Byte for byte what ``numpy.savetxt(path, data, fmt="%.17g", delimiter=",",
-    header=header, comments="")`` writes (names are encoded as UTF-8), chunk by chunk: the
-    chunk's rows are formatted by one ``%`` operation.
+    """The result CSV: a quoted header line, then ``,``-separated rows of each value's
+    ``repr`` (the shortest text that reads back to the same double: ``0.003``, ``1e-05``,
+    ``nan``, ``-inf``), chunk by chunk: the chunk's rows are formatted by one ``%``
+    operation (``%r`` of Python floats). Names are encoded as UTF-8.
     """
 
     format = "csv"
@@ -186,7 +186,7 @@ class CsvSink:
     def __init__(self, path: Path, names: Sequence[str]):
         self.path = Path(path)
         self._file = _RawFile(self.path)
-        self._row = ",".join(["%.17g"] * len(names)) + "\n"
+        self._row = ",".join(["%r"] * len(names)) + "\n"
         header = ",".join('"' + n.replace('"', '""') + '"' for n in names) + "\n"
         self._file.append(header.encode("utf-8"))
 
@@ -312,7 +312,7 @@ import os, queue, signal, sys, threading
 from array import array
 signal.signal(signal.SIGINT, signal.SIG_IGN)
 path, ncols = sys.argv[1], int(sys.argv[2])
-row = ",".join(["%.17g"] * ncols) + "\n"
+row = ",".join(["%r"] * ncols) + "\n"
 fd = os.open(path, os.O_WRONLY | os.O_APPEND)
 good = os.lseek(fd, 0, os.SEEK_END)
 blocks = queue.Queue(maxsize=8)
@@ -358,7 +358,7 @@ os.close(fd)
 class ProcessCsvSink:
     """The result CSV formatted and written by a separate Python process, in parallel.
 
-    Formatting ``%.17g`` text holds the GIL, so only another process takes it off the
+    Formatting the text holds the GIL, so only another process takes it off the
     master's core: the header is written here (the file exists before any FMU is loaded),
     the rows go as raw doubles through a pipe to a small ``python -I -S`` process that
     formats them exactly as :class:`CsvSink` does. A write error there comes back as a
