@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Any
 
 from ftcosim.tuning.spec import TuningError
-from ftcosim.tuning.tune import RESULTS, run_tuning
 
 __all__ = ["register", "cmd_tune"]
 
@@ -30,7 +29,10 @@ infeasible start point), 130 interrupted (evaluated runs kept; rerun to resume).
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
+    # scipy's optimisers load here, not when the command line is built (tests/
+    # test_startup_imports.py: commands that only simulate import no scipy)
     from ftcosim.tuning.evaluate import AllFailed
+    from ftcosim.tuning.tune import RESULTS, run_tuning
 
     out = Path(args.out) if args.out else None
     try:
