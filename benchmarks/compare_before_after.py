@@ -251,6 +251,18 @@ def mock_cases(tmp: Path) -> list[dict]:
     return cases
 
 
+def _same_values(a: bytes, b: bytes) -> bool:
+    """The two CSVs hold the same header and the same doubles, bit for bit."""
+    import numpy as np
+
+    la, lb = a.decode().splitlines(), b.decode().splitlines()
+    if len(la) != len(lb) or la[:1] != lb[:1]:
+        return False
+    va = np.array([[float(x) for x in line.split(",")] for line in la[1:]])
+    vb = np.array([[float(x) for x in line.split(",")] for line in lb[1:]])
+    return va.shape == vb.shape and va.tobytes() == vb.tobytes()
+
+
 def _compare(name: str, a: Path, b: Path, err_a: str | None, err_b: str | None,
              every: int) -> tuple[bool, str]:
     ca, cb = a / name, b / name
@@ -263,6 +275,10 @@ def _compare(name: str, a: Path, b: Path, err_a: str | None, err_b: str | None,
     rows_a, rows_b = ba.count(b"\n") - 1, bb.count(b"\n") - 1
     if ba == bb and err_a == err_b:
         return True, f"identical ({rows_a} rows, {len(ba)} bytes)"
+    if err_a == err_b and _same_values(ba, bb):
+        # the number format changed (%.17g -> repr), not a value: every double equal
+        return True, (f"identical values ({rows_a} rows, every double bit for bit; "
+                      f"text {len(ba)} -> {len(bb)} bytes)")
     if err_a is not None and err_b is not None and every > 1 and bb.startswith(ba):
         extra = bb[len(ba):].decode().strip()
         if rows_b == rows_a + 1 and err_a == err_b:
@@ -314,7 +330,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"{side}: ran {used}, not the package of {tree}")
         lines = ["# Results before and after", "",
                  f"Baseline: {label}; after: the work tree ({ROOT}). Paper runs: "
-                 f"{args.stop:g} s. CSVs compared byte for byte.", "",
+                 f"{args.stop:g} s. CSVs compared byte for byte, else value for value (every "
+                 f"double bit for bit: the number format changed with 'repr').", "",
                  "| case | same | detail |", "|---|:---:|---|"]
         bad = 0
         for case in cases:
