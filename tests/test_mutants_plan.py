@@ -88,3 +88,9 @@ def test_a_node_without_outputs_has_nothing_to_get(tmp_path: Path, mocks: Path) 
     ops = _ops(system)
     ops.insert(ops.index(DoStep(gain)) + 1, GetOutputs(gain))
     _refused(system, ops, 4, "gain has no outputs to get")
+
+
+def test_publishing_early_or_twice_breaks_rule_5(chain) -> None:
+    n = {node.name: node for node in chain.nodes}
+    _refused(chain, [Publish(n["gain"])] + _ops(chain), 5, "Publish gain before its DoStep")
+    _refused(chain, _ops(chain) + [Publish(n["src"])], 5, "Publish src appears twice")
