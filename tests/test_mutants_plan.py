@@ -94,3 +94,12 @@ def test_publishing_early_or_twice_breaks_rule_5(chain) -> None:
     n = {node.name: node for node in chain.nodes}
     _refused(chain, [Publish(n["gain"])] + _ops(chain), 5, "Publish gain before its DoStep")
     _refused(chain, _ops(chain) + [Publish(n["src"])], 5, "Publish src appears twice")
+
+
+def test_an_algorithm_without_a_name_is_not_registered() -> None:
+    from ftcosim.master import algorithms
+
+    before = dict(algorithms.ALGORITHMS)
+    with pytest.raises(ValueError, match=r"^Nameless: an algorithm needs a name$"):
+        algorithms.register(type("Nameless", (Algorithm,), {}))
+    assert algorithms.ALGORITHMS == before
