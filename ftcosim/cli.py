@@ -202,7 +202,8 @@ def cmd_run(args: argparse.Namespace) -> int:
               + (" (--strict: exit 3)" if strict else " (--strict makes this exit 3)"),
               file=sys.stderr)
         for line in broken:
-            print(f"  {tidy_times(one_line(line))}", file=sys.stderr)
+            # each entry on a line of its own, prefixed as every line of ours on stderr
+            print(f"ftcosim: warning: {tidy_times(one_line(line))}", file=sys.stderr)
     return EXIT_STRICT if broken and strict else EXIT_OK
 
 

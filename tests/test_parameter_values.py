@@ -155,7 +155,7 @@ def test_schema_and_wiring_problems_in_one_error(tmp_path, loop) -> None:
     assert info.value.problems == [
         "s.toml: --set nope.x: unknown component 'nope' (components: plant, controller, "
         "ghost)",
-        "s.toml: unknown key 'stpo' in [experiment]; allowed: "
+        "s.toml: unknown key 'stpo' in [experiment]; did you mean 'stop'? allowed: "
         + info.value.problems[1].partition("allowed: ")[2],
         "s.toml: [components.ghost] fmu must be a path (string)",
         "s.toml: component 'plant': parameter 'm1' = -1.0 is below its min 0.0 (Plant.fmu)",
