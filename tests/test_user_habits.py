@@ -131,12 +131,13 @@ def test_run_ends_with_the_broken_constraints(paper, tmp_path, capsys) -> None:
     head = lines.index("ftcosim: warning: constraint summary: 3 entries (--strict makes "
                        "this exit 3)")
     e11, e12, fmu = lines[head + 1:head + 4]
-    assert e11.startswith("ftcosim: warning: controller: output constraint |e1[1]| < b1[1] broken from "
-                          "t = 0.01 s (0.29 s of 0.3 s); max |e1[1]| = ")
+    assert e11.startswith("ftcosim: warning: controller: output constraint |e1[1]| < b1[1] "
+                          "broken from t = 0.01 s (0.29 s of 0.3 s); max |e1[1]| = ")
     assert e11.endswith(" rad at t = 0.3 s, 1.22e+04 times b1 = 0.0001 rad")
-    assert e12.startswith("ftcosim: warning: controller: output constraint |e1[2]| < b1[2] broken from")
-    assert fmu.startswith("ftcosim: warning: controller: FMU warning, once at t = 0.001 s: Controller at "
-                          "t = 0.001: |e1| = ")
+    assert e12.startswith("ftcosim: warning: controller: output constraint |e1[2]| < b1[2] "
+                          "broken from")
+    assert fmu.startswith("ftcosim: warning: controller: FMU warning, once at t = 0.001 s: "
+                          "Controller at t = 0.001: |e1| = ")
     assert main(["run", str(paper), "--out", str(tmp_path), *TIGHT, "--strict"]) == 3
     strict = tmp_path / "strict.toml"
     strict.write_text(f'extends = "{paper}"\n[experiment]\nstrict = true\n', encoding="utf-8")
