@@ -21,6 +21,7 @@ import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
 from ftcosim.campaign.campaign import FolderLock
+from ftcosim.campaign.folder import write_atomic as _write_atomic
 from ftcosim.master import check_scenario, load_scenario
 from ftcosim.tuning.evaluate import (
     AllFailed,
@@ -72,15 +73,6 @@ class TuneSummary:
                 f"evaluations ({self.new_runs} runs now, {self.table_runs} in the table); "
                 f"{self.wall_s:.1f} s wall, CPU use {use} of {self.workers} workers; "
                 f"best point in {self.folder / BEST}, report {self.folder / REPORT}")
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def _prepare_cases(t: Tuning, c: Any, work: Path, name: str) -> tuple[str, Any, tuple]:
