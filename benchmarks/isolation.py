@@ -28,7 +28,8 @@ sys.path.insert(0, str(ROOT))
 from fmpy import read_model_description  # noqa: E402
 
 from ftcosim.master.fmi2 import Fmi2Slave  # noqa: E402
-from ftcosim.master.isolate import IsolatedSlave, shutdown_hosts  # noqa: E402
+from ftcosim.master.hostpool import shutdown_hosts  # noqa: E402
+from ftcosim.master.isolate import IsolatedSlave  # noqa: E402
 from ftcosim.master.runner import check_scenario, isolate_components, run_wiring  # noqa: E402
 
 PLANT = ROOT / "fmus" / "Plant.fmu"

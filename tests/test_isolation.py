@@ -37,7 +37,7 @@ def bad(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 @pytest.fixture(autouse=True, scope="module")
 def _no_children_left():
     yield
-    from ftcosim.master.isolate import shutdown_hosts
+    from ftcosim.master.hostpool import shutdown_hosts
 
     shutdown_hosts()
 
@@ -327,7 +327,7 @@ def test_stress_isolated_runs_leak_nothing(tmp_path: Path, bad: dict[str, Path])
     """20 isolated runs (4 children each, reused run after run) and 2 crashed ones: the
     children stay 4, then none; descriptors and shared memory back to where they were."""
     from ftcosim.master import SimulationError
-    from ftcosim.master.isolate import live_hosts, shutdown_hosts
+    from ftcosim.master.hostpool import live_hosts, shutdown_hosts
     from ftcosim.master.runner import check_scenario, run_wiring
 
     shutdown_hosts()
