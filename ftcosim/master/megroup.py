@@ -5,7 +5,8 @@ Every right-hand-side evaluation sets the time and the states of every member, t
 dependency order, sets each member's inputs from the outputs just read (connections inside
 the group), from the group's inputs (connections from outside, held over the
 communication step) or from signals (functions of time, in a group nothing outside
-drives), reads its outputs and its derivatives. Time events (``nextEventTime``), state
+drives), reads its outputs and its derivatives (the evaluations are written as source
+for each group: :mod:`ftcosim.master.mecompile`). Time events (``nextEventTime``), state
 events (roots of the event indicators), step events (``completedIntegratorStep``, once per
 integration segment) and the event iteration (bounded by :data:`MAX_EVENT_ITERATIONS`)
 are handled here; a jump of a group input at a communication point restarts the solver.
@@ -23,14 +24,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from fmpy.model_description import ModelDescription
 
 from ftcosim.master.me import GroupSpec
+from ftcosim.master.mecompile import GroupEvaluations
 from ftcosim.master.memembers import member
 from ftcosim.master.odesolvers import OdeSolver, SolverFailed, make_solver
 from ftcosim.master.slaves import FmiCallFailed, RawCall, Reader, Slave, double_view
-from ftcosim.master.validate import feedthrough_map
 
 __all__ = ["MAX_EVENT_ITERATIONS", "MAX_EVENTS_PER_STEP", "MeGroup"]
 
@@ -59,7 +59,7 @@ class _Saved:
     ext: array = field(default_factory=lambda: array("d"))
 
 
-class MeGroup(Slave):
+class MeGroup(GroupEvaluations, Slave):
     """Connected Model Exchange components as one slave, integrated by one solver."""
 
     SET_NAME, GET_NAME, STEP_NAME = "ME inputs", "ME outputs", "ME step"
@@ -178,91 +178,6 @@ class MeGroup(Slave):
         self.set_call = RawCall(self._set_fn, (), self.SET_NAME)
         self.get_call = RawCall(self._get_fn, (), self.GET_NAME)
         self.step_call = self._step_call()
-
-    def _order(self) -> tuple[list[int], set[int]]:
-        """Members in dependency order (a member after the members whose feedthrough
-        outputs it reads), and the members read before their inputs are set (their state
-        outputs feed a member earlier in the order)."""
-        names = [m.name for m in self.members]
-        ft = [feedthrough_map(m.md) for m in self.members]
-        preds: dict[int, set[int]] = {i: set() for i in range(len(names))}
-        for s, o, d, _i in self.spec.internal:
-            if ft[s].get(o) and s != d:
-                preds[d].add(s)
-        order: list[int] = []
-        left = list(range(len(names)))
-        while left:
-            ready = [i for i in left if not preds[i] - set(order)]
-            pick = ready[0] if ready else left[0]
-            order.append(pick)
-            left.remove(pick)
-        early = {s for s, _o, d, _i in self.spec.internal if order.index(d) <= order.index(s)}
-        return order, early
-
-    def _compile(self, sources: list[list[tuple[int, Any]]],
-                 exposed: list[tuple[int, int, int]]) -> None:
-        """The group's evaluations as Python functions written for this group (as the
-        master's compiled loop is): no loop, list or dict per evaluation."""
-        order, early = self._order()
-        ns = self._namespace()
-
-        def call(i: int, key: str, fail: str = "return FAIL") -> list[str]:
-            if f"F{i}_{key}" not in ns:
-                return []
-            return [f"st = F{i}_{key}(*A{i}_{key})",
-                    f"if st > 1: {fail}({i}, N{i}_{key}, st)"]
-
-        def route(with_states: bool, tail: str) -> list[str]:
-            lines = []
-            if with_states:
-                lines.append("T.value = t")
-                for i in range(len(self.members)):
-                    lines += call(i, "time") + call(i, "states")
-            elif self.spec.signals:
-                lines.append("t = T.value")
-            for i in sorted(early):
-                lines += call(i, "get")
-            for i in order:
-                lines += [f"IN{i}[{pos}] = {_value_of(src)}" for pos, src in sources[i]]
-                lines += call(i, "set") + call(i, "get")
-                if tail:
-                    lines += call(i, tail)
-            return lines
-
-        bodies = {
-            "rhs": route(True, "derivatives") + [
-                "s = float(ADD(DX))", "if s - s != 0.0: return NONFINITE(t)", "return 0"],
-            "roots": route(True, "indicators") + ["return 0"],
-            "place": route(True, "") + ["return 0"],
-            "route": route(False, "") + ["return 0"],
-            "expose": [f"OUT[{p}] = O{i}[{k}]" for p, i, k in exposed] + ["return 0"],
-        }
-        text = ""
-        for fname, body in bodies.items():
-            arg = "" if fname in ("route", "expose") else "t"
-            text += f"def {fname}({arg}):\n" + "".join(f"    {line}\n" for line in body) + "\n"
-        exec(compile(text, f"<ftcosim ME group {self.name}>", "exec"), ns)
-        self.source = text
-        self._rhs, self._roots, self._place = ns["rhs"], ns["roots"], ns["place"]
-        self._route, self._expose = ns["route"], ns["expose"]
-
-    def _namespace(self) -> dict[str, Any]:
-        """The objects the evaluations' names stand for (buffers, raw calls, signals)."""
-        ns: dict[str, Any] = {"T": self._time, "EXT": self.in_mv, "OUT": self.out_mv,
-                              "FAIL": self._fail, "NONFINITE": self._nonfinite_derivative,
-                              "DX": np.ctypeslib.as_array(self.dx), "ADD": np.add.reduce}
-        for j, (_i, _name, src) in enumerate(self.spec.signals):
-            ns[f"SIG{j}"] = src
-        for i, m in enumerate(self.members):
-            ns[f"IN{i}"], ns[f"O{i}"] = m.in_mv, m.out_mv
-            calls = dict(self._me[i])
-            if m.in_mv is not None and len(m.in_mv):
-                calls["set"] = m.set_call
-            if m.out_mv is not None and len(m.out_mv):
-                calls["get"] = m.get_call
-            for key, (fn, args, name) in calls.items():
-                ns[f"F{i}_{key}"], ns[f"A{i}_{key}"], ns[f"N{i}_{key}"] = fn, args, name
-        return ns
 
     def _fail(self, i: int, function: str, status: int) -> int:
         self._error = self.members[i].failure(function, status)
@@ -513,16 +428,6 @@ class MeGroup(Slave):
                 errors.append(exc)
         if errors:
             raise errors[0]
-
-
-def _value_of(source: tuple[Any, ...]) -> str:
-    """The expression of a member input's value: a group input, a signal, another
-    member's output."""
-    if source[0] == "ext":
-        return f"EXT[{source[1]}]"
-    if source[0] == "sig":
-        return f"SIG{source[1]}(t)"
-    return f"O{source[1]}[{source[2]}]"
 
 
 class _NoSolver(OdeSolver):
