@@ -34,8 +34,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import ftcosim  # noqa: E402
-from ftcosim.master.recorder import Recorder  # noqa: E402
 from ftcosim.master.runner import check_scenario  # noqa: E402
+from ftcosim.master.sampling import Recorder  # noqa: E402
 from ftcosim.master.stepper import Stepper  # noqa: E402
 from ftcosim.master.system import build_system  # noqa: E402
 

@@ -171,7 +171,10 @@ try:
     from ftcosim.master.stepper import Stepper
 except ImportError:  # a baseline package from before the step plans
     from ftcosim.master.algorithms import Stepper
-from ftcosim.master import recorder as rec
+try:
+    from ftcosim.master import sinks as rec
+except ImportError:  # a baseline package from before recorder.py was cut by concern
+    from ftcosim.master import recorder as rec
 t2 = time.perf_counter()
 wiring = check_scenario(sys.argv[1])
 t3 = time.perf_counter()
@@ -242,7 +245,10 @@ try:
     from ftcosim.master.stepper import Stepper
 except ImportError:  # a baseline package from before the step plans
     from ftcosim.master.algorithms import Stepper
-from ftcosim.master.recorder import Recorder
+try:
+    from ftcosim.master.sampling import Recorder
+except ImportError:  # a baseline package from before recorder.py was cut by concern
+    from ftcosim.master.recorder import Recorder
 path, stop, algorithm, repeat = sys.argv[1], float(sys.argv[2]), sys.argv[3], int(sys.argv[4])
 walls = []
 for _ in range(repeat):
@@ -291,7 +297,10 @@ try:
     from ftcosim.master.stepper import Stepper
 except ImportError:  # a baseline package from before the step plans
     from ftcosim.master.algorithms import Stepper
-from ftcosim.master.recorder import Recorder
+try:
+    from ftcosim.master.sampling import Recorder
+except ImportError:  # a baseline package from before recorder.py was cut by concern
+    from ftcosim.master.recorder import Recorder
 path, repeat = sys.argv[1], int(sys.argv[2])
 clock = time.perf_counter
 spent = [0.0, 0]

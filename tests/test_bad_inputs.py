@@ -270,7 +270,7 @@ def test_output_event_at_the_last_point_acts_and_is_not_warned(tmp_path, mocks,
         """.replace("\n        ", "\n"))
     code, lines = outcome(["run", str(path), "--out", str(tmp_path / "o")], capsys)
     assert code == 0 and not [line for line in lines if "can never act" in line]
-    from ftcosim.master.recorder import read_csv
+    from ftcosim.master.results import read_csv
 
     data = read_csv(tmp_path / "o" / "s.csv")
     assert data["src.y"][-1] == 42.0 and data["src.y"][-2] != 42.0

@@ -21,7 +21,7 @@ import pytest
 from fixtures.scenarios import paper_loop, write_chain
 
 from ftcosim.master.interrupts import Interrupted, StopFlag, deferred_signals
-from ftcosim.master.recorder import read_result
+from ftcosim.master.results import read_result
 from ftcosim.master.runner import check_scenario, run_wiring
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -33,8 +33,8 @@ import pytest
 from conftest import FmuBuilds, available
 
 from ftcosim.master.plan import Algorithm, DoStep, GetOutputs, Propagate, Publish, SetInputs
-from ftcosim.master.recorder import Recorder
 from ftcosim.master.runner import check_scenario, run
+from ftcosim.master.sampling import Recorder
 from ftcosim.master.stepper import Stepper
 from ftcosim.master.system import build_system
 from ftcosim.ssp.export import export_ssp

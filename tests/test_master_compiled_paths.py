@@ -24,8 +24,8 @@ from fixtures.scenarios import write_chain
 from fixtures.traces import assert_same, run_both
 
 from ftcosim.master.loopgen import INLINE_DEPTH
-from ftcosim.master.recorder import Recorder
 from ftcosim.master.runner import check_scenario, run_wiring
+from ftcosim.master.sampling import Recorder
 from ftcosim.master.slaves import Slave
 from ftcosim.master.stepper import Stepper
 from ftcosim.master.system import build_system

@@ -7,7 +7,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ftcosim.master.recorder import read_csv, write_csv
+from ftcosim.master.results import read_csv
+from ftcosim.master.sinks import write_csv
 
 ODD = ["time", "A[1,2]", 'q"x', "b, c", "tau_sd[1]", "ü ∑", "'single'", " lead", "semi;colon"]
 
@@ -68,7 +69,7 @@ def test_json_meta_is_valid_json_whatever_the_values(tmp_path) -> None:
     import json
     from pathlib import Path
 
-    from ftcosim.master.recorder import write_json
+    from ftcosim.master.results import write_json
 
     meta = {"inf": np.inf, "pair": (1, 2.5), "none": None, "path": Path("a/b.fmu"),
             "nested": {3: -np.inf, "ok": [np.nan, True, "s"]}}

@@ -16,7 +16,7 @@ from fmpy import read_model_description
 
 import ftcosim
 from ftcosim.cli import main
-from ftcosim.master.recorder import read_csv
+from ftcosim.master.results import read_csv
 
 H = 0.1
 

@@ -25,8 +25,9 @@ import pytest
 import ftcosim
 from ftcosim.master import check_scenario
 from ftcosim.master.errors import SimulationError
-from ftcosim.master.recorder import CsvSink, Recorder, ThreadedSink
 from ftcosim.master.runner import run_wiring
+from ftcosim.master.sampling import Recorder
+from ftcosim.master.sinks import CsvSink, ThreadedSink
 
 ROOT = Path(__file__).resolve().parents[1]
 T0 = 1e16  # the spacing of doubles is 2 here: t0 + 1 == t0
@@ -162,7 +163,7 @@ def test_a_script_that_never_closes_its_threaded_writer_still_exits(tmp_path: Pa
         sink.close()
     code = textwrap.dedent(f"""
         import numpy as np
-        from ftcosim.master.recorder import CsvSink, ThreadedSink
+        from ftcosim.master.sinks import CsvSink, ThreadedSink
         sink = ThreadedSink(CsvSink({str(tmp_path / "r.csv")!r}, ["time", "y"]))
         sink.write(np.zeros((3, 2)))
         print("done")

@@ -20,22 +20,22 @@ import pytest
 from fixtures.scenarios import write_chain
 
 import ftcosim
-from ftcosim.master import recorder as recorder_module
+from ftcosim.master import sinks as sinks_module
 from ftcosim.master.errors import SimulationError
-from ftcosim.master.recorder import (
+from ftcosim.master.rawfile import ResultWriteError
+from ftcosim.master.results import read_result
+from ftcosim.master.runner import check_scenario, run_wiring
+from ftcosim.master.sampling import Recorder
+from ftcosim.master.sinks import (
     AUTO_PROCESS_VALUES,
     CsvSink,
     NpySink,
     ProcessCsvSink,
-    Recorder,
-    ResultWriteError,
     ThreadedSink,
     choose_writer,
     open_sinks,
-    read_result,
     write_csv,
 )
-from ftcosim.master.runner import check_scenario, run_wiring
 from ftcosim.master.slaves import Slave
 from ftcosim.master.system import build_system
 
@@ -334,7 +334,7 @@ def test_npy_sink_after_a_failed_write_is_loadable(tmp_path):
     ("auto", AUTO_PROCESS_VALUES, 0.99, "inline"), ("auto", 10**9, 0.5, "inline")])
 def test_the_writer_is_chosen_by_the_csv_size_and_idle_cpus(monkeypatch, writer, values, idle,
                                                             want):
-    monkeypatch.setattr(recorder_module, "_idle_cpus", lambda: idle)
+    monkeypatch.setattr(sinks_module, "_idle_cpus", lambda: idle)
     assert choose_writer(writer, values) == want
 
 
@@ -347,9 +347,9 @@ def test_an_unknown_writer_is_refused():
 def test_idle_cpus_are_the_usable_cpus_minus_the_load(monkeypatch):
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 5} if pid == 0 else {0})
     monkeypatch.setattr(os, "getloadavg", lambda: (0.75, 9.0, 9.0))
-    assert recorder_module._idle_cpus() == 2.25
+    assert sinks_module._idle_cpus() == 2.25
     monkeypatch.delattr(os, "getloadavg")  # no load average (e.g. Windows): assume busy
-    assert recorder_module._idle_cpus() == 0.0
+    assert sinks_module._idle_cpus() == 0.0
 
 
 @pytest.mark.parametrize("mode,kinds", [

@@ -15,7 +15,7 @@ from fixtures.figures import capture_figures, plotted, saturated_pixels, shows
 from fixtures.hermetic import InlinePool, paper_tree, patched
 
 from ftcosim.cli import main
-from ftcosim.master.recorder import read_csv
+from ftcosim.master.results import read_csv
 from ftcosim.paper import monolithic
 from ftcosim.paper import reproduce as reproduce_module
 from ftcosim.paper.analysis import CASES

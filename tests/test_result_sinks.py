@@ -13,18 +13,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ftcosim.master import recorder as recorder_module
-from ftcosim.master.recorder import (
+from ftcosim.master import rawfile, results
+from ftcosim.master import sinks as sinks_module
+from ftcosim.master.rawfile import RawFile, ResultWriteError
+from ftcosim.master.results import Result, read_result
+from ftcosim.master.sinks import (
     CsvSink,
     NpySink,
     NpzSink,
     ProcessCsvSink,
-    Result,
-    ResultWriteError,
     ThreadedSink,
     _npy_header,
-    _RawFile,
-    read_result,
 )
 
 
@@ -59,7 +58,7 @@ def test_npy_header_holds_any_row_count_in_the_size_written_first(names, version
         assert header == {"shape": (rows,), "fortran_order": False, "dtype": dtype}
         if rows < 100:  # and numpy reads such a file
             back = np.load(io.BytesIO(raw + bytes(rows * dtype.itemsize)),
-                           max_header_size=recorder_module.NPY_HEADER_LIMIT)
+                           max_header_size=results.NPY_HEADER_LIMIT)
             assert back.dtype == dtype and back.shape == (rows,)
     with pytest.raises(ValueError, match="^npy header does not fit$"):
         _npy_header(dtype, 10**40, len(first))
@@ -175,9 +174,9 @@ class Failing:
 def test_a_failed_write_keeps_complete_records_and_names_the_file(tmp_path, monkeypatch,
                                                                   record, data, limit, kept):
     path = tmp_path / "out.bin"
-    f = _RawFile(path)
+    f = RawFile(path)
     f.append(b"HEAD")
-    monkeypatch.setattr(recorder_module.os, "write", Failing(limit))
+    monkeypatch.setattr(os, "write", Failing(limit))
     args = (data,) if record is None else (data, record)
     if limit >= len(data):
         f.append(*args)
@@ -196,15 +195,15 @@ def test_a_failed_write_keeps_complete_records_and_names_the_file(tmp_path, monk
 
 
 def test_an_error_without_a_message_is_named_by_its_text(tmp_path):
-    err = recorder_module._write_error(tmp_path / "x.csv", OSError("disk gone"))
+    err = rawfile.file_error(tmp_path / "x.csv", OSError("disk gone"))
     assert str(err) == f"{tmp_path / 'x.csv'}: disk gone" and err.filename == str(
         tmp_path / "x.csv")
 
 
 def test_raw_file_refuses_a_path_it_cannot_create(tmp_path):
     with pytest.raises(ResultWriteError, match="Is a directory"):
-        _RawFile(tmp_path)
-    f = _RawFile(tmp_path / "new.bin")
+        RawFile(tmp_path)
+    f = RawFile(tmp_path / "new.bin")
     assert oct(os.stat(f.path).st_mode & 0o777) == oct(0o666 & ~_umask())
     f.close()
 
@@ -217,7 +216,7 @@ def _umask() -> int:
 
 def test_csv_after_a_failed_write_ends_on_its_last_complete_row(tmp_path, monkeypatch):
     sink = CsvSink(tmp_path / "r.csv", ["time", "x"])
-    monkeypatch.setattr(recorder_module.os, "write", Failing(10))  # '0.0,1.0\n0.' of 2 rows
+    monkeypatch.setattr(os, "write", Failing(10))  # '0.0,1.0\n0.' of 2 rows
     with pytest.raises(ResultWriteError):
         sink.write(np.array([[0.0, 1.0], [0.5, 2.0]]))
     monkeypatch.undo()
@@ -243,7 +242,7 @@ def test_abort_after_an_interrupted_write_ends_on_the_last_complete_row(tmp_path
     path = tmp_path / f"r.{kind.format}"
     sink = kind(path, ["time", "x"])
     sink.write(rows[:1])
-    monkeypatch.setattr(recorder_module.os, "write", Interrupting(3))
+    monkeypatch.setattr(os, "write", Interrupting(3))
     with pytest.raises(KeyboardInterrupt):
         sink.write(rows[1:])
     monkeypatch.undo()
@@ -401,7 +400,7 @@ def stand_in(every: int = 1, chunk_rows: int = 3, sinks: tuple = (), keep: bool 
     import ctypes
     from types import SimpleNamespace
 
-    from ftcosim.master.recorder import Recorder
+    from ftcosim.master.sampling import Recorder
     from ftcosim.master.validate import Port
 
     node = SimpleNamespace(name="n", out_names=["a", "b"], out_offset=0)
@@ -494,7 +493,7 @@ def test_read_back_results_without_rows_or_columns(tmp_path):
 def test_status_file_is_cut_to_the_final_json(tmp_path):
     import json
 
-    from ftcosim.master.recorder import StatusFile
+    from ftcosim.master.results import StatusFile
 
     before = fds(tmp_path)
     sf = StatusFile(tmp_path / "r.json", {"status": "running", "note": "x" * 500})
@@ -504,7 +503,7 @@ def test_status_file_is_cut_to_the_final_json(tmp_path):
     assert json.loads(text) == {"status": "completed", "value": "nan"}
     assert text == json.dumps({"status": "completed", "value": "nan"}, indent=2) + "\n"
     write_csv_fds = fds(tmp_path)
-    from ftcosim.master.recorder import write_csv
+    from ftcosim.master.sinks import write_csv
 
     write_csv(tmp_path / "w.csv", np.zeros(2, dtype=[("time", "f8")]))
     assert fds(tmp_path) == write_csv_fds == before == 0  # no descriptor left open
@@ -522,11 +521,11 @@ def test_a_writer_process_that_crashed_is_named_with_its_last_error_line(tmp_pat
 
 
 def test_write_csv_that_fails_ends_on_its_last_complete_row(tmp_path, monkeypatch):
-    from ftcosim.master.recorder import write_csv
+    from ftcosim.master.sinks import write_csv
 
     data = np.array([(0.0, 1.0), (0.5, 2.0)], dtype=[("time", "f8"), ("x", "f8")])
     before = fds(tmp_path)
-    monkeypatch.setattr(recorder_module.os, "write", Interrupting(len('"time","x"\n0.0,1.0\n0.')))
+    monkeypatch.setattr(os, "write", Interrupting(len('"time","x"\n0.0,1.0\n0.')))
     with pytest.raises(KeyboardInterrupt):
         write_csv(tmp_path / "w.csv", data)
     monkeypatch.undo()
@@ -566,7 +565,7 @@ def test_an_npz_that_cannot_be_packed_is_named_and_the_npy_is_kept(tmp_path, mon
 
     sink = NpzSink(tmp_path / "r.npz", ["time", "x"])
     sink.write(np.array([[0.0, 1.0]]))
-    monkeypatch.setattr(recorder_module.np, "savez", savez)
+    monkeypatch.setattr(np, "savez", savez)
     with pytest.raises(ResultWriteError) as info:
         sink.close()
     assert str(info.value) == f"{tmp_path / 'r.npz'}: No space left on device"
@@ -597,13 +596,13 @@ def test_idle_cpus_without_an_affinity_call(monkeypatch):
     monkeypatch.delattr(os, "sched_getaffinity")  # macOS, Windows
     monkeypatch.setattr(os, "getloadavg", lambda: (0.5, 0.0, 0.0))
     monkeypatch.setattr(os, "cpu_count", lambda: 4)
-    assert recorder_module._idle_cpus() == 3.5
+    assert sinks_module._idle_cpus() == 3.5
     monkeypatch.setattr(os, "cpu_count", lambda: None)  # unknown: one CPU
-    assert recorder_module._idle_cpus() == 0.5
+    assert sinks_module._idle_cpus() == 0.5
 
 
 def test_open_sinks_that_fails_part_way_closes_what_it_opened(tmp_path):
-    from ftcosim.master.recorder import open_sinks
+    from ftcosim.master.sinks import open_sinks
 
     (tmp_path / "r.npy").mkdir()  # the second file cannot be created
     before = fds(tmp_path)
@@ -618,7 +617,7 @@ def test_an_npz_whose_part_file_cannot_be_created_is_named(tmp_path, monkeypatch
 
     sink = NpzSink(tmp_path / "r.npz", ["time", "x"])
     sink.write(np.array([[0.0, 1.0]]))
-    monkeypatch.setattr(recorder_module, "open", no_space, raising=False)
+    monkeypatch.setattr(sinks_module, "open", no_space, raising=False)
     with pytest.raises(ResultWriteError, match="r.npz: No space left on device"):
         sink.close()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npy"]

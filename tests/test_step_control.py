@@ -10,7 +10,7 @@ import pytest
 
 import ftcosim
 from ftcosim.master.errors import ScenarioError
-from ftcosim.master.recorder import Recorder
+from ftcosim.master.sampling import Recorder
 from ftcosim.master.stepcontrol import ControlledStepper
 from ftcosim.master.system import build_system
 

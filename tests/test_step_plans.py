@@ -22,8 +22,8 @@ from ftcosim.master.plan import (
     Publish,
     SetInputs,
 )
-from ftcosim.master.recorder import Recorder
 from ftcosim.master.runner import check_scenario
+from ftcosim.master.sampling import Recorder
 from ftcosim.master.scenario import load_scenario
 from ftcosim.master.stepcontrol import ControlledStepper
 from ftcosim.master.stepper import Stepper

@@ -7,7 +7,8 @@ from ftcosim.master.errors import FtcosimError, ScenarioError, SimulationError
 from ftcosim.master.fmu_scenario import load_fmu
 from ftcosim.master.interrupts import Interrupted
 from ftcosim.master.process_exit import end_worker, exit_code
-from ftcosim.master.recorder import Result, ResultWriteError, read_csv, read_result
+from ftcosim.master.rawfile import ResultWriteError
+from ftcosim.master.results import Result, read_csv, read_result
 from ftcosim.master.runner import check_scenario, run
 from ftcosim.master.scenario import (
     SchemaChecker,

@@ -12,17 +12,12 @@ from typing import Any
 
 from ftcosim.master.errors import SimulationError
 from ftcosim.master.interrupts import Interrupted, StopFlag, deferred_signals
+from ftcosim.master.rawfile import ResultWriteError
 from ftcosim.master.realtime import Pacer, check_factor
-from ftcosim.master.recorder import (
-    Recorder,
-    Result,
-    ResultWriteError,
-    StatusFile,
-    choose_writer,
-    open_sinks,
-    read_result,
-)
+from ftcosim.master.results import Result, StatusFile, read_result
+from ftcosim.master.sampling import Recorder
 from ftcosim.master.scenario import Scenario, normalise_formats
+from ftcosim.master.sinks import choose_writer, open_sinks
 from ftcosim.master.slaves import FmiCallFailed
 from ftcosim.master.stepcontrol import ControlledStepper, check_step_control, needs_control
 from ftcosim.master.stepper import Stepper

@@ -32,8 +32,8 @@ from ftcosim.master.extrapolation import History
 from ftcosim.master.interrupts import StopFlag
 from ftcosim.master.plan import Record
 from ftcosim.master.rates import Rates
-from ftcosim.master.recorder import Recorder
 from ftcosim.master.rollback import Snapshot, can_roll_back
+from ftcosim.master.sampling import Recorder
 from ftcosim.master.scenario import Scenario
 from ftcosim.master.signals import Ramp, Step
 from ftcosim.master.stepper import Stepper

@@ -37,7 +37,7 @@ from ftcosim.master.plan import (
     SetInputs,
 )
 from ftcosim.master.realtime import Pacer
-from ftcosim.master.recorder import Recorder
+from ftcosim.master.sampling import Recorder
 from ftcosim.master.system import Node, NonFinite, System
 from ftcosim.master.values import apply_in_events, apply_out_events, check_finite
 
