@@ -33,7 +33,10 @@ START: dict[str, dict[str, float]] = {"Plant": {}, "Actuator": {"v[1]": 2.0, "v[
 
 def libcosim_run(jobs: list[dict[str, Any]], steps: int) -> dict[str, Any]:
     """Child side: one execution with every FMU as a slave (no connections), stepped
-    ``steps`` times; the Real outputs after each step from a last-value observer."""
+    ``steps`` times; the Real outputs after each step from a time-series observer (a
+    last-value one reads every variable of every slave after each step: the controller's
+    2000 make that 30 ms a step)."""
+    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
@@ -41,7 +44,7 @@ def libcosim_run(jobs: list[dict[str, Any]], steps: int) -> dict[str, Any]:
 
     log_output_level(CosimLogLevel.WARNING)
     execution = CosimExecution.from_step_size(step_size=H_NS)
-    observer = CosimObserver.create_last_value()
+    observer = CosimObserver.create_time_series(buffer_size=steps)
     assert execution.add_observer(observer=observer)
     slaves = []  # keep the CosimLocalSlave objects alive for the execution's lifetime
     index = {}
@@ -53,15 +56,21 @@ def libcosim_run(jobs: list[dict[str, Any]], steps: int) -> dict[str, Any]:
         for vr, value in job["start"]:
             assert execution.real_initial_value(slave_index=i, variable_reference=vr,
                                                 value=value)
-    out: dict[str, Any] = {job["name"]: [] for job in jobs}
-    times = []
+        for vr in job["outputs"]:
+            assert observer.start_time_series(i, vr, CosimVariableType.REAL)
     for _ in range(steps):
         assert execution.step(), str(execution.status())
-        times.append(execution.status().current_time)
-        for job in jobs:
-            out[job["name"]].append(observer.last_real_values(index[job["name"]],
-                                                              job["outputs"]))
-    return {"outputs": out, "times": times, "status": str(execution.status())}
+    out: dict[str, Any] = {}
+    times: list[int] = []
+    for job in jobs:
+        columns = []
+        for vr in job["outputs"]:
+            times, numbers, values = observer.time_series_real_samples(
+                index[job["name"]], vr, from_step=1, sample_count=steps)
+            assert list(numbers) == list(range(1, steps + 1)), "a step's sample is missing"
+            columns.append(list(values))
+        out[job["name"]] = [list(row) for row in zip(*columns)]
+    return {"outputs": out, "times": list(times), "status": str(execution.status())}
 
 
 def fmpy_run(instantiate, name: str, steps: int) -> tuple[list[str], list[list[float]]]:

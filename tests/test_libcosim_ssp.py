@@ -55,14 +55,18 @@ pytestmark = pytest.mark.skipif(
 
 
 def libcosim_run(ssp: str, variables: list[str], steps: int) -> dict[str, Any]:
-    """Child side: ``CosimExecution.from_ssp_file``, the values after each step."""
+    """Child side: ``CosimExecution.from_ssp_file``, the values after each step.
+
+    A time-series observer of the chosen variables: a last-value observer reads every
+    variable of every slave after each step (some 2300 here), 30 ms a step."""
+    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
     log_output_level(CosimLogLevel.ERROR)  # it warns about every Enumeration it ignores
     execution = CosimExecution.from_ssp_file(ssp)
-    observer = CosimObserver.create_last_value()
+    observer = CosimObserver.create_time_series(buffer_size=steps)
     assert execution.add_observer(observer=observer)
     where = []
     for name in variables:
@@ -70,11 +74,17 @@ def libcosim_run(ssp: str, variables: list[str], steps: int) -> dict[str, Any]:
         i = execution.slave_index_from_instance_name(comp)
         refs = {v.name.decode(): v.reference for v in execution.slave_variables(i)}
         where.append((i, refs[var]))
-    rows = []
+        assert observer.start_time_series(i, refs[var], CosimVariableType.REAL)
     for _ in range(steps):
         assert execution.step(), str(execution.status())
-        rows.append([observer.last_real_values(i, [r])[0] for i, r in where])
-    return {"rows": rows, "time_ns": execution.status().current_time}
+    columns = []
+    for i, ref in where:
+        times, numbers, values = observer.time_series_real_samples(i, ref, from_step=1,
+                                                                   sample_count=steps)
+        assert list(numbers) == list(range(1, steps + 1)), "a step's sample is missing"
+        columns.append(list(values))
+    return {"rows": [list(row) for row in zip(*columns)],
+            "time_ns": execution.status().current_time}
 
 
 class LibcosimJacobi(Algorithm):
