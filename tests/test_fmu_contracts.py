@@ -148,7 +148,11 @@ def _guid(flavour: str, name: str) -> str:
 
 
 def _build(flavour: str, name: str, dest: Path) -> Path:
-    return build_native(name, dest) if flavour == "native" else build_one(name, dest)
+    # Not validated again (a minute of fmpy's validator on the controller): the session's
+    # build was (test_validate_fmu_reports_nothing), and its model description must equal
+    # these builds'.
+    return (build_native(name, dest, validate=False) if flavour == "native"
+            else build_one(name, dest))
 
 
 @pytest.mark.parametrize("name", component_params())
