@@ -55,7 +55,7 @@ REPO = HERE.parents[1]
 #: values), events, system ordering, recording, signal sources, validation.
 DEFAULT_MODULES = tuple(f"ftcosim/master/{m}.py" for m in (
     "plan", "algorithms", "stepper", "loopgen", "values", "events", "system", "sampling",
-    "sinks", "rawfile", "results", "signals", "validate"))
+    "sinks", "rawfile", "results", "csvwriter", "signals", "validate"))
 #: Test files run against the mutants: the master's own tests on mock FMUs (the paper
 #: loop tests need the real FMUs built, which would cost a minute per child), and the
 #: tests of streamed results, parameter values, bad input and interrupts.

@@ -161,56 +161,8 @@ class NpzSink(NpySink):
 
 _SINKS: dict[str, type] = {"csv": CsvSink, "npy": NpySink, "npz": NpzSink}
 
-#: The CSV writer process: reads length-prefixed blocks of doubles on stdin (a reader
-#: thread, so the master never waits for the formatting), formats them exactly as
-#: CsvSink does and appends them; a failed write keeps the complete rows, prints
-#: "errno<TAB>message" and exits 1. SIGINT is the master's to handle.
-_CSV_WRITER = r"""
-import os, queue, signal, sys, threading
-from array import array
-signal.signal(signal.SIGINT, signal.SIG_IGN)
-path, ncols = sys.argv[1], int(sys.argv[2])
-row = ",".join(["%r"] * ncols) + "\n"
-fd = os.open(path, os.O_WRONLY | os.O_APPEND)
-good = os.lseek(fd, 0, os.SEEK_END)
-blocks = queue.Queue(maxsize=8)
-inp = sys.stdin.buffer.raw
-def read_exact(n):
-    parts, left = [], n
-    while left:
-        chunk = inp.read(left)
-        if not chunk:
-            return None
-        parts.append(chunk)
-        left -= len(chunk)
-    return b"".join(parts)
-def reader():
-    while True:
-        head = read_exact(8)
-        data = read_exact(int.from_bytes(head, "little")) if head else None
-        blocks.put(data)
-        if data is None:
-            return
-threading.Thread(target=reader, daemon=True).start()
-while True:
-    data = blocks.get()
-    if data is None:
-        break
-    values = array("d")
-    values.frombytes(data)
-    text = ((row * (len(values) // ncols)) % tuple(values)).encode("ascii")
-    done = 0
-    try:
-        while done < len(text):
-            done += os.write(fd, text[done:])
-    except OSError as exc:
-        os.ftruncate(fd, good + text[:done].rfind(b"\n") + 1)
-        sys.stdout.write(f"{exc.errno}\t{exc.strerror or exc}\n")
-        sys.stdout.flush()
-        os._exit(1)
-    good += done
-os.close(fd)
-"""
+#: The writer process's program (:mod:`ftcosim.master.csvwriter`), run as a script.
+CSV_WRITER = Path(__file__).with_name("csvwriter.py")
 
 
 class ProcessCsvSink:
@@ -218,10 +170,10 @@ class ProcessCsvSink:
 
     Formatting the text holds the GIL, so only another process takes it off the
     master's core: the header is written here (the file exists before any FMU is loaded),
-    the rows go as raw doubles through a pipe to a small ``python -I -S`` process that
-    formats them exactly as :class:`CsvSink` does. A write error there comes back as a
-    :class:`ResultWriteError` at the next block or at :meth:`close`; the file keeps its
-    complete rows.
+    the rows go as raw doubles through a pipe to a small ``python -I -S`` process
+    (:mod:`ftcosim.master.csvwriter`) that formats them exactly as :class:`CsvSink` does.
+    A write error there comes back as a :class:`ResultWriteError` at the next block or at
+    :meth:`close`; the file keeps its complete rows.
     """
 
     format = "csv"
@@ -235,7 +187,7 @@ class ProcessCsvSink:
         header.close()
         self._ncols = len(names)
         self._proc = subprocess.Popen(
-            [sys.executable, "-I", "-S", "-c", _CSV_WRITER, str(self.path), str(self._ncols)],
+            [sys.executable, "-I", "-S", str(CSV_WRITER), str(self.path), str(self._ncols)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
     def _end(self, timeout: float | None = None) -> tuple[bytes, bytes]:
