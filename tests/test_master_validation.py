@@ -189,7 +189,7 @@ def test_extends_cycle(tmp_path, mocks, capsys):
 def test_unknown_key(tmp_path, mocks, capsys):
     path = write(tmp_path, mocks, BASE.replace("step = 0.1", "step = 0.1\nstpo = 2"),
                  base=False)
-    from ftcosim.master.scenario import _EXPERIMENT_KEYS  # every layer adds its keys
+    from ftcosim.master.schema import _EXPERIMENT_KEYS  # every layer adds its keys
 
     assert {"stop", "interface", "me_solver", "step_control"} <= _EXPERIMENT_KEYS
     assert errors_of(path, capsys) == [

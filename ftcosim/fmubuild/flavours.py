@@ -3,7 +3,7 @@
 Native C FMUs are what scenarios use (``fmus/<Name>.fmu``, FMI 3.0 in ``fmus/fmi3/``);
 the pythonfmu FMUs of the same components sit in ``fmus/python/`` (FMI 3.0 in
 ``fmus/python/fmi3/``), so a scenario runs on them by looking one folder down
-(``ftcosim run --fmus python``, see :func:`ftcosim.master.scenario.flavour_path`).
+(``ftcosim run --fmus python``, see :func:`ftcosim.master.overrides.flavour_path`).
 """
 from __future__ import annotations
 
