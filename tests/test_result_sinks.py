@@ -442,11 +442,12 @@ def test_recorder_every_third_point_and_the_held_point_of_a_failure():
     rec, stage = stand_in(every=3)
     feed(rec, stage, range(5))  # 0 and 3 are due; 4 is held
     assert [r[0] for r in rows(rec)] == pytest.approx([0.0, 0.3])
-    assert rec.commit_pending() is True
-    assert [r[2] for r in rows(rec)] == [0.0, 3.0, 4.0]
-    assert rec.commit_pending() is False  # held once, recorded once
+    rec.commit_pending()
+    assert [r[2] for r in rows(rec)] == [0.0, 3.0, 4.0] and rec.n == 3
+    rec.commit_pending()  # held once, recorded once
+    assert [r[2] for r in rows(rec)] == [0.0, 3.0, 4.0] and rec.n == 3
     feed(rec, stage, [5, 6])
-    assert rec.commit_pending() is False  # 6 was due: nothing held
+    rec.commit_pending()  # 6 was due: nothing held
     assert [r[2] for r in rows(rec)] == [0.0, 3.0, 4.0, 6.0] and rec.n == 4
 
 

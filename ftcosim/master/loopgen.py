@@ -256,7 +256,7 @@ def compile_loop(stepper: Any) -> tuple[Callable[[int, int], None], str]:
     ns = writer.ns
     fixed = dict(stepper=stepper, t_k=stepper.clock[0], h_k=stepper.clock[1], t0=t0, h=h,
                  n_steps=n,
-                 sample=rec.compiled_sample(guard_sync=rec.sync == stepper.sync_inputs),
+                 sample=rec.compiled_sample(),
                  check_finite=check_finite, apply_input_events=apply_in_events,
                  apply_output_events=apply_out_events, propagate=stepper.propagate,
                  tune=stepper.tune, refill_signals=refill, next_boundary=next_boundary,

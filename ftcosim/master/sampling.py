@@ -151,12 +151,12 @@ class Recorder:
                 chunk[i] = view
             self.pending = k
 
-    def compiled_sample(self, guard_sync: bool = False) -> Callable[[int, float, bool], None]:
+    def compiled_sample(self) -> Callable[[int, float, bool], None]:
         """:meth:`sample` as a function written for this recorder (the compiled loop's).
 
         The same reads, checks and copies as :meth:`sample`, with the extras' loops
-        unrolled and ``every`` decided once. ``guard_sync``: ``sync`` is
-        ``Stepper.set_inputs``, so it is called only when it would set something.
+        unrolled and ``every`` decided once. ``sync`` is ``Stepper.sync_inputs`` (the
+        compiled loop runs only with it), so it is called only when it would set something.
         """
         ns: dict[str, Any] = {"REC": self, "T": self._t, "F": self._f, "STAGE": self._stage,
                               "CAP": self.cap, "EVERY": self.every, "SYNC": self.sync,
@@ -165,12 +165,9 @@ class Recorder:
         for e, (node, _kind, readers, names, real_view) in enumerate(self._extras):
             ns[f"N{e}"], ns[f"SL{e}"], ns[f"NAMES{e}"], ns[f"RD{e}"] = \
                 node, node.slave, names, readers
-            if self.sync is not None and guard_sync:
-                if node.in_names:
-                    guard = "" if node.always_set else f"if N{e}.in_dirty: "
-                    body.append(f"{guard}SYNC(N{e}, k)")
-            elif self.sync is not None:
-                body.append(f"SYNC(N{e}, k)")
+            if self.sync is not None and node.in_names:
+                guard = "" if node.always_set else f"if N{e}.in_dirty: "
+                body.append(f"{guard}SYNC(N{e}, k)")
             for r, (fn, args, name, _buf, _pos) in enumerate(readers):
                 ns[f"RF{e}_{r}"], ns[f"RA{e}_{r}"], ns[f"RN{e}_{r}"] = fn, args, name
                 body += [f"st = RF{e}_{r}(*RA{e}_{r})",
@@ -208,21 +205,20 @@ class Recorder:
         exec(compile("\n".join(lines) + "\n", "<ftcosim sample>", "exec"), ns)
         return ns["sample"]
 
-    def commit_pending(self) -> bool:
+    def commit_pending(self) -> None:
         """Record the held point (a failed run's last good step) if it is not recorded."""
         if self.pending < 0 or self._closed:
-            return False
+            return
         i = self._i
         t = float(self._t[i])
         self.pending = -1
         if self.n and t == self._last_t:
-            return False
+            return
         self._last_t = t
         self.n += 1
         self._i = i + 1
         if self._i == self.cap:
             self.flush()
-        return True
 
     def last_point_time(self) -> float:
         """Time of the last completed point (recorded or held), NaN before the first."""

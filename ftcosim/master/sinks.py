@@ -210,7 +210,7 @@ class ProcessCsvSink:
         text = out.decode("utf-8", "replace").strip()
         if "\t" in text:
             code, message = text.split("\t", 1)
-            exc = ResultWriteError(int(code) if code.isdigit() else 5, f"{self.path}: {message}")
+            exc = ResultWriteError(int(code), f"{self.path}: {message}")
         else:
             tail = err.decode("utf-8", "replace").strip().splitlines()[-1:] or ["no output"]
             exc = ResultWriteError(5, f"{self.path}: the writer process failed "
