@@ -134,11 +134,13 @@ class Controller(InterfaceSlave):
             b1 = cm.barrier(current_time, law.p)[0]
             if max(abs(e) for e in e1) >= b1:
                 self.reached = True
+                # The PD law has no barrier term: nothing is clamped (as controller.c).
+                what = ("mode pd has no barrier term (its command -Kp e1 - Kd de1 does not "
+                        "see b1)" if law.mode == "pd" else "the barrier term is clamped "
+                        f"(barrier_floor = {law.p.barrier_floor!r}) so values stay finite")
                 self.log(f"{self.modelName} at t = {current_time!r}: |e1| = "
                          f"{[abs(e) for e in e1]!r} reached the output constraint b1 = "
-                         f"{b1!r}: constraint_margin <= 0; the barrier term is clamped "
-                         f"(barrier_floor = {law.p.barrier_floor!r}) so values stay finite",
-                         Fmi2Status.warning)
+                         f"{b1!r}: constraint_margin <= 0; {what}", Fmi2Status.warning)
         if law.mode == "pd":
             self.v_hold = law.v(current_time, self.x, u).tolist()
             self.require_finite("PD command v", self.v_hold)

@@ -835,11 +835,17 @@ static int barrier_latch(const Law *L, const Inputs *u, double t, int reached,
     e[0] = fabs(u->q[0] - u->yd[0]);
     e[1] = fabs(u->q[1] - u->yd[1]);
     if (!((e[1] > e[0] ? e[1] : e[0]) >= b1)) return 0;
-    ftc_log(log, FTC_WARNING, "%s at t = %s: |e1| = %s reached the output constraint "
-            "b1 = %s: constraint_margin <= 0; the barrier term is clamped "
-            "(barrier_floor = %s) so values stay finite", MODEL_IDENTIFIER_STRING,
-            ftc_repr(tb, t), repr_list(buf, sizeof buf, e, 2), ftc_repr(bb, b1),
-            ftc_repr(fb, L->barrier_floor));
+    if (L->mode == MODE_PD)  /* the PD law has no barrier term: nothing is clamped */
+        ftc_log(log, FTC_WARNING, "%s at t = %s: |e1| = %s reached the output constraint "
+                "b1 = %s: constraint_margin <= 0; mode pd has no barrier term (its command "
+                "-Kp e1 - Kd de1 does not see b1)", MODEL_IDENTIFIER_STRING, ftc_repr(tb, t),
+                repr_list(buf, sizeof buf, e, 2), ftc_repr(bb, b1));
+    else
+        ftc_log(log, FTC_WARNING, "%s at t = %s: |e1| = %s reached the output constraint "
+                "b1 = %s: constraint_margin <= 0; the barrier term is clamped "
+                "(barrier_floor = %s) so values stay finite", MODEL_IDENTIFIER_STRING,
+                ftc_repr(tb, t), repr_list(buf, sizeof buf, e, 2), ftc_repr(bb, b1),
+                ftc_repr(fb, L->barrier_floor));
     return 1;
 }
 

@@ -98,6 +98,32 @@ INTEGER_PARAMS: dict[str, tuple[int, str]] = {
     "ft_q": (11, "Exponent numerator q of eq. 37 (odd, q < p, Sec. 4.2)"),
 }
 
+#: The switch of the control laws, and the laws each parameter acts in (can change the
+#: command v), for the parameters that do not act in all five; a joint-indexed field
+#: stands for both elements. Every other parameter acts in every mode (b_a, b_l, b_inf:
+#: b1 is an output; h_max: the sample grid of pd under Model Exchange). The build writes
+#: the table into the model descriptions (ftcosim.fmubuild.selfdoc.mode_annotation), so
+#: that ``ftcosim check`` can warn about a value set for a parameter the chosen mode
+#: does not use; tests/test_mode_warnings.py holds every entry against the FMU.
+MODE_SWITCH = "mode"
+_BUT_PD = ("ffdsc", "fdsc", "uncompensated", "mb")
+_NETWORK = ("ffdsc", "fdsc", "uncompensated")   # the RBF network W and the observer
+_FAULT_NETWORK = ("ffdsc", "fdsc")               # W_tau
+_FINITE_TIME = ("ffdsc", "uncompensated", "mb")  # beta2 != 0: fdsc uses beta2 = 0
+ACTS_IN: dict[str, tuple[str, ...]] = {
+    **dict.fromkeys(("K1", "K2", "K3", "c", "alpha2", "gamma_chi", "chi0", "chi_min",
+                     "chi_max", "v0", "a2O_from_a2I", "barrier_floor", *ACTUATOR_PARAMS),
+                    _BUT_PD),
+    **dict.fromkeys(("beta2", "ft_p", "ft_q"), _FINITE_TIME),
+    **dict.fromkeys(("Gamma", "sigma", "sign_W", "rbf_width", "rbf_centre", "freeze_sat",
+                     "Gamma_d", "delta_d", "leak_sign_d"), _NETWORK),
+    **dict.fromkeys(("Gamma_tau", "sigma_tau", "sign_Wtau", "rbf_tau_scale"),
+                    _FAULT_NETWORK),
+    **dict.fromkeys(("Lambda_bar", "sgn_width", *NOMINAL_PARAMS, "paper_eq50"), ("mb",)),
+    "l2": (),  # in no mode: M, C and G of eq. 50 use l1, lc1 and lc2 only
+    **dict.fromkeys(("Kp", "Kd"), ("pd",)),
+}
+
 
 def names(field: str) -> tuple[str, str]:
     """FMI names of a joint-indexed parameter."""

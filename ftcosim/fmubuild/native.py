@@ -41,7 +41,7 @@ from ftcosim.fmubuild.build import (
 from ftcosim.fmubuild.build3 import _insert_definitions, _structure, _variable
 from ftcosim.fmubuild.cconfig import config_header
 from ftcosim.fmubuild.me_description import add_model_exchange2, add_model_exchange3
-from ftcosim.fmubuild.selfdoc import add_display_units, fmu_files
+from ftcosim.fmubuild.selfdoc import add_display_units, add_mode_annotation, fmu_files
 from ftcosim.fmubuild.selfdoc import inputs as selfdoc_inputs
 
 __all__ = ["NATIVE_DIR", "CFLAGS", "PLATFORMS", "WIN64_CFLAGS", "WIN64_LDFLAGS", "TARGETS",
@@ -204,6 +204,7 @@ def model_description2(itf: ModuleType, token: str, c_files: list[str]) -> bytes
     root = ET.fromstring(xml)
     add_model_exchange2(root, itf)  # the same binary serves both interfaces
     add_display_units(root)
+    add_mode_annotation(root, itf)  # which parameters act in which mode
     return pretty_xml(root)
 
 
@@ -233,6 +234,7 @@ def model_description3(itf: ModuleType, token: str) -> bytes:
     _insert_definitions(root, [*rows, {"unit": "s"}], getattr(itf, "ENUMERATIONS", {}))
     add_model_exchange3(root, itf)  # the same binary serves both interfaces
     add_display_units(root)
+    add_mode_annotation(root, itf)  # which parameters act in which mode
     return pretty_xml(root)
 
 

@@ -10,6 +10,9 @@
   ``plug``), so a tool can wire plant, actuator and controller port to port;
 * ``displayUnit`` deg, deg/s, deg/s2 on angles and their rates: the values stay SI (rad),
   the unit definition carries the display unit with factor 180/pi;
+* which parameters act in which mode (the interface table's ``ACTS_IN``, when it has
+  one): a vendor annotation of tool ``ftcosim`` in the model description (docs/interop.md),
+  read by ``ftcosim check`` to warn about a value the chosen mode cannot use;
 * the reference results laid out by the FMI layered standard for related files
   (FMI-LS-REF, as the Reference-FMUs ship theirs): ``extra/org.fmi-standard.fmi-ls-ref/``
   with ``fmi-ls-manifest.xml``, an experiments file naming the stimuli and the reference
@@ -34,13 +37,15 @@ import numpy as np
 
 from ftcosim.fmubuild.build import COMPONENTS, COMPONENTS_DIR, interface_rows, pretty_xml
 
-__all__ = ["DISPLAY_UNITS", "TERMINALS", "LS_REF", "add_display_units", "fmu_files",
-           "terminals_xml", "inputs"]
+__all__ = ["DISPLAY_UNITS", "TERMINALS", "LS_REF", "VENDOR", "add_display_units",
+           "add_mode_annotation", "mode_parameters", "fmu_files", "terminals_xml", "inputs"]
 
 #: SI unit -> (display unit, factor): display value = factor * value.
 DISPLAY_UNITS = {"rad": ("deg", 180.0 / math.pi), "rad/s": ("deg/s", 180.0 / math.pi),
                  "rad/s2": ("deg/s2", 180.0 / math.pi)}
 LS_REF = "extra/org.fmi-standard.fmi-ls-ref"
+#: Tool name (FMI 2.0 ``Tool name``, FMI 3.0 ``Annotation type``) of ftcosim's annotations.
+VENDOR = "ftcosim"
 _LS_NS = "http://fmi-standard.org/fmi-ls-manifest"
 _LS_VERSION = "1.0.0-alpha.1"  # FMI-LS-REF draft the Reference-FMUs' manifests name
 
@@ -88,6 +93,55 @@ def add_display_units(root: ET.Element) -> None:
         if el.tag != "Unit" and el.get("unit") in DISPLAY_UNITS:
             el.set("displayUnit", DISPLAY_UNITS[el.get("unit")][0])
 
+
+def mode_parameters(itf: ModuleType) -> dict[str, tuple[str, ...]]:
+    """Parameter name -> the items of ``itf.MODE_SWITCH`` it acts in, for every parameter
+    row the table's ``ACTS_IN`` restricts (``K1`` covers ``K1[1]``, ``K1[2]``); {} for a
+    table without one. ValueError when an entry names no parameter or an unknown item."""
+    acts = getattr(itf, "ACTS_IN", None)
+    if not acts:
+        return {}
+    switch = next(r for r in itf.VARIABLES if r["name"] == itf.MODE_SWITCH)
+    items = itf.ENUMERATIONS[switch["declared_type"]]
+    out: dict[str, tuple[str, ...]] = {}
+    for row in itf.VARIABLES:
+        field = re.sub(r"\[\d+\]$", "", row["name"])
+        if row["causality"] == "parameter" and field in acts:
+            out[row["name"]] = acts[field]
+    unknown = sorted(set(acts) - {re.sub(r"\[\d+\]$", "", n) for n in out})
+    bad = sorted({m for modes in acts.values() for m in modes} - set(items))
+    if unknown or bad:
+        raise ValueError(f"{itf.MODEL_NAME}: ACTS_IN names no parameter {unknown} or "
+                         f"no item of {itf.MODE_SWITCH} {bad}")
+    return out
+
+
+def add_mode_annotation(root: ET.Element, itf: ModuleType) -> None:
+    """The vendor annotation stating which parameters act only in some modes
+    (:func:`mode_parameters`); nothing for a table without them. FMI 2.0:
+    ``VendorAnnotations`` before ``ModelVariables``; FMI 3.0: ``Annotations`` after
+    ``ModelStructure`` (where each schema places them)::
+
+        <Tool name="ftcosim">  (FMI 3.0: <Annotation type="ftcosim">)
+          <ModeParameters switch="mode">
+            <Parameter name="Kp[1]" modes="pd"/> ...
+
+    ``modes``: the enumeration items, space-separated."""
+    params = mode_parameters(itf)
+    if not params:
+        return
+    if root.get("fmiVersion") == "2.0":
+        vendor = ET.Element("VendorAnnotations")
+        tool = ET.SubElement(vendor, "Tool", name=VENDOR)
+        at = next(i for i, el in enumerate(root) if el.tag == "ModelVariables")
+        root.insert(at, vendor)
+    else:
+        tool = ET.SubElement(ET.SubElement(root, "Annotations"), "Annotation", type=VENDOR)
+    block = ET.SubElement(tool, "ModeParameters", switch=itf.MODE_SWITCH,
+                          description="Parameters that act only in some modes (can change "
+                          "the command); every other parameter acts in every mode")
+    for name, modes in params.items():
+        ET.SubElement(block, "Parameter", name=name, modes=" ".join(modes))
 
 # -- terminals ----------------------------------------------------------------------------
 def terminals_xml(name: str, itf: ModuleType) -> bytes:

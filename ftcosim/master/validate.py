@@ -23,6 +23,7 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.events import NEVER, Event, to_index
+from ftcosim.master.modeparams import idle_in_mode
 from ftcosim.master.scenario import Scenario, load_scenario
 from ftcosim.master.signals import make_sources
 
@@ -462,6 +463,14 @@ def _warn_switched_off(c: _Ctx, wiring: Wiring) -> None:
                 f"{group}.enabled {how}; set {name}.{group}.enabled = true to use them")
 
 
+def _warn_idle_in_mode(c: _Ctx, wiring: Wiring) -> None:
+    """Settings of parameters that the FMU says act only in modes other than the run's
+    (:mod:`ftcosim.master.modeparams`; nothing for an FMU that does not say)."""
+    for name, values in wiring.settings.items():
+        wiring.warnings += idle_in_mode(c.label, name, c.s.components[name].fmu,
+                                        c.models[name], values)
+
+
 def _check_connections(c: _Ctx, wiring: Wiring, drivers: dict[str, str]) -> None:
     for conn in c.s.connections:
         where = f"connection '{conn.source}' -> '{conn.destination}'"
@@ -677,6 +686,7 @@ def check(scenario: Scenario) -> Wiring:
     _check_interfaces(c, wiring)
     _check_settings(c, wiring)
     _warn_switched_off(c, wiring)
+    _warn_idle_in_mode(c, wiring)
     drivers: dict[str, str] = {}
     _check_connections(c, wiring, drivers)
     _check_signals(c, wiring, drivers)
