@@ -19,7 +19,7 @@ from typing import Any
 from ftcosim.master import ScenarioError
 
 __all__ = ["Executor", "InProcessExecutor", "ProcessPoolExecutorBackend", "DaskExecutor",
-           "make_executor", "ExecutorError"]
+           "make_executor", "ExecutorError", "new_pool", "drain", "stop_pool"]
 
 Task = Any
 Row = dict[str, Any]
@@ -67,6 +67,42 @@ def _ignore_sigint() -> None:
     end_worker()  # no pythonfmu crash at the worker's exit (ftcosim.master.process_exit)
 
 
+def new_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` spawned processes (spawn: no FMU state inherited by fork)
+    that leave Ctrl-C to the parent."""
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_ignore_sigint)
+
+
+def drain(pool: ProcessPoolExecutor, fn: RunFn, tasks: Iterable[Task],
+          failed: FailFn) -> Iterator[tuple[Task, Row | None]]:
+    """Submit every task to ``pool`` and yield ``(task, row)`` as runs finish; row None:
+    the pool broke (a worker died) before the run finished."""
+    running: dict[Future, Task] = {pool.submit(fn, t): t for t in tasks}
+    while running:
+        done, _ = wait(running, return_when=FIRST_COMPLETED)
+        for fut in done:
+            task = running.pop(fut)
+            try:
+                yield task, fut.result()
+            except BrokenProcessPool:
+                yield task, None
+            except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable row
+                yield task, failed(task, f"{type(exc).__name__}: {exc}")
+
+
+def stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Drop queued runs and stop the running ones now rather than letting them finish
+    unrecorded (an interrupted campaign). These processes are the pool's own children."""
+    processes = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in processes:
+        proc.join(timeout=5)
+
+
 class ProcessPoolExecutorBackend(Executor):
     """A pool of ``workers`` spawned processes (spawn: no FMU state inherited by fork).
 
@@ -87,25 +123,11 @@ class ProcessPoolExecutorBackend(Executor):
         self.recycle = recycle
         self._pool: ProcessPoolExecutor | None = None
 
-    def _new_pool(self, workers: int) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_ignore_sigint)
-
     def _batch(self, fn: RunFn, batch: list[Task], workers: int,
                failed: FailFn) -> Iterator[tuple[Task, Row | None]]:
         """Run ``batch`` in a fresh pool; row None = the pool broke before the run finished."""
-        self._pool = self._new_pool(workers)
-        running: dict[Future, Task] = {self._pool.submit(fn, t): t for t in batch}
-        while running:
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in done:
-                task = running.pop(fut)
-                try:
-                    yield task, fut.result()
-                except BrokenProcessPool:
-                    yield task, None
-                except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable row
-                    yield task, failed(task, f"{type(exc).__name__}: {exc}")
+        self._pool = new_pool(workers)
+        yield from drain(self._pool, fn, batch, failed)
         self._pool.shutdown(wait=True)
         self._pool = None
 
@@ -119,27 +141,22 @@ class ProcessPoolExecutorBackend(Executor):
                     suspects.append(task)
                 else:
                     yield task, row
-        # A worker died (segfault, OOM kill) and took every unfinished run of its pool with
-        # it. Rerun those one at a time, each alone in a fresh process: only the run that
-        # kills its process again is recorded as failed.
+        yield from self.rerun_alone(fn, suspects, failed)
+
+    def rerun_alone(self, fn: RunFn, suspects: list[Task],
+                    failed: FailFn) -> Iterator[tuple[Task, Row]]:
+        """A worker died (segfault, OOM kill) and took every unfinished run of its pool with
+        it. Rerun those one at a time, each alone in a fresh process: only the run that
+        kills its process again is recorded as failed."""
         for suspect in suspects:
             for task, row in self._batch(fn, [suspect], 1, failed):
                 yield task, row if row is not None else failed(
                     task, "worker process died while running this run (segfault or killed)")
 
     def close(self) -> None:
-        if self._pool is None:
-            return
-        # Interrupted: drop queued runs and stop the running ones now rather than letting
-        # them finish unrecorded. These processes are the pool's own children.
-        processes = list(getattr(self._pool, "_processes", {}).values())
-        self._pool.shutdown(wait=False, cancel_futures=True)
-        for proc in processes:
-            if proc.is_alive():
-                proc.terminate()
-        for proc in processes:
-            proc.join(timeout=5)
-        self._pool = None
+        if self._pool is not None:
+            stop_pool(self._pool)
+            self._pool = None
 
 
 class DaskExecutor(Executor):

@@ -37,6 +37,8 @@ __all__ = ["Checked", "FolderLock", "campaign_fingerprint", "check_folder", "com
 
 
 def model_defaults(wiring: Any, spec: MetricSpec) -> tuple[float, ...]:
+    """The limits' defaults (u_M_i) from the model descriptions: () when the limit is
+    numbers or no kept metric reads it (the runs look none up then)."""
     if not isinstance(spec.limit, str) or not spec.needs("limit"):
         return ()
     out = []

@@ -10,8 +10,10 @@ from __future__ import annotations
 import logging
 import math
 import signal
+import sys
 import threading
 import time
+import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -154,8 +156,11 @@ def compute_metrics(data: np.ndarray, spec: MetricSpec,
 
 
 def _limits(task: RunTask, meta: dict[str, Any]) -> list[float]:
-    """u_M_i: numbers from the campaign, else this run's parameter, else the FMU's default."""
+    """u_M_i: numbers from the campaign, else this run's parameter, else the FMU's default;
+    none when no kept metric reads them (the parent looked up no defaults then either)."""
     spec = task.metrics
+    if not spec.needs("limit"):
+        return []
     if not isinstance(spec.limit, str):
         return [float(x) for x in spec.limit]
     comps = meta.get("scenario", {}).get("components", {})
@@ -205,6 +210,45 @@ def _noting_sigint() -> Iterator[list[int]]:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+@contextmanager
+def _naming_run(run_id: str) -> Iterator[None]:
+    """Every ftcosim log line and Python warning printed inside the block starts with the
+    run's id (``run 0003-1f2e...: ``): the workers of a pool share one stderr.
+
+    A process without a handler for ftcosim's records (a pool or Dask worker) gets one,
+    ``LEVEL logger: message`` as the command line prints them, for the block.
+    """
+    prefix = f"run {run_id}: "
+    make = logging.getLogRecordFactory()
+
+    def named(*args: Any, **kwargs: Any) -> logging.LogRecord:
+        record = make(*args, **kwargs)
+        if record.name == "ftcosim" or record.name.startswith("ftcosim."):
+            record.msg = prefix + str(record.msg)  # the id has no % to format
+        return record
+
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+             file: Any = None, line: str | None = None) -> None:
+        text = warnings.formatwarning(message, category, filename, lineno, line)
+        (file or sys.stderr).write(prefix + text)
+
+    log = logging.getLogger("ftcosim")
+    handler = None
+    if not log.hasHandlers():
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+        log.addHandler(handler)
+    logging.setLogRecordFactory(named)
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = show
+            yield
+    finally:
+        logging.setLogRecordFactory(make)
+        if handler is not None:
+            log.removeHandler(handler)
+
+
 def execute_run(task: RunTask) -> dict[str, Any]:
     """Run one task and return its row; never raises for a failing run (records it).
 
@@ -216,7 +260,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     from ftcosim.master import ScenarioError, SimulationError, run
 
     log = logging.getLogger("ftcosim")
-    with _RUN_LOCK, _noting_sigint() as interrupted:
+    with _RUN_LOCK, _noting_sigint() as interrupted, _naming_run(task.run_id):
         # The parent checked the scenario and showed its warnings once; a warning per run
         # would bury the progress bar. Errors still show.
         level = log.level

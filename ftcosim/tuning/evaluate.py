@@ -108,27 +108,6 @@ def check_fmus(t: Tuning, wiring: Any) -> list[str]:
     return problems
 
 
-def model_limits(c: Campaign, wiring: Any) -> tuple[float, ...]:
-    """u_M_i defaults from the model description.
-
-    Always read when the limit names a parameter, even if no kept metric needs it: the
-    worker's metric code looks the limits up whatever the metrics kept.
-    """
-    spec = c.metrics
-    if not isinstance(spec.limit, str):
-        return ()
-    out = []
-    for i in range(1, spec.joints + 1):
-        comp, _, var = spec.signal("limit", i).partition(".")
-        md = wiring.models.get(comp)
-        sv = next((v for v in md.modelVariables if v.name == var), None) if md else None
-        if sv is None or sv.start is None:
-            raise TuningError(f"[metrics] limit {comp}.{var}: no such parameter with a start "
-                              "value")
-        out.append(float(sv.start))
-    return tuple(out)
-
-
 def point_key(values: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()[:10]
 

@@ -15,23 +15,22 @@ kills its process again as failed.
 """
 from __future__ import annotations
 
-import multiprocessing
-import signal
 from collections.abc import Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from concurrent.futures import ProcessPoolExecutor
 
-from ftcosim.campaign.executors import Executor, ProcessPoolExecutorBackend
+from ftcosim.campaign.executors import (
+    Executor,
+    FailFn,
+    ProcessPoolExecutorBackend,
+    Row,
+    RunFn,
+    Task,
+    drain,
+    new_pool,
+    stop_pool,
+)
 
 __all__ = ["PersistentPool"]
-
-
-def _init_worker() -> None:
-    # Ctrl-C reaches the whole process group: only the parent reacts (it stops the pool).
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from ftcosim.master import end_worker
-
-    end_worker()  # no pythonfmu crash at the worker's exit
 
 
 class PersistentPool(Executor):
@@ -43,50 +42,27 @@ class PersistentPool(Executor):
         self._pool: ProcessPoolExecutor | None = None
         self._runs = 0
 
-    def _get(self) -> ProcessPoolExecutor:
-        if self._pool is None:
-            self._pool = ProcessPoolExecutor(
-                self.workers, mp_context=multiprocessing.get_context("spawn"),
-                initializer=_init_worker)
-            self._runs = 0
-        return self._pool
-
-    def run(self, fn, tasks: Iterable, failed) -> Iterator:  # noqa: ANN001 - Executor's
+    def run(self, fn: RunFn, tasks: Iterable[Task], failed: FailFn) -> Iterator[tuple[Task, Row]]:
         if self._pool is not None and self._runs >= self.workers * self.recycle:
-            self._drop()
-        pool = self._get()
-        running: dict[Future, object] = {pool.submit(fn, t): t for t in tasks}
+            self.close()
+        if self._pool is None:
+            self._pool, self._runs = new_pool(self.workers), 0
         suspects = []
-        while running:
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in done:
-                task = running.pop(fut)
-                self._runs += 1
-                try:
-                    yield task, fut.result()
-                except BrokenProcessPool:
-                    suspects.append(task)
-                except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable row
-                    yield task, failed(task, f"{type(exc).__name__}: {exc}")
+        for task, row in drain(self._pool, fn, tasks, failed):
+            self._runs += 1
+            if row is None:
+                suspects.append(task)
+            else:
+                yield task, row
         if suspects:
-            self._drop()
+            self.close()
             alone = ProcessPoolExecutorBackend(1)
             try:
-                yield from alone.run(fn, suspects, failed)
+                yield from alone.rerun_alone(fn, suspects, failed)
             finally:
                 alone.close()
 
-    def _drop(self) -> None:
-        if self._pool is None:
-            return
-        processes = list(getattr(self._pool, "_processes", {}).values())
-        self._pool.shutdown(wait=False, cancel_futures=True)
-        for proc in processes:
-            if proc.is_alive():
-                proc.terminate()
-        for proc in processes:
-            proc.join(timeout=5)
-        self._pool = None
-
     def close(self) -> None:
-        self._drop()
+        if self._pool is not None:
+            stop_pool(self._pool)
+            self._pool = None

@@ -21,6 +21,7 @@ import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
 from ftcosim.campaign.campaign import FolderLock
+from ftcosim.campaign.folder import model_defaults
 from ftcosim.campaign.folder import write_atomic as _write_atomic
 from ftcosim.master import check_scenario, load_scenario
 from ftcosim.tuning.evaluate import (
@@ -33,7 +34,6 @@ from ftcosim.tuning.evaluate import (
     check_fmus,
     derived_scenario,
     describe_infeasible,
-    model_limits,
     parameter_start,
 )
 from ftcosim.tuning.spec import Tuning, TuningError, load_tuning
@@ -84,7 +84,7 @@ def _prepare_cases(t: Tuning, c: Any, work: Path, name: str) -> tuple[str, Any, 
     wiring = check_scenario(trial, sets=c.runs[0].sets if c.runs else None)
     for run in c.runs[1:50]:  # every case's own settings (inline cases are unchecked so far)
         check_scenario(trial, sets=run.sets)
-    return text, wiring, model_limits(c, wiring)
+    return text, wiring, model_defaults(wiring, c.metrics)
 
 
 def _scenario_values(path: Path) -> dict[str, Any]:
