@@ -52,19 +52,32 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 #: The master core: the step plan and its executors (plan, algorithms, stepper, loopgen,
-#: values), events, system ordering, recording, signal sources, validation.
+#: values), events, system ordering, recording, signal sources, validation; Model
+#: Exchange solving (odesolvers, me, memembers, megroup, mecompile, the mespec keys) and
+#: isolation (isolate, hostpool, the child's fmuhost, watchdog, the guardspec keys).
 DEFAULT_MODULES = tuple(f"ftcosim/master/{m}.py" for m in (
     "plan", "algorithms", "stepper", "loopgen", "values", "events", "system", "sampling",
-    "sinks", "rawfile", "results", "csvwriter", "signals", "validate"))
+    "sinks", "rawfile", "results", "csvwriter", "signals", "validate",
+    "odesolvers", "me", "memembers", "megroup", "mecompile", "mespec",
+    "isolate", "hostpool", "fmuhost", "watchdog", "guardspec"))
 #: Test files run against the mutants: the master's own tests on mock FMUs (the paper
 #: loop tests need the real FMUs built, which would cost a minute per child), and the
-#: tests of streamed results, parameter values, bad input and interrupts.
+#: tests of streamed results, parameter values, bad input and interrupts, Model Exchange
+#: (the Reference FMUs of /work/shared/tools/fmusim, cached), isolation, real-time pacing
+#: and step control.
 DEFAULT_TESTS = "tests/test_master_*.py"
 EXCLUDE_TESTS = ("tests/test_master_paper.py",)
 EXTRA_TESTS = ("tests/test_mutants_*.py", "tests/test_step_plans.py",
                "tests/test_recorder_stream.py", "tests/test_result_sinks.py",
                "tests/test_parameter_values.py", "tests/test_bad_inputs.py",
-               "tests/test_interrupts.py")
+               "tests/test_interrupts.py", "tests/test_me_master.py",
+               "tests/test_isolation.py", "tests/test_realtime.py",
+               "tests/test_step_control.py")
+#: Modules that run in a child process the tests start (not traced): each of their
+#: mutants runs the tests that execute the line starting that child (module, a text of
+#: that line), as well as any test reaching the line in process.
+CHILD_SIDE = {"ftcosim/master/fmuhost.py": ("ftcosim/master/hostpool.py",
+                                            '"ftcosim.master.fmuhost"')}
 COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "__pycache__",
                                      "*.pyc", ".pytest_cache", ".hypothesis", "*.fmu",
                                      ".ruff_cache", "*.egg-info")
@@ -471,6 +484,9 @@ def _child_pytest(scratch: Path, args: list[str], plugins: list | None = None) -
     sys.path.insert(0, str(scratch))
     import pytest
 
+    if os.environ.get(NATIVE_CACHE_ENV):
+        _serve_native(Path(os.environ[NATIVE_CACHE_ENV]))
+
     return int(pytest.main(["-q", "-p", "no:randomly", "-p", "no:cacheprovider",
                             "--no-header", "-o", "addopts=", "-W", "ignore", *args],
                            plugins=plugins or []))
@@ -686,6 +702,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scratch = tmp / "repo"
         shutil.copytree(repo, scratch, ignore=COPY_IGNORE)
+        # The Reference FMUs of tests/test_me_master.py are cached in the usual temporary
+        # folder (built once by /work/shared/tools/fmusim/build.sh), not in each child's.
+        os.environ.setdefault("FTCOSIM_FMUSIM_DIR",
+                              str(Path(tempfile.gettempdir()) / "fmusim"))
         os.environ["TMPDIR"] = str(tmp / "t")
         (tmp / "t").mkdir()
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
@@ -697,6 +717,7 @@ def main(argv: list[str] | None = None) -> int:
         os.environ["MPLBACKEND"] = "Agg"
         tempfile.tempdir = None
         _share_mocks(scratch, tmp / "mocks")
+        _share_native(scratch, tmp / "native")
         import fmpy.fmi2  # noqa: F401
         import numpy  # noqa: F401  - warm imports, inherited by every fork
         import pytest  # noqa: F401
@@ -712,7 +733,9 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.monotonic()
         print(f"tracing {len(tests)} test files over {len(args.modules)} modules ...",
               flush=True)
-        cov = trace_coverage(scratch, args.modules, tests, out, timeout=1800)
+        spawners = [s for m, (s, _t) in CHILD_SIDE.items()
+                    if m in args.modules and s not in args.modules]
+        cov = trace_coverage(scratch, args.modules + spawners, tests, out, timeout=1800)
         base = time.monotonic() - t0
         cover: dict[tuple[str, int], list[str]] = {}
         for node, lines in cov["lines"].items():
@@ -722,6 +745,7 @@ def main(argv: list[str] | None = None) -> int:
         for mod, (tree, _s) in trees.items():
             for line, span in _statement_lines(tree).items():
                 lines_of[(mod, line)] = span
+        _child_side_cover(scratch, trees, cover)
         total_time = sum(cov["durations"].values())
         print(f"baseline: {len(cov['durations'])} tests pass in {base:.0f} s", flush=True)
 
@@ -895,6 +919,64 @@ def _share_mocks(scratch: Path, cache: Path) -> None:
     import fixtures.mock_fmus as mocks  # stdlib imports only: safe to hold in the parent
 
     mocks.mock_dir = lambda: cache
+
+
+NATIVE_CACHE_ENV = "FTCOSIM_MUTATION_NATIVE"
+
+
+def _share_native(scratch: Path, cache: Path) -> None:
+    """Build the native FMUs (FMI 2 and 3, linux64) once from the scratch copy's sources:
+    into ``scratch/fmus`` (what build_fmus.py puts there for the scenarios, less the
+    pythonfmu twins) and a cache every child's ``build_native`` copies from instead of
+    compiling (about 45 s per child otherwise). No master module is part of a build."""
+    code = ("import sys; from pathlib import Path; "
+            "from ftcosim.fmubuild.build import COMPONENTS; "
+            "from ftcosim.fmubuild.native import build_native; "
+            "[build_native(n, Path(sys.argv[1]) / f'fmi{f}', fmi=f) "
+            "for f in (2, 3) for n in COMPONENTS]")
+    subprocess.run([sys.executable, "-W", "ignore", "-c", code, str(cache)], cwd=scratch,
+                   check=True)
+    for fmi, folder in ((2, scratch / "fmus"), (3, scratch / "fmus" / "fmi3")):
+        folder.mkdir(parents=True, exist_ok=True)
+        for fmu in sorted((cache / f"fmi{fmi}").glob("*.fmu")):
+            shutil.copy2(fmu, folder / fmu.name)
+    os.environ[NATIVE_CACHE_ENV] = str(cache)
+
+
+def _serve_native(cache: Path) -> None:
+    """In a child: ``build_native`` of a default build (linux64, default compiler) copies
+    the FMU built by :func:`_share_native`; any other build runs as usual."""
+    import ftcosim.fmubuild.native as native
+
+    build = native.build_native
+
+    def cached(name: str, dest: Path, fmi: int = 2, cc: str | None = None,
+               platforms: Any = None, validate: bool = True) -> Path:
+        src = cache / f"fmi{fmi}" / f"{name}.fmu"
+        if cc is not None or platforms is not None or not src.is_file():
+            return build(name, dest, fmi, cc, platforms, validate)
+        Path(dest).mkdir(parents=True, exist_ok=True)
+        return Path(shutil.copy2(src, Path(dest) / f"{name}.fmu"))
+
+    native.build_native = cached
+
+
+def _child_side_cover(scratch: Path, trees: dict, cover: dict) -> None:
+    """Every line of a CHILD_SIDE module gets the tests that run the line starting its
+    child process (the child is not traced)."""
+    for mod, (spawner, text) in CHILD_SIDE.items():
+        if mod not in trees:
+            continue
+        source = (scratch / spawner).read_text(encoding="utf-8")
+        spans = _statement_lines(ast.parse(source))
+        starts = {line for i, raw in enumerate(source.splitlines(), 1) if text in raw
+                  for line in spans.get(i, {i})}
+        nodes = {n for line in starts for n in cover.get((spawner, line), [])}
+        if not nodes:
+            raise SystemExit(f"{mod}: no test runs {spawner}'s line with {text}")
+        n_lines = len((scratch / mod).read_text(encoding="utf-8").splitlines())
+        for line in range(1, n_lines + 1):
+            cover[(mod, line)] = sorted(set(cover.get((mod, line), [])) | nodes)
 
 
 def rescore(sources: list[Path], out: Path, repo: Path, mutants: list[Mutant],
