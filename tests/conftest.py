@@ -9,11 +9,14 @@ then. Once the script exists, a build failure is a test failure, not a skip.
 from __future__ import annotations
 
 import atexit
+import fcntl
 import itertools
 import logging
+import os
 import shutil
 import signal
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from ctypes import byref
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -105,41 +108,76 @@ def component_params(names: list[str] | None = None) -> list[Any]:
 REFUSAL = {"native": (3, "ERROR"), "python": (4, "FATAL")}
 
 
+@contextmanager
+def _exclusive(lock: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the file ``lock`` (created if missing)."""
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 class FmuBuilds:
     """Builds an FMU the first time it is asked for, then hands out the same file.
 
     Lazy per component so that one broken component fails its own tests only. A failed
     build is remembered and re-raised, never retried (a retry would cost time and could
-    hide a nondeterministic build).
+    hide a nondeterministic build). Under pytest-xdist the workers of a run share one
+    ``root``: the first to ask builds (a lock per FMU), the others take its file.
     """
 
-    def __init__(self, root: Path, flavour: str = "python") -> None:
-        self.root = root
+    def __init__(self, root: Path, local: Path, flavour: str = "python") -> None:
+        self.root = root    # the builds (shared by the workers of a run)
+        self.local = local  # this process's unzipped copies (pythonfmu imports from them)
         self.flavour = flavour
         self._paths: dict[str, Path] = {}
         self._errors: dict[str, BaseException] = {}
         self._unzipped: dict[str, tuple[str, ModelDescription]] = {}
+
+    def _build(self, name: str) -> Path:
+        done = self.root / f"{name}.built"  # written after the build: holds its path
+        with _exclusive(self.root / f"{name}.lock"):
+            if done.is_file():
+                return Path(done.read_text(encoding="utf-8"))
+            build = self.root / "build"
+            path = (build_native(name, build) if self.flavour == "native"
+                    else build_one(name, build))
+            done.write_text(str(path), encoding="utf-8")
+            return path
 
     def path(self, name: str) -> Path:
         if name in self._errors:
             raise self._errors[name]
         if name not in self._paths:
             try:
-                build = self.root / "build"
-                self._paths[name] = (build_native(name, build) if self.flavour == "native"
-                                     else build_one(name, build))
+                self._paths[name] = self._build(name)
             except Exception as exc:  # remembered and re-raised for every test of name
                 self._errors[name] = exc
                 raise
         return self._paths[name]
 
     def unzipped(self, name: str) -> tuple[str, ModelDescription]:
-        """(unzip directory, model description); one extraction per session and FMU."""
+        """(unzip directory, model description); one extraction per process and FMU."""
         if name not in self._unzipped:
             path = self.path(name)
-            self._unzipped[name] = (extract(str(path), str(self.root / f"unzip_{name}")),
+            self._unzipped[name] = (extract(str(path), str(self.local / f"unzip_{name}")),
                                     read_model_description(str(path)))
         return self._unzipped[name]
+
+
+def _shared_builds(factory: pytest.TempPathFactory) -> Path | None:
+    """The folder of the FMU builds shared by the pytest-xdist workers of this run (a
+    worker's basetemp is ``<the run's basetemp>/<worker id>``); None without xdist."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return None
+    return factory.getbasetemp().parent / SHARED_BUILDS
+
+
+#: The shared builds' folder in the run's basetemp (removed by the xdist controller).
+SHARED_BUILDS = "fmu-builds"
 
 
 @pytest.fixture(scope="session")
@@ -153,16 +191,31 @@ def _fmu_builds(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, 
     builds: dict[str, FmuBuilds] = {}
     yield builds
     # pythonfmu instances keep the unzip dirs' modules imported; removing them is safe
-    # only because every instance is freed by the fixtures below.
+    # only because every instance is freed by the fixtures below. Shared builds are the
+    # xdist controller's to remove (pytest_sessionfinish), once every worker is done.
+    shared = _shared_builds(tmp_path_factory) is not None
     for b in builds.values():
-        shutil.rmtree(b.root, ignore_errors=True)
+        shutil.rmtree(b.local, ignore_errors=True)
+        if not shared:
+            shutil.rmtree(b.root, ignore_errors=True)
 
 
 def _builds_of(store: dict[str, FmuBuilds], factory: pytest.TempPathFactory,
                flavour: str) -> FmuBuilds:
     if flavour not in store:
-        store[flavour] = FmuBuilds(factory.mktemp(f"fmus_{flavour}"), flavour)
+        local = factory.mktemp(f"fmus_{flavour}")
+        shared = _shared_builds(factory)
+        store[flavour] = FmuBuilds(local if shared is None else shared / flavour, local,
+                                   flavour)
     return store[flavour]
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """The xdist controller removes the builds its workers shared."""
+    factory = getattr(session.config, "_tmp_path_factory", None)
+    if os.environ.get("PYTEST_XDIST_WORKER") or factory is None:
+        return
+    shutil.rmtree(factory.getbasetemp() / SHARED_BUILDS, ignore_errors=True)
 
 
 @pytest.fixture(scope="session", params=FLAVOURS)

@@ -441,15 +441,16 @@ def test_c_host_plant_euler_equals_fmpy_loop(fmi: int, built: Callable, me_hosts
 @pytest.mark.parametrize("fmi", (2, 3))
 def test_c_host_controller_state_event_under_valgrind(fmi: int, built: Callable,
                                                       me_hosts: dict, tmp_path: Path) -> None:
-    """|e1| = 0.5 meets b1(t) = 0.8 exp(-5 t) + 0.2 at t = ln(8/3)/5 = 0.196 s: one state
-    event (barrier_reached latches); the host counted 3 state events in all (other
-    indicators cross too); memcheck finds no error and no leak."""
+    """|e1| = 0.8 meets b1(t) = 0.8 exp(-5 t) + 0.2 at t = ln(4/3)/5 = 0.0575 s: a state
+    event (barrier_reached latches), the second the host counts (another indicator
+    crosses before 0.05 s); memcheck finds no error and no leak. 70 steps: memcheck runs
+    the 1036-state controller some 50 times slower."""
     if VALGRIND is None:
         pytest.skip("valgrind is not installed")
     fmu = built("Controller", fmi)
-    cmd = _host_cmd(me_hosts[fmi], fmu, fmi, 1e-3, 0.2, {"q[1]": 0.5}, tmp_path)
+    cmd = _host_cmd(me_hosts[fmi], fmu, fmi, 1e-3, 0.07, {"q[1]": 0.8}, tmp_path)
     rows, events = _host_run(cmd, valgrind=True)
-    assert events[0] == 0 and events[1] >= 1  # no time events outside mode pd
-    assert rows.shape == (200, 1033) and np.all(np.isfinite(rows))
+    assert events[0] == 0 and events[1] >= 2  # no time events outside mode pd
+    assert rows.shape == (70, 1033) and np.all(np.isfinite(rows))
     plain, _ = _host_run(cmd)
     assert np.array_equal(rows, plain)  # valgrind's CPU gives the same doubles
