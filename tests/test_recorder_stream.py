@@ -347,9 +347,26 @@ def test_an_unknown_writer_is_refused():
 def test_idle_cpus_are_the_usable_cpus_minus_the_load(monkeypatch):
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 5} if pid == 0 else {0})
     monkeypatch.setattr(os, "getloadavg", lambda: (0.75, 9.0, 9.0))
+    monkeypatch.setattr(sinks_module, "_running_now", lambda: 2.0)
     assert sinks_module._idle_cpus() == 2.25
-    monkeypatch.delattr(os, "getloadavg")  # no load average (e.g. Windows): assume busy
+    # Runs one after the other: their own past minute is load, but only this one runs now.
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.3, 9.0, 9.0))
+    monkeypatch.setattr(sinks_module, "_running_now", lambda: 1.0)
+    assert sinks_module._idle_cpus() == 2.0
+    monkeypatch.setattr(sinks_module, "_running_now", lambda: None)  # no /proc/loadavg
+    assert sinks_module._idle_cpus() == 3 - 1.3
+    monkeypatch.delattr(os, "getloadavg")  # neither (e.g. Windows): assume busy
     assert sinks_module._idle_cpus() == 0.0
+    monkeypatch.setattr(sinks_module, "_running_now", lambda: 3.0)
+    assert sinks_module._idle_cpus() == 0.0
+
+
+def test_the_tasks_running_now_come_from_proc_loadavg():
+    now = sinks_module._running_now()
+    if not Path("/proc/loadavg").is_file():
+        assert now is None
+        return
+    assert now is not None and now >= 1.0  # this test itself runs
 
 
 @pytest.mark.parametrize("mode,kinds", [

@@ -596,6 +596,7 @@ def test_a_writer_process_that_hangs_is_killed_on_abort(tmp_path):
 def test_idle_cpus_without_an_affinity_call(monkeypatch):
     monkeypatch.delattr(os, "sched_getaffinity")  # macOS, Windows
     monkeypatch.setattr(os, "getloadavg", lambda: (0.5, 0.0, 0.0))
+    monkeypatch.setattr(sinks_module, "_running_now", lambda: None)
     monkeypatch.setattr(os, "cpu_count", lambda: 4)
     assert sinks_module._idle_cpus() == 3.5
     monkeypatch.setattr(os, "cpu_count", lambda: None)  # unknown: one CPU

@@ -295,20 +295,38 @@ class ThreadedSink:
 
 WRITERS = ("inline", "thread", "process", "auto")
 #: ``writer = "auto"`` formats the CSV in a separate process from this many values on
-#: (about 0.1 s of formatting, against some 30 ms to start the process), when a CPU is idle.
+#: (about 0.15 s of ``repr`` formatting, against some 30 ms to start the process), when a
+#: CPU is idle.
 AUTO_PROCESS_VALUES = 200_000
 
 
+def _running_now() -> float | None:
+    """Tasks running or runnable on the machine this instant, this one included (Linux's
+    ``/proc/loadavg``); None where there is no such file."""
+    try:
+        with open("/proc/loadavg", encoding="ascii") as fh:
+            return float(fh.read().split()[3].split("/")[0])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def _idle_cpus() -> float:
-    """CPUs this process may use minus the load average of the last minute."""
+    """CPUs this process may use minus those busy: the smaller of the load average of the
+    last minute and the tasks runnable now. The load average alone lags: runs started one
+    after the other (a benchmark, a script) count their own past minute as load and
+    would flip between the writers; the instant count alone sees every short-lived task.
+    Neither known (e.g. Windows): no CPU is taken for idle."""
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:
         cpus = os.cpu_count() or 1
     try:
-        return cpus - os.getloadavg()[0]
+        load: float | None = os.getloadavg()[0]
     except (AttributeError, OSError):
-        return 0.0
+        load = None
+    now = _running_now()
+    busy = [x for x in (load, now) if x is not None]
+    return cpus - min(busy) if busy else 0.0
 
 
 def choose_writer(writer: str | bool | None, values: int) -> str:
