@@ -431,8 +431,7 @@ def _violations(metrics: Mapping[str, CaseMetrics], runs: list[CaseRun]) -> list
         if m is None or max(m.barrier_ratio) < 1.0 or r.data is None:
             continue
         worst = max(float(np.max(np.abs(r.data[k]))) for k in ("e11", "e12"))
-        why = ("PD's command uses no barrier term: the controller's warning that the "
-               "term is clamped does not concern it" if r.mode == "pd"
+        why = ("PD's command uses no barrier term" if r.mode == "pd"
                else "see constraints.md and feasibility.md")
         out.append(f"{r.stem}: the output constraint |e1| < b1 broke (max |e1|/b1 = "
                    f"{max(m.barrier_ratio):.3g}, max |e1| = {worst:.3g} rad; {why})")
