@@ -205,7 +205,8 @@ def test_failing_run_is_recorded_and_the_others_finish(loop: Path, capsys) -> No
 def test_report_files_and_worst_case_command_reproduces_the_row(loop: Path, reference: Path,
                                                                  monkeypatch) -> None:
     from ftcosim.campaign.report import write_report
-    from ftcosim.cli import _parse_sets, build_parser
+    from ftcosim.cli import build_parser
+    from ftcosim.cli.commands import _parse_sets
     from ftcosim.master.runner import run
 
     shots = capture_figures(monkeypatch)

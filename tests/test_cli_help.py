@@ -144,7 +144,7 @@ def test_times_in_log_lines_are_tidy(caplog):
         == "Controller at t = 15.312: |e1| = [0.20002088121316222]"
     assert tidy_times("failed at t = 0.30000000000000004 s") == "failed at t = 0.3 s"
     assert tidy_times("t = 2.5 and t = 1e-3") == "t = 2.5 and t = 1e-3"
-    from ftcosim.cli import _TidyFormatter
+    from ftcosim.cli.report import _TidyFormatter
 
     record = logging.LogRecord("ftcosim.fmu.c", logging.WARNING, __file__, 1,
                                "at t = %s: x", (repr(0.1 * 3),), None)
