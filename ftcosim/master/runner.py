@@ -1,8 +1,13 @@
-"""The Python API: load, validate, run, record. ``ftcosim.run`` is :func:`run`."""
+"""The Python API: check a scenario and run it (``ftcosim.run`` is :func:`run`).
+
+:func:`run_wiring` puts one run together: the result files, the recorder, the stepper
+the scenario needs, the watchdog and the deferred signals, and ends it through
+:mod:`~ftcosim.master.runmeta` (the final JSON) and :mod:`~ftcosim.master.runerrors`
+(the one-line error).
+"""
 from __future__ import annotations
 
 import logging
-import platform
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -15,8 +20,15 @@ from ftcosim.master.interrupts import Interrupted, StopFlag, deferred_signals
 from ftcosim.master.rawfile import ResultWriteError
 from ftcosim.master.realtime import Pacer, check_factor
 from ftcosim.master.results import Result, StatusFile, read_result
+from ftcosim.master.runerrors import (
+    kept_files,
+    name_kept,
+    simulation_error,
+    stopped_between_calls,
+)
+from ftcosim.master.runmeta import finish_run, run_meta
 from ftcosim.master.sampling import Recorder
-from ftcosim.master.scenario import Scenario, normalise_formats
+from ftcosim.master.scenario import normalise_formats
 from ftcosim.master.sinks import choose_writer, open_sinks
 from ftcosim.master.slaves import FmiCallFailed
 from ftcosim.master.stepcontrol import ControlledStepper, check_step_control, needs_control
@@ -27,15 +39,6 @@ from ftcosim.master.validate import Wiring, check_file
 __all__ = ["run", "check_scenario", "run_wiring"]
 
 log = logging.getLogger("ftcosim")
-
-
-def _version(dist: str) -> str:
-    from importlib import metadata  # imported when a run starts, not with the package
-
-    try:
-        return metadata.version(dist)
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def checked(path: str | Path, **overrides: Any) -> Wiring:
@@ -52,32 +55,6 @@ def check_scenario(path: str | Path, **overrides: Any) -> Wiring:
     for w in wiring.warnings:
         log.warning("%s", w)
     return wiring
-
-
-def _meta(scenario: Scenario, wiring: Wiring, stepper: Stepper | None) -> dict[str, Any]:
-    from ftcosim._version import __version__
-
-    fmus = {}
-    for name, md in wiring.models.items():
-        fmus[name] = {
-            "path": str(scenario.components[name].fmu),
-            "modelName": md.modelName,
-            "guid": md.guid,
-            "fmiVersion": md.fmiVersion,
-            "generationTool": md.generationTool,
-            "generationDateAndTime": md.generationDateAndTime,
-            "version": getattr(md, "version", None),
-        }
-    return {
-        "scenario_file": str(scenario.path),
-        "scenario": scenario.resolved,
-        "tool": {"ftcosim": __version__, "fmpy": _version("fmpy"),
-                 "python": platform.python_version(), "platform": platform.platform()},
-        "fmus": fmus,
-        "algorithm": scenario.experiment.algorithm,
-        "step_order": [n.name for n in stepper.system.order] if stepper else [],
-        "warnings": wiring.warnings,
-    }
 
 
 def _prepare_folder(folder: Path) -> None:
@@ -205,7 +182,7 @@ def _run_deferred(wiring: Wiring, flag: StopFlag, opts: RunOptions) -> Result:
     stepper = kind(system, None, opts.progress, compiled=opts.compiled, stop=flag)
     if opts.real_time is not None:
         stepper.pacer = Pacer(opts.real_time, stop=flag)
-    meta = _meta(scenario, wiring, stepper)
+    meta = run_meta(scenario, wiring, stepper)
     names = ["time"] + [p.name for p in wiring.record]
     rows = stepper.n_steps // max(1, scenario.record.every) + 2
     sinks: list[Any] = []
@@ -244,17 +221,17 @@ def _run_deferred(wiring: Wiring, flag: StopFlag, opts: RunOptions) -> Result:
         for node in system.nodes:
             node.slave.terminate()
     except (FmiCallFailed, NonFinite) as exc:
-        error = _simulation_error(exc, stepper)
+        error = simulation_error(exc, stepper)
     except ResultWriteError as exc:
         write_error = exc
     except Interrupted as exc:
-        interrupted, error = _stopped(exc, guard, stepper, flag)
+        interrupted, error = stopped_between_calls(exc, guard, stepper, flag)
     except BaseException:
         # Interrupted (KeyboardInterrupt, SystemExit): free the FMUs, keep the results up to
         # the last completed step, mark the JSON, and let the interruption go on.
         system.free()
         guard.stop()
-        _finish(stepper, recorder, status_file, meta, wall, "interrupted", None, None)
+        finish_run(stepper, recorder, status_file, meta, wall, "interrupted", None, None)
         raise
     finally:
         system.free()
@@ -263,9 +240,9 @@ def _run_deferred(wiring: Wiring, flag: StopFlag, opts: RunOptions) -> Result:
         status = "interrupted"
     else:
         status = "completed" if error is None and write_error is None else "failed"
-    write_error = _finish(stepper, recorder, status_file, meta, wall, status, error,
-                          write_error)
-    _name_kept(error, recorder, paths)
+    write_error = finish_run(stepper, recorder, status_file, meta, wall, status, error,
+                             write_error)
+    name_kept(error, recorder, paths)
     if write_error is not None and error is None:
         t = stepper.time(stepper.k)
         error = SimulationError(f"writing results failed at t = {t:.9g} s: {write_error}",
@@ -288,111 +265,18 @@ def _run_deferred(wiring: Wiring, flag: StopFlag, opts: RunOptions) -> Result:
     return result
 
 
-def _finish(stepper: Stepper, recorder: Recorder, status_file: StatusFile | None,
-            meta: dict[str, Any], wall: float, status: str, error: Exception | None,
-            write_error: ResultWriteError | None) -> ResultWriteError | None:
-    """A failed run's last good step to the files, the last rows, then the final JSON.
-
-    Returns the write error that made (or left) the results incomplete, if any; the
-    JSON then says ``failed`` and names the file.
-    """
-    if status != "completed" and write_error is None:
-        recorder.commit_pending()
-    if write_error is None:
-        try:
-            recorder.close()
-        except ResultWriteError as exc:
-            write_error = exc
-    if write_error is not None:
-        recorder.abort()
-    meta.update(_run_statistics(stepper, recorder, wall))
-    for attempt in range(2):
-        if write_error is not None and status != "interrupted":
-            status = "failed"
-        meta["status"] = status
-        if status == "interrupted":
-            meta["error"] = f"interrupted at t = {stepper.time(stepper.k):.9g} s"
-        elif error is not None:
-            meta["error"] = str(error)
-        elif write_error is not None:
-            meta["error"] = f"writing results failed: {write_error}"
-        if status_file is None:
-            break
-        try:
-            status_file.finalise(meta)
-            break
-        except ResultWriteError as exc:
-            if write_error is not None or attempt:
-                break  # already failed for the files: the JSON is written as far as it goes
-            write_error = exc  # the JSON failed on its own: say so in it, once more
-    return write_error
-
-
-def _run_statistics(stepper: Stepper, recorder: Recorder, wall: float) -> dict[str, Any]:
-    """What the JSON says of how the run went: time, steps, and each mechanism's figures."""
-    exp = stepper.system.wiring.scenario.experiment
-    out: dict[str, Any] = dict(
-        wall_time_s=time.perf_counter() - wall, steps=stepper.k, n_steps=stepper.n_steps,
-        stop_time_reached=stepper.time(stepper.k) if recorder.n else exp.start)
-    if isinstance(stepper, ControlledStepper):
-        out["step_control"] = stepper.step_statistics()
-    if stepper.pacer is not None:
-        out["real_time"] = stepper.pacer.statistics()
-    groups = {n.name: n.slave.statistics() for n in stepper.system.nodes
-              if hasattr(n.slave, "me_group_statistics")}
-    if groups:  # Model Exchange groups: solver, states, events, RHS evaluations
-        out["model_exchange"] = groups
-    return out
-
-
-#: SimulationError.status of a component whose process ended (isolate.ComponentLost.kind)
-#: or of a run ended by its run_timeout.
-_LOST_KINDS = ("crashed", "call_timeout", "run_timeout")
-
-
-def _kept(recorder: Recorder, paths: dict[str, Path]) -> str:
-    """``; results up to t = ... s in <files>`` (or that none were kept)."""
-    t = recorder.last_point_time()
-    files = ", ".join(str(p) for p in paths.values())
-    if t != t:  # NaN: no point was completed
-        return "; no results" + (f" in {files}" if files else "")
-    return f"; results up to t = {t:.9g} s" + (f" in {files}" if files else "")
-
-
-def _name_kept(error: SimulationError | None, recorder: Recorder,
-               paths: dict[str, Path]) -> None:
-    """The one line of a lost component or timed-out run names what is kept, and where."""
-    if error is None or error.status not in _LOST_KINDS:
-        return
-    error.args = (str(error) + _kept(recorder, paths),)
-    error.files_named = True  # type: ignore[attr-defined]
-
-
-def _stopped(exc: Interrupted, guard: Any, stepper: Stepper,
-             flag: StopFlag) -> tuple[Interrupted | None, SimulationError | None]:
-    """A stop at a step boundary: an interruption, or the run_timeout passed between calls."""
-    if guard.timed_out:
-        t = stepper.time(stepper.k)
-        flag.signum = 0
-        return None, SimulationError(f"the run did not end within {guard.timed_out}; "
-                                     f"stopped at t = {t:.9g} s", time=t, status="run_timeout")
-    if exc.time is None and exc.during is not None and stepper.recorder.n:
-        exc.time = stepper.recorder.last_point_time()
-    return exc, None
-
-
 def _guard(system: Any, stepper: Stepper, recorder: Recorder, flag: StopFlag,
            status_file: StatusFile | None, meta: dict[str, Any], paths: dict[str, Path],
            wall: float) -> Any:
     """The run's watchdog (timeouts, Ctrl-C on a call that does not return, timed flushes)
-    and crash handler; an emergency end writes what :func:`_finish` would."""
+    and crash handler; an emergency end writes what :func:`finish_run` would."""
     from ftcosim.master.watchdog import start_guard
 
     def finish(status: str, line: str) -> str:
         t = recorder.last_point_time()
         try:
-            _finish(stepper, recorder, status_file, meta, wall, status,
-                    SimulationError(line), None)
+            finish_run(stepper, recorder, status_file, meta, wall, status,
+                       SimulationError(line), None)
         finally:
             if status_file is not None and t == t:
                 meta.update(status=status, error=line, stop_time_reached=t)
@@ -400,7 +284,7 @@ def _guard(system: Any, stepper: Stepper, recorder: Recorder, flag: StopFlag,
                     status_file.finalise(meta)
                 except ResultWriteError:
                     pass
-        return _kept(recorder, paths)
+        return kept_files(recorder, paths)
 
     def on_due() -> None:
         recorder.flush_due()
@@ -438,38 +322,6 @@ def isolate_components(wiring: Wiring, which: str | Sequence[str] | None) -> Wir
     for n in names:
         comps[n] = replace(comps[n], process="separate")
     return wiring
-
-
-def _one_line(lines: list[str]) -> str:
-    # Python tracebacks arrive as multi-line log messages; the error must stay one line.
-    return " | ".join(" ".join(line.split()) for line in lines)
-
-
-def _simulation_error(exc: Exception, stepper: Stepper) -> SimulationError:
-    initialised = stepper.recorder.n > 0
-    t = stepper.time(stepper.k)
-    when = f"t = {t:.9g} s" if initialised else "initialisation"
-    from ftcosim.master.isolate import ComponentLost
-
-    if isinstance(exc, ComponentLost):
-        return SimulationError(exc.describe(None if exc.time is not None else when),
-                               component=exc.component, time=exc.time if exc.time is not None
-                               else t, status=exc.kind, log=exc.log)
-    if isinstance(exc, FmiCallFailed):
-        tail = _one_line(exc.log[-3:]) if exc.log else "no log messages"
-        msg = (f"component '{exc.component}' failed at {when}: {exc.function} returned "
-               f"{exc.status}; last log: {tail}")
-        return SimulationError(msg, component=exc.component, time=t, status=exc.status,
-                               log=exc.log, refused_setup=not initialised
-                               and exc.status in ("Error", "Fatal"))
-    assert isinstance(exc, NonFinite)
-    tail = list(exc.node.slave.log_tail)
-    msg = (f"component '{exc.node.name}' failed at {when}: non-finite value in "
-           f"{', '.join(exc.names)}" + (f"; last log: {_one_line(tail[-3:])}" if tail else ""))
-    # NaN/Inf before the first step: the FMU could not start from this set-up (the native
-    # controller, for one, outputs NaN with a warning naming parameters it refuses).
-    return SimulationError(msg, component=exc.node.name, time=t, status="NaN/Inf", log=tail,
-                           refused_setup=not initialised)
 
 
 def run(scenario: str | Path, *, out: str | Path | None = None, stop: float | None = None,
