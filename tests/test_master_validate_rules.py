@@ -10,7 +10,8 @@ import pytest
 
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.scenario import load_scenario
-from ftcosim.master.validate import _suggest, _unit, check, coerce, feedthrough_map
+from ftcosim.master.validate import check, coerce, feedthrough_map
+from ftcosim.master.variables import _suggest, _unit
 
 
 def var(type_: str, items: dict[str, int] | None = None, **kw):

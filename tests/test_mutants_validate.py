@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from ftcosim.cli import main
-from ftcosim.master import check_scenario, validate
+from ftcosim.master import check_scenario, fmufile
 from ftcosim.master.errors import ScenarioError
 
 
@@ -98,9 +98,9 @@ def test_sound_archives_are_read_once_and_again_when_rewritten(
         opened.append(Path(file))
         return real(file, *args, **kwargs)
 
-    monkeypatch.setattr(validate.zipfile, "ZipFile", counting)
-    validate._check_archive(fmu)
-    validate._check_archive(fmu)
+    monkeypatch.setattr(fmufile.zipfile, "ZipFile", counting)
+    fmufile._check_archive(fmu)
+    fmufile._check_archive(fmu)
     assert opened == [fmu]  # a campaign checks the same FMUs for every run: read once
     # A byte changed in place with size and modification time kept (a copy tool that
     # preserves times, a file system of coarse times): read again, and the damage found.
@@ -110,11 +110,11 @@ def test_sound_archives_are_read_once_and_again_when_rewritten(
     assert (fmu.stat().st_size, fmu.stat().st_mtime_ns) == (st.st_size, st.st_mtime_ns)
     with pytest.raises(ValueError, match=r"Gain.fmu is a damaged zip archive: Bad CRC-32 "
                                          r"for file 'binaries/linux64/FtmGain.so'"):
-        validate._check_archive(fmu)
+        fmufile._check_archive(fmu)
     assert opened == [fmu, fmu]
     shutil.copy2(mocks / "Gain.fmu", fmu)  # a sound one again: read, then known
-    validate._check_archive(fmu)
-    validate._check_archive(fmu)
+    fmufile._check_archive(fmu)
+    fmufile._check_archive(fmu)
     assert opened == [fmu, fmu, fmu]
 
 

@@ -57,7 +57,8 @@ REPO = HERE.parents[1]
 #: isolation (isolate, hostpool, the child's fmuhost, watchdog, the guardspec keys).
 DEFAULT_MODULES = tuple(f"ftcosim/master/{m}.py" for m in (
     "plan", "algorithms", "stepper", "loopgen", "values", "events", "system", "sampling",
-    "sinks", "rawfile", "results", "csvwriter", "signals", "validate",
+    "sinks", "rawfile", "results", "csvwriter", "signals", "validate", "fmufile", "variables",
+    "coercion", "wiring", "rules_settings", "rules_wiring", "rules_events",
     "odesolvers", "me", "memembers", "megroup", "mecompile", "mespec",
     "isolate", "hostpool", "fmuhost", "watchdog", "guardspec"))
 #: Test files run against the mutants: the master's own tests on mock FMUs (the paper

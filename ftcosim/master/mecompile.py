@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from ftcosim.master.validate import feedthrough_map
+from ftcosim.master.variables import feedthrough_map
 
 __all__ = ["GroupEvaluations"]
 
