@@ -483,6 +483,10 @@ def _child_pytest(scratch: Path, args: list[str], plugins: list | None = None) -
     os.chdir(scratch)
     sys.dont_write_bytecode = True
     sys.path.insert(0, str(scratch))
+    # Processes the tests start (the ftcosim command, python -m, an isolated FMU's host)
+    # import this copy too, not the editable install's checkout, from any folder.
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        [str(scratch), *filter(None, [os.environ.get("PYTHONPATH")])])
     import pytest
 
     if os.environ.get(NATIVE_CACHE_ENV):
