@@ -72,13 +72,16 @@ def _command(inst, mode: str, changed: dict[str, object]) -> list[float]:
     return out
 
 
-def test_the_annotation_is_the_interface_table(native_fmus) -> None:
-    for fmi3 in (False, True):
-        path = native_fmus.path("Controller")
-        if fmi3:
-            from ftcosim.fmubuild.native import build_native
+def test_the_annotation_is_the_interface_table(native_fmus, tmp_path, monkeypatch) -> None:
+    from ftcosim.fmubuild import native
 
-            path = build_native("Controller", path.parent / "fmi3", fmi=3, validate=False)
+    # The FMI 3.0 description alone (what mode_table reads), without its Model Exchange
+    # part (seconds to write); test_fmi3.py validates the whole FMU.
+    monkeypatch.setattr(native, "add_model_exchange3", lambda root, itf: None)
+    fmi3 = tmp_path / "fmi3.fmu"
+    with zipfile.ZipFile(fmi3, "w") as z:
+        z.writestr("modelDescription.xml", native.model_description3(itf, "{token}"))
+    for path in (native_fmus.path("Controller"), fmi3):
         (switch, acts), = mode_table(path)
         assert switch == itf.MODE_SWITCH
         rows = {r["name"] for r in itf.VARIABLES if r["causality"] == "parameter"}
@@ -87,6 +90,8 @@ def test_the_annotation_is_the_interface_table(native_fmus) -> None:
         assert acts == want
         # b1 is an output in every mode; h_max is pd's sample grid under Model Exchange
         assert {"mode", "b_a", "b_l", "b_inf", "h_max"}.isdisjoint(acts)
+        # the nominal model is set with the plant's whatever the mode (scenarios/paper.toml)
+        assert {"m1", "g", "paper_eq50"}.isdisjoint(acts)
 
 
 def test_every_claim_of_the_annotation_holds_on_the_fmu(controller, native_fmus) -> None:
@@ -128,15 +133,11 @@ def test_check_warns_about_a_parameter_the_mode_does_not_use(native_fmus, tmp_pa
     wiring = ftcosim.check_scenario(loop, sets={"controller.Kp": [200.0, 30.0],
                                                 "controller.rbf_width": 2.5})
     assert [w for w in wiring.warnings if "only in mode" in w] == [
-        "loop.toml: component 'controller': controller.paper_eq50 acts only in mode = mb; "
-        "mode is ffdsc; set controller.mode = mb to use it",
         "loop.toml: component 'controller': controller.Kp[1], controller.Kp[2] act only "
         "in mode = pd; mode is ffdsc; set controller.mode = pd to use them"]
     pd = ftcosim.check_scenario(loop, sets={"controller.mode": "pd", "controller.Kp[1]": 9.0,
                                             "controller.K1[2]": 4.0, "controller.beta2": 1.0})
     assert [w for w in pd.warnings if "only in mode" in w] == [
-        "loop.toml: component 'controller': controller.paper_eq50 acts only in mode = mb; "
-        "mode is pd; set controller.mode = mb to use it",
         "loop.toml: component 'controller': controller.K1[2] acts only in mode = ffdsc, "
         "fdsc, uncompensated or mb; mode is pd",
         "loop.toml: component 'controller': controller.beta2 acts only in mode = ffdsc, "
@@ -152,6 +153,13 @@ def test_check_warns_about_a_parameter_the_mode_does_not_use(native_fmus, tmp_pa
     plain = ftcosim.check_scenario(loop, sets={"controller.Kp[1]": 9.0},
                                    swap={"controller": other})
     assert not [w for w in plain.warnings if "only in mode" in w]
+
+
+@pytest.mark.parametrize("base", ["paper.toml", *(f"paper_{m}.toml" for m in cm.MODES)])
+def test_the_shipped_table2_scenarios_set_nothing_their_mode_ignores(native_fmus, tmp_path,
+                                                                      base) -> None:
+    wiring = ftcosim.check_scenario(paper_loop(tmp_path, native_fmus, base=base))
+    assert not [w for w in wiring.warnings if " mode" in w]
 
 
 @pytest.mark.parametrize("mode", ["pd", "ffdsc"])

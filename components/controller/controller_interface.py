@@ -100,11 +100,14 @@ INTEGER_PARAMS: dict[str, tuple[int, str]] = {
 
 #: The switch of the control laws, and the laws each parameter acts in (can change the
 #: command v), for the parameters that do not act in all five; a joint-indexed field
-#: stands for both elements. Every other parameter acts in every mode (b_a, b_l, b_inf:
-#: b1 is an output; h_max: the sample grid of pd under Model Exchange). The build writes
-#: the table into the model descriptions (ftcosim.fmubuild.selfdoc.mode_annotation), so
-#: that ``ftcosim check`` can warn about a value set for a parameter the chosen mode
-#: does not use; tests/test_mode_warnings.py holds every entry against the FMU.
+#: stands for both elements. The build writes the table into the model descriptions
+#: (ftcosim.fmubuild.selfdoc.add_mode_annotation), so that ``ftcosim check`` can warn
+#: about a value set for a parameter the chosen mode does not use;
+#: tests/test_mode_warnings.py holds every entry against the FMU. b_a, b_l, b_inf (b1 is
+#: an output) and h_max (the sample grid of pd under Model Exchange) act in every mode.
+#: Left out on purpose, so no warning: the nominal robot model of mb (m1 ... g but l2,
+#: paper_eq50), which scenarios set with the plant's whatever the mode, so that a switch
+#: to mb finds it (scenarios/paper.toml, reproduce --plant-model).
 MODE_SWITCH = "mode"
 _BUT_PD = ("ffdsc", "fdsc", "uncompensated", "mb")
 _NETWORK = ("ffdsc", "fdsc", "uncompensated")   # the RBF network W and the observer
@@ -119,7 +122,7 @@ ACTS_IN: dict[str, tuple[str, ...]] = {
                      "Gamma_d", "delta_d", "leak_sign_d"), _NETWORK),
     **dict.fromkeys(("Gamma_tau", "sigma_tau", "sign_Wtau", "rbf_tau_scale"),
                     _FAULT_NETWORK),
-    **dict.fromkeys(("Lambda_bar", "sgn_width", *NOMINAL_PARAMS, "paper_eq50"), ("mb",)),
+    **dict.fromkeys(("Lambda_bar", "sgn_width"), ("mb",)),
     "l2": (),  # in no mode: M, C and G of eq. 50 use l1, lc1 and lc2 only
     **dict.fromkeys(("Kp", "Kd"), ("pd",)),
 }

@@ -138,8 +138,8 @@ def add_mode_annotation(root: ET.Element, itf: ModuleType) -> None:
     else:
         tool = ET.SubElement(ET.SubElement(root, "Annotations"), "Annotation", type=VENDOR)
     block = ET.SubElement(tool, "ModeParameters", switch=itf.MODE_SWITCH,
-                          description="Parameters that act only in some modes (can change "
-                          "the command); every other parameter acts in every mode")
+                          description="Parameters that act (can change the command) only in "
+                          "some modes, or in none (modes empty)")
     for name, modes in params.items():
         ET.SubElement(block, "Parameter", name=name, modes=" ".join(modes))
 
