@@ -15,7 +15,7 @@ import pytest
 
 from ftcosim.campaign.progress import Progress
 from ftcosim.paper.analysis import CASES
-from ftcosim.paper.reproduce import CaseProgress, _Reporter
+from ftcosim.paper.progress import CaseProgress, _Reporter
 
 STEMS = [stem for stem, _m, _l in CASES]
 

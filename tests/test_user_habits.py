@@ -241,7 +241,7 @@ def test_every_command_has_a_description(capsys) -> None:
 
 
 def test_table2_notes_write_the_windows_as_the_model_does() -> None:
-    from ftcosim.paper.reproduce import _TABLE2_NOTES
+    from ftcosim.paper.reports import _TABLE2_NOTES
 
     text = " ".join(_TABLE2_NOTES.split())
     assert "[5, 10), [13, 18) s: the fault acts from t_on up to, not at, t_off" in text

@@ -2,13 +2,15 @@
 
 Builds missing or stale FMUs, runs the five cases of Table 2 as co-simulations in
 parallel processes, and writes the table, the figures and the constraint and
-feasibility reports into one folder.
+feasibility reports into one folder. Here: the cases' set-up, the worker processes (their
+run, log lines and progress queue) and the command; what a run gives the analysis is in
+:mod:`~ftcosim.paper.casedata`, the progress display in :mod:`~ftcosim.paper.progress`,
+the Markdown reports in :mod:`~ftcosim.paper.reports`.
 """
 from __future__ import annotations
 
 import argparse
 import logging
-import math
 import multiprocessing
 import queue as queue_module
 import re
@@ -16,7 +18,6 @@ import sys
 import time
 from collections.abc import Mapping
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,20 +25,24 @@ import numpy as np
 
 from ftcosim.fmubuild.build import COMPONENTS_DIR
 from ftcosim.fmubuild.flavours import FLAVOURS, build_flavour
-from ftcosim.master import end_worker, read_csv
+from ftcosim.master import end_worker
 from ftcosim.paper.analysis import (
     CASES,
-    FAULT_WINDOWS,
     GROUPS,
-    RECOVERY_BAND,
     CaseMetrics,
     case_metrics,
     table2_csv,
-    table2_markdown,
-    table2_rows,
     thin,
 )
+from ftcosim.paper.casedata import U_M, CaseRun, _signals, case_data, run_u_m
 from ftcosim.paper.feasibility import feasibility_markdown
+from ftcosim.paper.progress import CaseProgress, _Reporter
+from ftcosim.paper.reports import (
+    _violations,
+    constraints_markdown,
+    horizon_warning,
+    table2_report,
+)
 
 __all__ = ["SCENARIOS_DIR", "FMU_DIR", "PLANT_MODELS", "reproduce", "case_data",
            "constraints_markdown", "horizon_warning", "table2_report", "CaseProgress"]
@@ -59,19 +64,6 @@ PLANT_MODELS: dict[str, dict[str, Any]] = {
 #: calibrated, not derived: docs/paper-notes.md, section 7).
 PRESETS: dict[str, str] = {"defaults": "paper_{mode}", "calibrated": "paper_calibrated_{mode}"}
 
-#: Result columns the analysis reads, by instance name in the paper scenarios.
-COLUMNS = {
-    "q1": "plant.q[1]", "q2": "plant.q[2]",
-    "yd1": "reference.yd[1]", "yd2": "reference.yd[2]",
-    "e11": "controller.e1[1]", "e12": "controller.e1[2]",
-    "b11": "controller.b1[1]", "b12": "controller.b1[2]",
-    "tau_sd1": "actuator.tau_sd[1]", "tau_sd2": "actuator.tau_sd[2]",
-    "v1": "controller.v[1]", "v2": "controller.v[2]",
-    "norm_W": "controller.norm_W", "norm_Wtau": "controller.norm_Wtau",
-}
-#: Table 1's saturation bounds: the default when a run names none (see :func:`run_u_m`).
-U_M = (13.0, 10.0)
-
 
 def paper_figures(cases: Mapping[str, Mapping[str, np.ndarray]], out: Path,
                   groups: tuple[str, ...], **options: Any) -> list[Path]:
@@ -83,52 +75,6 @@ def paper_figures(cases: Mapping[str, Mapping[str, np.ndarray]], out: Path,
     from ftcosim.paper.figures import paper_figures as draw
 
     return draw(cases, out, groups, **options)
-
-
-@dataclass(frozen=True)
-class CaseRun:
-    """What one worker process reports back."""
-
-    mode: str
-    stem: str
-    status: str
-    wall_s: float
-    csv: str
-    error: str | None = None
-    data: dict[str, np.ndarray] | None = None  # the analysis signals (no CSV read-back)
-    u_m: tuple[float, ...] = U_M  # the run's actuator saturation bounds
-
-
-def run_u_m(meta: Mapping[str, Any]) -> tuple[float, ...]:
-    """u_M_i of a run: its scenario's ``actuator`` parameters, else the FMU's start values."""
-    from fmpy import read_model_description
-
-    params = meta.get("scenario", {}).get("components", {}).get("actuator", {}).get(
-        "parameters", {})
-    starts: dict[str, Any] = {}
-    path = meta.get("fmus", {}).get("actuator", {}).get("path")
-    if path:
-        starts = {v.name: v.start for v in read_model_description(path).modelVariables}
-    out = []
-    for i in range(1, len(U_M) + 1):
-        value = params.get(f"u_M[{i}]")
-        if value is None and "u_M" in params:  # vector shorthand: one value per element
-            vector = params["u_M"]
-            value = vector[i - 1] if isinstance(vector, list) else vector
-        if value is None:
-            value = starts.get(f"u_M[{i}]", U_M[i - 1])
-        out.append(float(value))
-    return tuple(out)
-
-
-def _signals(data: np.ndarray) -> dict[str, np.ndarray]:
-    names = set(data.dtype.names)
-    out = {"t": data["time"].copy()}
-    for key, col in COLUMNS.items():
-        if col not in names:
-            raise KeyError(f"column '{col}' missing (needed for {key})")
-        out[key] = data[col].copy()
-    return out
 
 
 #: Set in each worker process by the pool's initializer: where step progress goes.
@@ -194,22 +140,6 @@ def _init_worker(progress_queue: Any) -> None:
         log.addHandler(handler)
 
 
-class _Reporter:
-    """The master's progress callback in a worker: (stem, k, n) at most every 0.2 s."""
-
-    def __init__(self, stem: str, q: Any, every: float = 0.2):
-        self.stem, self.q, self.every, self.last = stem, q, every, -math.inf
-
-    def __call__(self, k: int, n: int) -> None:
-        now = time.perf_counter()
-        if now - self.last >= self.every or k >= n:
-            self.last = now
-            try:
-                self.q.put_nowait((self.stem, k, n))
-            except (OSError, ValueError, queue_module.Full):  # parent gone: run on, silent
-                pass
-
-
 def _run_case(stem: str, mode: str, runs_dir: str, stop: float | None,
               sets: Mapping[str, Any], fmus: str = "native") -> CaseRun:
     global _CASE
@@ -246,196 +176,6 @@ def _run_named_case(stem: str, mode: str, runs_dir: str, stop: float | None,
         u_m = run_u_m(partial.meta) if partial is not None else U_M
         return CaseRun(mode, stem, "failed", time.perf_counter() - t0, str(csv or ""),
                        str(exc), data, u_m)
-
-
-class CaseProgress:
-    """Progress of the five runs from the first second on.
-
-    On a terminal: one tqdm bar per case when tqdm is installed, else one line redrawn in
-    place; otherwise (a log, a pipe) one line every ``interval`` seconds and one per finished
-    case, so that a batch job is never silent for long.
-    """
-
-    def __init__(self, stems: list[str], stream: Any = None, interval: float = 5.0,
-                 tty: bool | None = None):
-        self.stream = stream or sys.stderr
-        self.tty = (hasattr(self.stream, "isatty") and self.stream.isatty()) if tty is None \
-            else tty
-        self.stems, self.interval = stems, interval
-        self.state: dict[str, tuple[int, int] | str] = {s: "queued" for s in stems}
-        self.t0 = time.perf_counter()
-        self.last_line = -math.inf
-        self.bars: dict[str, Any] = {}
-        if self.tty:
-            try:
-                from tqdm import tqdm
-            except ImportError:
-                tqdm = None
-            if tqdm is not None:
-                width = max(len(s) for s in stems)
-                self.bars = {s: tqdm(total=1, desc=s.ljust(width), position=i, leave=True,
-                                     file=self.stream, unit="step", unit_scale=True,
-                                     bar_format="{desc} {percentage:3.0f}%|{bar}| "
-                                     "{elapsed}<{remaining} {postfix}")
-                             for i, s in enumerate(stems)}
-        self.tick(force=True)
-
-    def _short(self, stem: str) -> str:
-        return stem.removeprefix("paper_")
-
-    def _describe(self, stem: str) -> str:
-        st = self.state[stem]
-        if isinstance(st, tuple):
-            k, n = st
-            return f"{self._short(stem)} {100 * k / max(n, 1):.0f}%"
-        return f"{self._short(stem)} {st}"
-
-    def update(self, stem: str, k: int, n: int) -> None:
-        if isinstance(self.state.get(stem), str) and self.state[stem] not in ("queued",):
-            return  # finished already
-        self.state[stem] = (k, n)
-        bar = self.bars.get(stem)
-        if bar is not None:
-            bar.total = n
-            bar.n = k
-            bar.refresh()
-
-    def finish(self, stem: str, status: str, wall_s: float) -> None:
-        self.state[stem] = f"{status} in {wall_s:.1f} s"
-        bar = self.bars.get(stem)
-        if bar is not None:
-            bar.n = bar.total or 1
-            bar.set_postfix_str(status)
-            bar.refresh()
-        elif not self.tty:
-            self._line(f"{stem}: {status} in {wall_s:.1f} s")
-
-    def _line(self, text: str) -> None:
-        self.stream.write(f"ftcosim reproduce {time.perf_counter() - self.t0:5.1f} s: {text}\n")
-        self.stream.flush()
-        self.last_line = time.perf_counter()
-
-    def tick(self, force: bool = False) -> None:
-        """Redraw (terminal) or print a status line when ``interval`` has passed."""
-        if self.bars:
-            return
-        text = ", ".join(self._describe(s) for s in self.stems)
-        if self.tty:
-            self.stream.write(f"\r{text} ({time.perf_counter() - self.t0:.0f} s)\x1b[K")
-            self.stream.flush()
-        elif force or time.perf_counter() - self.last_line >= self.interval:
-            self._line(text)
-
-    def close(self) -> None:
-        for bar in self.bars.values():
-            bar.close()
-        if self.tty and not self.bars:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-def case_data(csv_path: str | Path) -> dict[str, np.ndarray]:
-    """The analysis signals of one run, read back from its CSV."""
-    try:
-        return _signals(read_csv(csv_path))
-    except KeyError as exc:
-        raise KeyError(f"{csv_path}: {exc.args[0]}") from None
-
-
-def constraints_markdown(metrics: Mapping[str, CaseMetrics], plant_model: str) -> str:
-    """max |e1_i| / b1_i (output constraint) and max |tau_SD_i| / u_M_i (input) per case."""
-    lines = [
-        "# Constraint checks",
-        "",
-        f"Plant model: {plant_model}. The output constraint of the barrier Lyapunov function",
-        "holds when max |e1_i| / b1_i stays below 1 over the whole run; the smooth saturation",
-        "of eq. 11 keeps max |tau_SD_i| / u_M_i below 1 by construction (a value near 1 means",
-        "the actuator is saturated).",
-        "",
-        "| case | max abs(e11)/b11 | max abs(e12)/b12 | output constraint | "
-        "max abs(tau_SD1)/u_M1 | max abs(tau_SD2)/u_M2 |",
-        "|---|---|---|---|---|---|",
-    ]
-    for _stem, mode, label in CASES:
-        if mode not in metrics:
-            continue
-        m = metrics[mode]
-        ok = "holds" if max(m.barrier_ratio) < 1.0 else "VIOLATED"
-        lines.append(f"| {label} | {m.barrier_ratio[0]:.3f} | {m.barrier_ratio[1]:.3f} | {ok} | "
-                     f"{m.saturation_ratio[0]:.3f} | {m.saturation_ratio[1]:.3f} |")
-    return "\n".join(lines) + "\n"
-
-
-def horizon_warning(stop: float | None) -> str | None:
-    """What a shorter horizon leaves out of Table 2, or None for a run to t >= 18 s."""
-    if stop is None or stop >= FAULT_WINDOWS[-1][1]:
-        return None
-    missed = []
-    for a, b in FAULT_WINDOWS:
-        if stop <= a:
-            missed.append(f"[{a:g}, {b:g}) is never reached")
-        elif stop < b:
-            missed.append(f"[{a:g}, {b:g}) is cut at {stop:g} s")
-    return (f"--stop {stop:g}: the fault window {' and '.join(missed)}, so Table 2's entries "
-            f"cover t in [0, {stop:g}] s only; they are not compared with the paper's values "
-            "(which cover both windows): no ratio is given")
-
-
-_WINDOWS_TEXT = ", ".join(f"[{a:g}, {b:g})" for a, b in FAULT_WINDOWS)
-_TABLE2_NOTES = f"""Columns. "e1i max, faults": Table 2's quantity, max |e1_i| over the samples
-t_on <= t <= t_off of the fault windows of eq. 52 ({_WINDOWS_TEXT} s: the fault acts from
-t_on up to, not at, t_off; the sample at t_off, the error the fault left, counts); "paper": the
-paper's Table 2; "ratio": ours / the paper's. "window": the same maximum per fault window.
-"recovery [s]": seconds from the window's onset until |e1_i| is back inside the band
-|e1_i| < {RECOVERY_BAND:g} rad for good (it stays inside until the window closes); 0.000:
-|e1_i| never left the band in that window; "-": still outside the band when the window
-closes, or no sample in the window (likewise "-" for a maximum). "t > 1 s": max |e1_i|
-after the initial transient; RMS: over the whole run.
-"""
-
-
-def _main_table(metrics: Mapping[str, CaseMetrics], ratios: bool) -> str:
-    """The first table of :func:`table2_markdown`, its ratios replaced by "-" if not
-    ``ratios``."""
-    lines = [
-        "| case | e11 max, faults [rad] | paper | ratio | e12 max, faults [rad] | paper | ratio |",
-        "|---|---|---|---|---|---|---|",
-    ]
-
-    def fmt(x: float) -> str:
-        return "-" if math.isnan(x) else f"{x:.4f}"
-
-    for r in table2_rows(metrics):
-        r1 = f"{r['e11_ratio']:.2f}" if ratios else "-"
-        r2 = f"{r['e12_ratio']:.2f}" if ratios else "-"
-        lines.append(f"| {r['case']} | {fmt(r['e11_max_fault'])} | {r['e11_paper']:.4f} | {r1} "
-                     f"| {fmt(r['e12_max_fault'])} | {r['e12_paper']:.4f} | {r2} |")
-    return "\n".join(lines) + "\n"
-
-
-def table2_report(metrics: Mapping[str, CaseMetrics], stop: float | None = None) -> str:
-    """Table 2 as Markdown, with the column notes; no ratio for a short horizon."""
-    full = table2_markdown(metrics)
-    if horizon_warning(stop) is not None:
-        rest = full.split("\n\n", 1)[1] if "\n\n" in full else ""
-        full = _main_table(metrics, ratios=False) + "\n" + rest
-        full += f"\nNo ratio: {horizon_warning(stop)}.\n"
-    return full + "\n" + _TABLE2_NOTES
-
-
-def _violations(metrics: Mapping[str, CaseMetrics], runs: list[CaseRun]) -> list[str]:
-    """One line per case whose output constraint |e1| < b1 broke."""
-    out = []
-    for r in runs:
-        m = metrics.get(r.mode)
-        if m is None or max(m.barrier_ratio) < 1.0 or r.data is None:
-            continue
-        worst = max(float(np.max(np.abs(r.data[k]))) for k in ("e11", "e12"))
-        why = ("PD's command uses no barrier term" if r.mode == "pd"
-               else "see constraints.md and feasibility.md")
-        out.append(f"{r.stem}: the output constraint |e1| < b1 broke (max |e1|/b1 = "
-                   f"{max(m.barrier_ratio):.3g}, max |e1| = {worst:.3g} rad; {why})")
-    return out
 
 
 def _run_all(pool: ProcessPoolExecutor, futures: dict[Any, str], bar: CaseProgress | None,
