@@ -110,6 +110,8 @@ def test_every_claim_of_the_annotation_holds_on_the_fmu(controller, native_fmus)
                 acting.add(name)
     assert not idle
     assert set(acts) - acting == PAST_A_BOUND | {"l2"}  # l2: said to act in no mode
+    # fmi2Reset restored every parameter: no run above saw the one before it
+    assert {mode: _command(controller, mode, {}) for mode in cm.MODES} == base
     assert acts["l2"] == frozenset()
 
 
