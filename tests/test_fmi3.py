@@ -22,7 +22,7 @@ from ftcosim.fmubuild.build import BuildError, load_interface
 from ftcosim.fmubuild.build3 import build3_one, fmi3_script
 from ftcosim.fmubuild.native import build_native
 from ftcosim.master.runner import run
-from ftcosim.master.validate import feedthrough_map
+from ftcosim.master.variables import feedthrough_map
 
 pytest.importorskip("pythonfmu3", reason="pythonfmu3 (extra 'fmi3') is not installed")
 

@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.events import Event, to_index
-from ftcosim.master.scenario import load_scenario, parse_sets, parse_value
+from ftcosim.master.overrides import parse_sets, parse_value
+from ftcosim.master.scenario import load_scenario
 from ftcosim.master.stepper import Stepper
 
 steps = st.floats(min_value=1e-4, max_value=2.0, allow_nan=False, allow_infinity=False)

@@ -307,7 +307,7 @@ def test_fmi3_integer_read_mixing_int32_and_enumerations(tmp_path, native_paper_
     assert active[0] == 0 and active[-1] == 1  # the first window opens at t = 5 s
     # the slave reads a mixed batch in the order asked, one getter per type
     from ftcosim.master.fmi3 import Fmi3Slave
-    from ftcosim.master.validate import read_fmu
+    from ftcosim.master.fmufile import read_fmu
 
     md = read_fmu(native_paper_fmus[3]["actuator"])
     from ftcosim.master.fmi3 import normalise_types

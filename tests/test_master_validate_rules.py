@@ -8,10 +8,11 @@ from types import SimpleNamespace
 
 import pytest
 
+from ftcosim.master.coercion import coerce
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.scenario import load_scenario
-from ftcosim.master.validate import check, coerce, feedthrough_map
-from ftcosim.master.variables import _suggest, _unit
+from ftcosim.master.validate import check
+from ftcosim.master.variables import _suggest, _unit, feedthrough_map
 
 
 def var(type_: str, items: dict[str, int] | None = None, **kw):
@@ -60,7 +61,7 @@ def test_unit_from_the_variable_or_its_declared_type() -> None:
 
 
 def test_unit_of_a_variable_by_name() -> None:
-    from ftcosim.master.validate import unit_of
+    from ftcosim.master.variables import unit_of
 
     md = SimpleNamespace(modelVariables=[
         SimpleNamespace(name="q", unit=None, declaredType=SimpleNamespace(unit="rad")),
@@ -362,7 +363,7 @@ def test_integer_and_enumeration_values_end_at_the_32_bit_range() -> None:
 
 
 def test_a_max_is_checked_without_a_min() -> None:
-    from ftcosim.master.validate import range_problem
+    from ftcosim.master.coercion import range_problem
 
     v = SimpleNamespace(type="Real", min=None, max="2.5", declaredType=None)
     assert range_problem(v, 3.0) == "is above its max 2.5"

@@ -20,10 +20,10 @@ from ftcosim.cli import main
 from ftcosim.fmubuild.build import build_one
 from ftcosim.fmubuild.build3 import build3_one
 from ftcosim.fmubuild.native import build_native
-from ftcosim.master.coercion import INT32
+from ftcosim.master.coercion import INT32, coerce, range_problem
 from ftcosim.master.errors import ScenarioError
-from ftcosim.master.scenario import parse_sets
-from ftcosim.master.validate import check_file, coerce, range_problem
+from ftcosim.master.overrides import parse_sets
+from ftcosim.master.validate import check_file
 
 FLAVOURS = ("native", "python", "native-fmi3", "python-fmi3")
 

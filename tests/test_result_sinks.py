@@ -401,7 +401,7 @@ def stand_in(every: int = 1, chunk_rows: int = 3, sinks: tuple = (), keep: bool 
     from types import SimpleNamespace
 
     from ftcosim.master.sampling import Recorder
-    from ftcosim.master.validate import Port
+    from ftcosim.master.wiring import Port
 
     node = SimpleNamespace(name="n", out_names=["a", "b"], out_offset=0)
     record = [Port("n", SimpleNamespace(name=v, type="Real", valueReference=i))

@@ -18,7 +18,8 @@ from fixtures.cplant.build_cplant import cplant_fmu
 
 import ftcosim
 from ftcosim.cli import main
-from ftcosim.master.scenario import load_scenario, parse_swaps
+from ftcosim.master.overrides import parse_swaps
+from ftcosim.master.scenario import load_scenario
 from ftcosim.master.validate import check
 
 ROOT = Path(__file__).resolve().parents[1]

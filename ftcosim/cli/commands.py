@@ -10,8 +10,8 @@ from typing import Any
 
 from ftcosim.cli.report import EXIT_OK, one_line, tidy_times
 from ftcosim.master.errors import ScenarioError
-from ftcosim.master.scenario import parse_sets as _parse_sets
-from ftcosim.master.scenario import parse_swaps
+from ftcosim.master.overrides import parse_sets as _parse_sets
+from ftcosim.master.overrides import parse_swaps
 
 __all__ = ["Progress", "cmd_check", "cmd_plot", "cmd_run", "result_units"]
 
@@ -106,7 +106,7 @@ def _constraint_summary(result: Any, wiring: Any, tally: Any) -> list[str]:
     except (OSError, ValueError) as exc:  # the files went away: say so, judge the warnings
         print(f"ftcosim: warning: no constraint check: {exc}", file=sys.stderr)
         data = None
-    from ftcosim.master.validate import unit_of
+    from ftcosim.master.variables import unit_of
 
     units = {f"{comp}.{v.name}": unit_of(md, v.name) or "-"
              for comp, md in wiring.models.items() for v in md.modelVariables}

@@ -20,7 +20,7 @@ def _wrap(text: str, width: int) -> list[str]:
 def info_lines(md: Any, name: str, width: int = 100) -> list[str]:
     """``ftcosim info``'s text: no line longer than ``width`` (names longer than a column
     are kept whole, descriptions wrap under their column)."""
-    from ftcosim.master.validate import feedthrough_map, unit_of
+    from ftcosim.master.variables import feedthrough_map, unit_of
 
     kinds = ", ".join(k for k, e in (("CS", md.coSimulation), ("ME", md.modelExchange)) if e)
     lines = [f"{name}: {md.modelName}  FMI {md.fmiVersion} {kinds}  model identifier "
@@ -70,7 +70,7 @@ def info_lines(md: Any, name: str, width: int = 100) -> list[str]:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from ftcosim.master.validate import read_fmu
+    from ftcosim.master.fmufile import read_fmu
 
     path = Path(args.fmu)
     try:

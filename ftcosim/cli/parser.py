@@ -10,7 +10,7 @@ from typing import Any
 from ftcosim.cli.commands import cmd_check, cmd_plot, cmd_run
 from ftcosim.cli.info import cmd_info
 from ftcosim.master.algorithms import algorithm_names
-from ftcosim.master.scenario import FMU_FLAVOURS, normalise_formats
+from ftcosim.master.schema import FMU_FLAVOURS, normalise_formats
 
 __all__ = ["PLUGIN_MODULES", "build_parser"]
 

@@ -50,7 +50,7 @@ def _input_signals(md: Any, comp: str, inputs: Path, label: str) -> dict[str, An
 def _settings(table: dict[str, Any], md: Any, comp: str, sets: dict[str, Any]) -> None:
     """``sets`` into the component's table: parameters as parameters, any other variable
     as a start value (``fmpy simulate --start-values`` sets both alike)."""
-    from ftcosim.master.validate import resolve_names
+    from ftcosim.master.variables import resolve_names
 
     for key, value in sets.items():
         head, _, rest = key.partition(".")
@@ -64,13 +64,13 @@ def _settings(table: dict[str, Any], md: Any, comp: str, sets: dict[str, Any]) -
 def fmu_scenario(path: str | Path, *, stop: float | None = None, step: float | None = None,
                  algorithm: str | None = None, sets: dict[str, Any] | None = None,
                  inputs: str | Path | None = None) -> Any:
-    """The :class:`~ftcosim.master.scenario.Scenario` that runs the FMU ``path`` alone.
+    """The :class:`~ftcosim.master.specs.Scenario` that runs the FMU ``path`` alone.
 
     ``sets`` keys may name the component (``plant.q0[1]``) or the variable alone
     (``q0[1]``, ``fault[1].start``).
     """
     import ftcosim.master.scenario as S
-    from ftcosim.master.validate import read_fmu
+    from ftcosim.master.fmufile import read_fmu
 
     path = Path(path).resolve()
     label = path.name

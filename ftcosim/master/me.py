@@ -17,7 +17,7 @@ from typing import Any
 import attrs
 from fmpy.model_description import ModelDescription, ScalarVariable
 
-from ftcosim.master.validate import Port, Wiring
+from ftcosim.master.wiring import Port, Wiring
 
 __all__ = ["GROUP_SEPARATOR", "GroupPort", "GroupSpec", "group_model_exchange"]
 

@@ -12,10 +12,10 @@ from typing import Any
 from ftcosim.master.rawfile import ResultWriteError
 from ftcosim.master.results import StatusFile
 from ftcosim.master.sampling import Recorder
-from ftcosim.master.scenario import Scenario
+from ftcosim.master.specs import Scenario
 from ftcosim.master.stepcontrol import ControlledStepper
 from ftcosim.master.stepper import Stepper
-from ftcosim.master.validate import Wiring
+from ftcosim.master.wiring import Wiring
 
 __all__ = ["finish_run", "run_meta", "run_statistics"]
 

@@ -28,13 +28,14 @@ from ftcosim.master.runerrors import (
 )
 from ftcosim.master.runmeta import finish_run, run_meta
 from ftcosim.master.sampling import Recorder
-from ftcosim.master.scenario import normalise_formats
+from ftcosim.master.schema import normalise_formats
 from ftcosim.master.sinks import choose_writer, open_sinks
 from ftcosim.master.slaves import FmiCallFailed
 from ftcosim.master.stepcontrol import ControlledStepper, check_step_control, needs_control
 from ftcosim.master.stepper import Stepper
 from ftcosim.master.system import NonFinite, build_system
-from ftcosim.master.validate import Wiring, check_file
+from ftcosim.master.validate import check_file
+from ftcosim.master.wiring import Wiring
 
 __all__ = ["run", "check_scenario", "run_wiring"]
 

@@ -3,10 +3,10 @@
 Its parts are modules of their own: :mod:`~ftcosim.master.scenariofile` (TOML, ``extends``,
 loaders by suffix), :mod:`~ftcosim.master.overrides` (``--set``, ``--fmu``, ``fmus``),
 :mod:`~ftcosim.master.schema` (the keys of each table, checked) and
-:mod:`~ftcosim.master.specs` (the resolved dataclasses); their names other modules use are
-exported here too. This layer knows nothing about FMUs: it checks the file against the
-schema (unknown keys, value types, experiment bounds) and returns a :class:`Scenario` whose
-paths are absolute. Wiring against the model descriptions is :mod:`ftcosim.master.validate`'s job.
+:mod:`~ftcosim.master.specs` (the resolved dataclasses). This layer knows nothing about
+FMUs: it checks the file against the schema (unknown keys, value types, experiment bounds)
+and returns a :class:`Scenario` whose paths are absolute. Wiring against the model
+descriptions is :mod:`ftcosim.master.validate`'s job.
 """
 from __future__ import annotations
 
@@ -16,20 +16,10 @@ from typing import Any
 
 from ftcosim.master import stepspec as _steps
 from ftcosim.master.errors import ScenarioError
-from ftcosim.master.overrides import (
-    _apply_flavour,
-    _apply_overrides,
-    _apply_swaps,
-    flavour_path,
-    parse_sets,
-    parse_swaps,
-    parse_value,
-)
-from ftcosim.master.scenariofile import _load_tracked, _loader_for, register_loader
+from ftcosim.master.overrides import _apply_flavour, _apply_overrides, _apply_swaps
+from ftcosim.master.scenariofile import _load_tracked, _loader_for
 from ftcosim.master.schema import (
     _TOP_KEYS,
-    ALGORITHMS,
-    FMU_FLAVOURS,
     SchemaChecker,
     _components,
     _connections,
@@ -37,39 +27,10 @@ from ftcosim.master.schema import (
     _experiment,
     _record,
     _signals,
-    normalise_formats,
 )
-from ftcosim.master.specs import (
-    ComponentSpec,
-    ConnectionSpec,
-    EventSpec,
-    ExperimentSpec,
-    RecordSpec,
-    Scenario,
-    SignalSpec,
-)
+from ftcosim.master.specs import Scenario
 
-#: The names of the scenario layer other modules use, defined in specs, schema, overrides
-#: and scenariofile; :func:`load_scenario` itself is here.
-__all__ = [
-    "ALGORITHMS",
-    "FMU_FLAVOURS",
-    "ComponentSpec",
-    "ConnectionSpec",
-    "EventSpec",
-    "ExperimentSpec",
-    "RecordSpec",
-    "Scenario",
-    "SchemaChecker",
-    "SignalSpec",
-    "flavour_path",
-    "load_scenario",
-    "normalise_formats",
-    "parse_sets",
-    "parse_swaps",
-    "parse_value",
-    "register_loader",
-]
+__all__ = ["load_scenario"]
 
 
 def load_scenario(path: str | Path, *, stop: float | None = None, step: float | None = None,

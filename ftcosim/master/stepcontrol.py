@@ -34,11 +34,11 @@ from ftcosim.master.plan import Record
 from ftcosim.master.rates import Rates
 from ftcosim.master.rollback import Snapshot, can_roll_back
 from ftcosim.master.sampling import Recorder
-from ftcosim.master.scenario import Scenario
 from ftcosim.master.signals import Ramp, Step
+from ftcosim.master.specs import Scenario
 from ftcosim.master.stepper import Stepper
 from ftcosim.master.system import Node, NonFinite, System
-from ftcosim.master.validate import Wiring
+from ftcosim.master.wiring import Wiring
 
 __all__ = ["ControlledStepper", "check_step_control", "needs_control"]
 

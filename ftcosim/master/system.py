@@ -19,7 +19,7 @@ from ftcosim.master.events import Event
 from ftcosim.master.fmi2 import Fmi2Slave
 from ftcosim.master.fmi3 import Fmi3Slave
 from ftcosim.master.slaves import Slave
-from ftcosim.master.validate import Wiring
+from ftcosim.master.wiring import Wiring
 
 __all__ = ["NonFinite", "Node", "Route", "System", "build_system", "step_order", "init_order"]
 

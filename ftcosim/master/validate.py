@@ -9,15 +9,13 @@ The parts are modules of their own: ``fmufile`` (reading an FMU), ``variables`` 
 units, feedthrough), ``coercion`` (a value for a variable's type and range), ``wiring``
 (:class:`Wiring`, :class:`Port`, the context collecting problems) and the rules by kind:
 ``rules_settings`` (each component's set-up), ``rules_wiring`` (what drives each input, the
-record, algebraic loops), ``rules_events`` (the grid, the events). The names other modules
-import from here are exported here.
+record, algebraic loops), ``rules_events`` (the grid, the events).
 """
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-from ftcosim.master.coercion import coerce, range_problem
 from ftcosim.master.errors import ScenarioError
 from ftcosim.master.fmufile import read_fmu
 from ftcosim.master.rules_events import _check_events, _grid_problem, _steps
@@ -35,11 +33,10 @@ from ftcosim.master.rules_wiring import (
 )
 from ftcosim.master.scenario import load_scenario
 from ftcosim.master.specs import Scenario
-from ftcosim.master.variables import feedthrough_map, resolve_names, unit_of
-from ftcosim.master.wiring import Port, Wiring, _Ctx
+from ftcosim.master.variables import feedthrough_map
+from ftcosim.master.wiring import Wiring, _Ctx
 
-__all__ = ["Port", "Wiring", "check", "check_file", "resolve_names", "read_fmu",
-           "feedthrough_map", "unit_of", "coerce", "range_problem"]
+__all__ = ["check", "check_file"]
 
 
 def check(scenario: Scenario) -> Wiring:

@@ -3,7 +3,7 @@
 Importing this package registers the ``.ssp`` loader with the master's
 :func:`ftcosim.master.scenario.load_scenario` (the master itself knows nothing of SSP).
 """
-from ftcosim.master.scenario import register_loader
+from ftcosim.master.scenariofile import register_loader
 from ftcosim.ssp.archive import NS
 from ftcosim.ssp.export import export_ssp
 from ftcosim.ssp.load import load_ssp

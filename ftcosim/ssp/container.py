@@ -36,7 +36,8 @@ from pathlib import Path
 from typing import Any
 
 from ftcosim.master.errors import ScenarioError
-from ftcosim.master.scenario import load_scenario, parse_sets, parse_swaps
+from ftcosim.master.overrides import parse_sets, parse_swaps
+from ftcosim.master.scenario import load_scenario
 
 __all__ = ["ContainerReport", "export_fmu", "register"]
 

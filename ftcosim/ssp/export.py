@@ -11,7 +11,7 @@ events have no SSP form: they are left out and reported by name. What only ftcos
 
 Import (:func:`load_ssp`, in :mod:`ftcosim.ssp.load`, used by ``ftcosim run system.ssp``)
 reads such an archive, or any flat SSP 1.0 system of FMU components, into the same
-:class:`~ftcosim.master.scenario.Scenario` a TOML file gives. Without our annotation the algorithm
+:class:`~ftcosim.master.specs.Scenario` a TOML file gives. Without our annotation the algorithm
 is Jacobi (what libcosim does).
 """
 from __future__ import annotations
@@ -29,7 +29,9 @@ from typing import Any
 from xml.dom import minidom
 from xml.etree import ElementTree as ET
 
-from ftcosim.master.scenario import Scenario, load_scenario, parse_sets, parse_swaps
+from ftcosim.master.overrides import parse_sets, parse_swaps
+from ftcosim.master.scenario import load_scenario
+from ftcosim.master.specs import Scenario
 from ftcosim.ssp.archive import ANNOTATION_TYPE, FMU_TYPE, NS, validate_archive
 
 __all__ = ["ExportReport", "export_ssp", "integer_enum_copy", "register", "add_ssp_parsers",

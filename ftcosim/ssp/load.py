@@ -18,7 +18,7 @@ from typing import Any
 from xml.etree import ElementTree as ET
 
 from ftcosim.master.errors import ScenarioError
-from ftcosim.master.scenario import Scenario
+from ftcosim.master.specs import Scenario
 from ftcosim.ssp.archive import ANNOTATION_TYPE, FMU_TYPE, NS, validate_archive
 
 __all__ = ["load_ssp"]
@@ -162,7 +162,7 @@ def _components_of(system: ET.Element, folder: Path, label: str, problems: list[
                    unusable: set[str]) -> dict[str, Any]:
     """The system's FMU components as scenario tables; those whose FMU cannot be read go
     into ``unusable`` too (their problem said once, not again by the wiring check)."""
-    from ftcosim.master.validate import read_fmu
+    from ftcosim.master.fmufile import read_fmu
 
     components: dict[str, Any] = {}
     for el in system.findall("ssd:Elements/*", NS):
