@@ -237,13 +237,14 @@ def test_ctrl_c_ends_a_hung_call(tmp_path: Path, bad: dict[str, Path], isolate: 
     out = tmp_path / "out"
     args = [PAPER, "--stop", "1", "--out", out, "--fmu", f"plant={bad['hang']}"]
     args += ["--isolate", "plant"] if isolate else []
-    deadline = time.monotonic() + 40
-    # the JSON appears before the FMUs load; the run reaches the hang at t = 0.5 s well
-    # within 3 s from there (a loaded machine included)
-    proc = subprocess.Popen(_command(args), cwd=ROOT, stderr=subprocess.PIPE, text=True)
-    while time.monotonic() < deadline and not (out / "paper.json").is_file():
+    deadline = time.monotonic() + 60
+    mark = tmp_path / "hanging"  # the FMU creates it as it starts to hang
+    proc = subprocess.Popen(_command(args), cwd=ROOT, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "MISBEHAVE_HANG_MARK": str(mark)})
+    while time.monotonic() < deadline and not mark.is_file():
         time.sleep(0.05)
-    time.sleep(3.0)
+    assert mark.is_file(), "the run never reached the hang"
+    time.sleep(0.3)  # the watchdog names an in-process call once seen on two ticks
     sent = time.monotonic()
     for i in range(signals):
         if i:
@@ -283,7 +284,7 @@ def test_campaign_in_process_survives_crash_and_hang(tmp_path: Path) -> None:
     hang = build(tmp_path / "h", "hang", switched=True)
     rows = {}
     for label, fmu, extra in (("c", crash, "isolate = true"),
-                              ("h", hang, "isolate = true\nrun_timeout = 4")):
+                              ("h", hang, "isolate = true\nrun_timeout = 8")):
         camp = _campaign(tmp_path / label, fmu, extra, [1e-3, 5e-4, 1e-3])
         summary = run_campaign(camp, out=tmp_path / label / "out", workers=0, progress=False)
         rows[label] = read_results(summary.out)[1]
@@ -294,7 +295,7 @@ def test_campaign_in_process_survives_crash_and_hang(tmp_path: Path) -> None:
     hung = [r for r in rows["h"] if r["status"] == "failed"]
     assert [r["status"] for r in rows["h"]].count("ok") == 2 and len(hung) == 1
     assert hung[0]["error"].startswith("component 'plant' (HangPlant.fmu) did not return from "
-                                       "fmi2DoStep at t = 0.5 s within run_timeout = 4 s")
+                                       "fmi2DoStep at t = 0.5 s within run_timeout = 8 s")
 
 
 # ---- no leaks ------------------------------------------------------------------------------

@@ -96,6 +96,22 @@ class Host:
         return (ctype * max(1, n)).from_buffer(self.mm, off), off
 
     # ---- control calls -------------------------------------------------------------------
+    def op_load(self, path: str) -> None:
+        """All that comes before the FMU's own instantiate: the imports, the model
+        description, the extraction (the parent does not count it against call_timeout)."""
+        from fmpy import read_model_description
+
+        import ftcosim.master.fmi2
+        import ftcosim.master.fmi3  # noqa: F401
+        from ftcosim.master.slaves import unzipped_once
+
+        try:
+            if path not in self.models:
+                self.models[path] = read_model_description(path, validate=False)
+            unzipped_once(Path(path))
+        except Exception:  # noqa: BLE001, S110 - instantiate does both again and names it
+            pass
+
     def op_instantiate(self, name: str, path: str, start: float, stop: float) -> None:
         from fmpy import read_model_description
 

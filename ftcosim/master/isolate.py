@@ -90,6 +90,8 @@ class ComponentLost(FmiCallFailed):
 
 
 GATE = threading.Lock()
+#: ``busy_since`` of a wait that ``call_timeout`` does not cover (the child's start).
+UNTIMED = float("inf")
 """Held by the watchdog while it writes rows during a long isolated call: the call's
 return waits for it, so the recorder is never touched from two threads at once."""
 
@@ -147,14 +149,16 @@ class IsolatedSlave(Slave):
         return ComponentLost(self.name, self.path.name, function, "crashed", describe_exit(code),
                              t, list(self.log_tail))
 
-    def _control(self, function: str, op: str, *args: Any) -> Any:
+    def _control(self, function: str, op: str, *args: Any, timed: bool = True) -> Any:
+        """A control request; ``timed = False``: busy (Ctrl-C kills the child) but not
+        counted against ``call_timeout``."""
         host = self.host
         if host is None:
             raise self.failure(function, "failed (its process has ended)")
         if self._dirty and op not in ("free",):
             self._flush_inputs(function)
         self._out_fresh = self._rd_fresh = False
-        self.busy, self.busy_since = function, time.monotonic()
+        self.busy, self.busy_since = function, time.monotonic() if timed else UNTIMED
         try:
             answer = host.control(op, *args)
         except _Lost:
@@ -315,6 +319,9 @@ class IsolatedSlave(Slave):
             raise self.failure(f"starting its process ({exc})", "failed") from None
         self.host.sink = self.record_log
         self._instantiated = True
+        # The child's start (Python, fmpy, numpy: seconds on a loaded machine), the model
+        # description and the extraction are not the FMU's call: call_timeout starts after.
+        self._control(f"{name} (loading the FMU)", "load", str(self.path), timed=False)
         self._control(name, "instantiate", self.name, str(self.path), start, stop)
 
     def set_typed(self, kind: str, vrs: list[int], values: list[Any]) -> None:

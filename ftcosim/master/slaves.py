@@ -208,7 +208,7 @@ class Slave(ABC):
         never unloaded), so a reused object runs exactly as a freshly loaded one.
         """
         try:
-            self._dir = _unzipped(self.path)
+            self._dir = unzipped_once(self.path)
         except Exception as exc:  # noqa: BLE001 - a bad zip, a full disk: the run fails
             raise self.failure(f"extracting {self.path.name} ({exc})", "failed") from None
         ident = getattr(self.md, self.INTERFACE).modelIdentifier
@@ -374,7 +374,7 @@ def _cleanup_unzipped() -> None:
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def _unzipped(path: Path) -> str:
+def unzipped_once(path: Path) -> str:
     """One extraction per FMU file (and version of it) per process.
 
     The shared libraries are never unloaded (see ``Fmi2Slave.free``); extracting again for
