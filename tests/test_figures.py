@@ -12,8 +12,9 @@ import pytest
 
 import ftcosim.paper.figures as F
 from ftcosim.paper.analysis import CASES, case_metrics
+from ftcosim.paper.casedata import U_M
 from ftcosim.paper.feasibility import feasibility_markdown
-from ftcosim.paper.reproduce import U_M, horizon_warning, table2_report
+from ftcosim.paper.reports import horizon_warning, table2_report
 
 ROOT = Path(__file__).resolve().parents[1]
 

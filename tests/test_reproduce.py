@@ -19,9 +19,10 @@ from ftcosim.master.results import read_csv
 from ftcosim.paper import monolithic
 from ftcosim.paper import reproduce as reproduce_module
 from ftcosim.paper.analysis import CASES
+from ftcosim.paper.casedata import case_data
 from ftcosim.paper.figures import paper_figures
 from ftcosim.paper.references import SCENARIOS, STOP, compare
-from ftcosim.paper.reproduce import case_data, reproduce
+from ftcosim.paper.reproduce import reproduce
 
 FIGURES = ("fig03_mb_q1_e11.png", "fig04_mb_q2_e12.png", "fig05_mb_tau_v1.png",
            "fig06_mb_tau_v2.png", "fig08_nn_q1_e11.png", "fig09_nn_q2_e12.png",

@@ -20,7 +20,8 @@ import numpy as np
 
 from ftcosim.master import read_csv
 from ftcosim.paper.analysis import CASES, PAPER_TABLE2, case_metrics
-from ftcosim.paper.reproduce import PLANT_MODELS, SCENARIOS_DIR, U_M, case_data
+from ftcosim.paper.casedata import U_M, case_data
+from ftcosim.paper.reproduce import PLANT_MODELS, SCENARIOS_DIR
 
 __all__ = ["STEPS", "main", "step_control_section"]
 

@@ -34,7 +34,7 @@ from ftcosim.paper.analysis import (
     table2_csv,
     thin,
 )
-from ftcosim.paper.casedata import U_M, CaseRun, _signals, case_data, run_u_m
+from ftcosim.paper.casedata import U_M, CaseRun, _signals, run_u_m
 from ftcosim.paper.feasibility import feasibility_markdown
 from ftcosim.paper.progress import CaseProgress, _Reporter
 from ftcosim.paper.reports import (
@@ -44,8 +44,8 @@ from ftcosim.paper.reports import (
     table2_report,
 )
 
-__all__ = ["SCENARIOS_DIR", "FMU_DIR", "PLANT_MODELS", "reproduce", "case_data",
-           "constraints_markdown", "horizon_warning", "table2_report", "CaseProgress"]
+__all__ = ["SCENARIOS_DIR", "FMU_DIR", "PLANT_MODELS", "PRESETS", "CasesFailed", "preset_stems",
+           "reproduce"]
 
 ROOT = COMPONENTS_DIR.parent
 SCENARIOS_DIR = ROOT / "scenarios"
