@@ -160,6 +160,12 @@ def _child(cases: list[dict], out: str) -> None:
     """In the child process: run every case, write its files, report errors as JSON."""
     import ftcosim
 
+    try:  # a pythonfmu FMU's library can abort the process at exit (process_exit.py)
+        from ftcosim.master import end_worker
+    except ImportError:  # a baseline from before it
+        pass
+    else:
+        end_worker()
     report: dict[str, str | None] = {"__package__": str(Path(ftcosim.__file__).parent)}
     for case in cases:
         folder = Path(out) / case["name"]
