@@ -183,3 +183,40 @@ def test_the_barrier_warning_says_what_the_mode_does(instantiate, mode) -> None:
     else:
         assert text.endswith("the barrier term is clamped (barrier_floor = 0.001) so "
                              "values stay finite")
+
+
+def _fmu_with(tmp_path: Path, annotation: str) -> Path:
+    path = tmp_path / "x.fmu"
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("modelDescription.xml", '<fmiModelDescription fmiVersion="2.0">'
+                   f"<VendorAnnotations>{annotation}</VendorAnnotations><ModelVariables/>"
+                   "</fmiModelDescription>")
+    return path
+
+
+def test_what_the_check_makes_of_an_annotation(tmp_path: Path) -> None:
+    """A foreign tool's annotation, items the switch lacks and an empty ``modes``."""
+    from types import SimpleNamespace as NS
+
+    from ftcosim.master.modeparams import idle_in_mode
+
+    items = [NS(name="a", value="1"), NS(name="b", value="2"), NS(name="c", value="3")]
+    sw = NS(name="sw", type="Enumeration", start="1", declaredType=NS(items=items))
+    x, y, z, w = (NS(name=n, type="Real") for n in "xyzw")
+    md = NS(modelVariables=[sw, x, y, z, w])
+    block = ('<ModeParameters switch="sw"><Parameter name="x" modes="b"/>'
+             '<Parameter name="y" modes="b c"/><Parameter name="z" modes="nosuch"/>'
+             '<Parameter name="w" modes=""/></ModeParameters>')
+    ours = _fmu_with(tmp_path, f'<Tool name="ftcosim">{block}</Tool>')
+    settings = [(x, 1.0), (y, 1.0), (z, 1.0), (w, 1.0)]
+    assert idle_in_mode("s.toml", "k", ours, md, settings) == [
+        "s.toml: component 'k': k.x acts only in sw = b; sw is a (the FMU's start value); "
+        "set k.sw = b to use it",
+        "s.toml: component 'k': k.y acts only in sw = b or c; sw is a (the FMU's start "
+        "value)",
+        "s.toml: component 'k': k.w acts in no sw: the FMU does not use it"]
+    assert idle_in_mode("s.toml", "k", ours, md, [(sw, 2), *settings]) == [
+        "s.toml: component 'k': k.w acts in no sw: the FMU does not use it"]
+    (tmp_path / "o").mkdir()
+    other = _fmu_with(tmp_path / "o", f'<Tool name="othertool">{block}</Tool>')
+    assert idle_in_mode("s.toml", "k", other, md, settings) == []

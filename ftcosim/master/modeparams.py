@@ -95,19 +95,29 @@ def idle_in_mode(label: str, component: str, path: Path, md: ModelDescription,
             if modes is not None and mode not in modes:
                 groups.setdefault(modes, []).append(name)
         how = "" if given else " (the FMU's start value)"
+        items = [i.name for i in var.declaredType.items]
         for modes, names in groups.items():
-            order = [i.name for i in var.declaredType.items if i.name in modes]
-            verb = "acts" if len(names) == 1 else "act"
-            listed = ", ".join(f"{component}.{n}" for n in names)
-            if not order:  # modes="": the FMU uses the value in none of them
-                out.append(f"{label}: component '{component}': {listed} {verb} in no "
-                           f"{switch}: the FMU does not use {'it' if len(names) == 1 else 'them'}")
-                continue
-            # a one-mode group says which value turns the parameters on
-            hint = (f"; set {component}.{switch} = {order[0]} to use "
-                    f"{'it' if len(names) == 1 else 'them'}" if len(order) == 1 else "")
-            where = order[0] if len(order) == 1 else \
-                f"{', '.join(order[:-1])} or {order[-1]}"
-            out.append(f"{label}: component '{component}': {listed} {verb} only in "
-                       f"{switch} = {where}; {switch} is {mode}{how}{hint}")
+            line = _line(component, switch, names, [m for m in items if m in modes],
+                         bool(modes), f"{mode}{how}")
+            if line:
+                out.append(f"{label}: component '{component}': {line}")
     return out
+
+
+def _line(component: str, switch: str, names: list[str], order: list[str], listed: bool,
+          mode: str) -> str | None:
+    """The warning about ``names``, which act in the items ``order`` of ``switch`` only
+    (none: ``listed`` False, the annotation's empty ``modes``); None when the annotation
+    names only items the switch does not have (no claim the check can use)."""
+    them = "it" if len(names) == 1 else "them"
+    verb = "acts" if len(names) == 1 else "act"
+    params = ", ".join(f"{component}.{n}" for n in names)
+    if not listed:
+        return f"{params} {verb} in no {switch}: the FMU does not use {them}"
+    if not order:
+        return None
+    if len(order) == 1:  # one item turns them on: say which
+        return (f"{params} {verb} only in {switch} = {order[0]}; {switch} is {mode}; set "
+                f"{component}.{switch} = {order[0]} to use {them}")
+    where = f"{', '.join(order[:-1])} or {order[-1]}"
+    return f"{params} {verb} only in {switch} = {where}; {switch} is {mode}"
