@@ -362,6 +362,26 @@ def test_a_writer_process_that_died_is_named_with_the_file(tmp_path):
     assert info.value.filename == str(tmp_path / "r.csv") and info.value.errno == errno.EIO
 
 
+def test_the_writer_process_runs_as_a_module_with_python_m(tmp_path):
+    """``python -m ftcosim.master.csvwriter`` appends the blocks it reads on stdin to the
+    CSV the sink started, the same bytes as the sink formatting them itself."""
+    import subprocess
+    import sys
+
+    rows = np.column_stack([np.arange(7) * 0.001, np.arange(7) * -1e-5])
+    CsvSink(tmp_path / "m.csv", ["time", "x"]).close()  # the header, as ProcessCsvSink does
+    data = rows.tobytes()
+    done = subprocess.run([sys.executable, "-m", "ftcosim.master.csvwriter",
+                           str(tmp_path / "m.csv"), "2"],
+                          input=len(data).to_bytes(8, "little") + data, capture_output=True,
+                          timeout=120)
+    assert (done.returncode, done.stdout) == (0, b""), done.stderr
+    inline = CsvSink(tmp_path / "i.csv", ["time", "x"])
+    inline.write(rows)
+    inline.close()
+    assert (tmp_path / "m.csv").read_bytes() == (tmp_path / "i.csv").read_bytes()
+
+
 def test_abort_lets_the_writer_process_write_what_it_was_sent(tmp_path):
     sink = ProcessCsvSink(tmp_path / "r.csv", ["time", "x"])
     rows = np.column_stack([np.arange(5000) * 0.001, np.arange(5000.0)])
