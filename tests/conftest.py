@@ -129,9 +129,10 @@ class FmuBuilds:
     ``root``: the first to ask builds (a lock per FMU), the others take its file.
     """
 
-    def __init__(self, root: Path, local: Path, flavour: str = "python") -> None:
-        self.root = root    # the builds (shared by the workers of a run)
-        self.local = local  # this process's unzipped copies (pythonfmu imports from them)
+    def __init__(self, root: Path, flavour: str = "python", local: Path | None = None) -> None:
+        self.root = root  # the builds (shared by the workers of a run)
+        #: this process's unzipped copies (pythonfmu imports from them); default: root
+        self.local = root if local is None else local
         self.flavour = flavour
         self._paths: dict[str, Path] = {}
         self._errors: dict[str, BaseException] = {}
@@ -205,8 +206,8 @@ def _builds_of(store: dict[str, FmuBuilds], factory: pytest.TempPathFactory,
     if flavour not in store:
         local = factory.mktemp(f"fmus_{flavour}")
         shared = _shared_builds(factory)
-        store[flavour] = FmuBuilds(local if shared is None else shared / flavour, local,
-                                   flavour)
+        store[flavour] = FmuBuilds(local if shared is None else shared / flavour, flavour,
+                                   local)
     return store[flavour]
 
 

@@ -23,9 +23,9 @@ STEPS = (1e-4, 5e-4, 1e-3, 3.7e-3, 1e-2, 2e-2)
 
 
 @pytest.fixture(scope="module")
-def twins(tmp_path_factory: pytest.TempPathFactory) -> dict[str, FmuBuilds]:
-    root = tmp_path_factory.mktemp("twins")
-    return {f: FmuBuilds(root / f, f) for f in ("native", "python")}
+def twins(native_fmus: FmuBuilds, python_fmus: FmuBuilds) -> dict[str, FmuBuilds]:
+    """The session's builds of both flavours (built once, shared with the other tests)."""
+    return {"native": native_fmus, "python": python_fmus}
 
 
 @pytest.fixture
