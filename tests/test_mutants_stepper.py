@@ -118,3 +118,19 @@ variables = ["a.z[1]", "b.z[1]", "c.z[2]", "a.z[2]", "b.z[2]"]
     res = run_wiring(check_scenario(path), compiled=compiled)
     for name in ("a.z[1]", "b.z[1]", "c.z[2]", "a.z[2]", "b.z[2]"):
         assert list(res[name]) == [1.0] * 6, name
+
+
+def test_the_reference_interpreter_is_paced(tmp_path: Path, mocks: Path) -> None:
+    """--real-time with compiled=False: every point waits for its wall-clock time (1 s of
+    simulation at factor 10 is not over before 0.1 s), none is skipped, same results."""
+    import time
+
+    from fixtures.scenarios import write_chain
+
+    wiring = check_scenario(write_chain(tmp_path, mocks, "stop = 1.0\nstep = 0.05"))
+    plain = run_wiring(wiring, compiled=False)
+    began = time.perf_counter()
+    paced = run_wiring(wiring, compiled=False, real_time=10)
+    assert time.perf_counter() - began >= 0.1
+    assert paced.meta["real_time"]["points"] == 20
+    assert paced.data.tobytes() == plain.data.tobytes()
