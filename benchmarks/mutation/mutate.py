@@ -79,6 +79,12 @@ EXTRA_TESTS = ("tests/test_mutants_*.py", "tests/test_step_plans.py",
 #: that line), as well as any test reaching the line in process.
 CHILD_SIDE = {"ftcosim/master/fmuhost.py": ("ftcosim/master/hostpool.py",
                                             '"ftcosim.master.fmuhost"')}
+#: Lines no test reaches in process that tests run in a child interpreter of their own
+#: (a crash or a hung call in process ends the process): such a line's mutants run the
+#: tests whose ids start with one of these.
+CHILD_TESTS = {"ftcosim/master/watchdog.py": (
+    "tests/test_isolation.py::test_in_process_",
+    "tests/test_isolation.py::test_ctrl_c_ends_a_hung_call[False")}
 COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "__pycache__",
                                      "*.pyc", ".pytest_cache", ".hypothesis", "*.fmu",
                                      ".ruff_cache", "*.egg-info")
@@ -750,7 +756,7 @@ def main(argv: list[str] | None = None) -> int:
         for mod, (tree, _s) in trees.items():
             for line, span in _statement_lines(tree).items():
                 lines_of[(mod, line)] = span
-        _child_side_cover(scratch, trees, cover)
+        _child_side_cover(scratch, trees, cover, list(cov["durations"]))
         total_time = sum(cov["durations"].values())
         print(f"baseline: {len(cov['durations'])} tests pass in {base:.0f} s", flush=True)
 
@@ -966,9 +972,18 @@ def _serve_native(cache: Path) -> None:
     native.build_native = cached
 
 
-def _child_side_cover(scratch: Path, trees: dict, cover: dict) -> None:
+def _child_side_cover(scratch: Path, trees: dict, cover: dict, nodes_run: list[str]) -> None:
     """Every line of a CHILD_SIDE module gets the tests that run the line starting its
-    child process (the child is not traced)."""
+    child process (the child is not traced); a line of a CHILD_TESTS module that no test
+    reaches in process gets the tests named there."""
+    for mod, prefixes in CHILD_TESTS.items():
+        if mod not in trees:
+            continue
+        named = sorted(n for n in nodes_run if n.startswith(prefixes))
+        n_lines = len((scratch / mod).read_text(encoding="utf-8").splitlines())
+        for line in range(1, n_lines + 1):
+            if named and not cover.get((mod, line)):
+                cover[(mod, line)] = named
     for mod, (spawner, text) in CHILD_SIDE.items():
         if mod not in trees:
             continue
