@@ -241,7 +241,16 @@ class Watchdog:
                 t = s.t_arg.value if busy == s.STEP_NAME else self.point_time()
                 return Call(s, busy, s.busy_since, True, t)
         frame = sys._current_frames().get(self.main_ident) if self.main else None
-        found = current_call(frame, self.slaves) if frame is not None else None
+        try:
+            found = current_call(frame, self.slaves) if frame is not None else None
+        except Exception:  # noqa: BLE001 - see below
+            # The main thread runs on while its frames are read (f_locals of a running
+            # frame, a slave being freed): a failed read names no call this tick; the
+            # next tick reads again, 50 ms later.
+            import logging
+
+            logging.getLogger("ftcosim").debug("watchdog: frames unreadable", exc_info=True)
+            found = None
         del frame
         if found is None:
             self._site = None
