@@ -201,6 +201,10 @@ def test_a_window_that_is_not_enabled_is_warned(paper) -> None:
     assert [w for w in off.warnings if "cannot act" in w] == [
         "paper.toml: component 'actuator': fault[1].D[1], fault[1].D[2] cannot act: "
         "fault[1].enabled is set false; set actuator.fault[1].enabled = true to use them"]
+    one = ftcosim.check_scenario(paper, sets={"actuator.fault[3].kind": 2})
+    assert [w for w in one.warnings if "cannot act" in w] == [
+        "paper.toml: component 'actuator': fault[3].kind cannot act: fault[3].enabled is "
+        "false (the FMU's start value); set actuator.fault[3].enabled = true to use it"]
     on = ftcosim.check_scenario(paper, sets={"actuator.fault[3].enabled": True,
                                              "actuator.fault[3].start": 0.2})
     assert not [w for w in on.warnings if "cannot act" in w]

@@ -130,7 +130,8 @@ def _warn_switched_off(c: _Ctx, wiring: Wiring) -> None:
                 "is false (the FMU's start value)"
             wiring.warnings.append(
                 f"{c.label}: component '{name}': {', '.join(names)} cannot act: "
-                f"{group}.enabled {how}; set {name}.{group}.enabled = true to use them")
+                f"{group}.enabled {how}; set {name}.{group}.enabled = true to use "
+                f"{'it' if len(names) == 1 else 'them'}")
 
 
 def _warn_idle_in_mode(c: _Ctx, wiring: Wiring) -> None:
