@@ -60,3 +60,25 @@ def test_an_input_event_makes_the_group_hold_its_signal(tmp_path: Path,
     res = _run(tmp_path, probe, HELD_BY_EVENT)
     t = res["time"]
     assert np.abs(res["p.x"] - _lag(t, np.sin(t[:-1]))).max() < 1e-7
+
+
+def test_an_order_naming_the_members_of_a_group(tmp_path: Path, probe: Path) -> None:  # noqa: F811
+    """Two connected ME FMUs form one group: [experiment] order names them one by one,
+    and the group takes their place in it."""
+    def run(order: str):
+        return ftcosim.run(scenario(tmp_path, f"""
+[experiment]
+stop = 1.0
+step = 0.1
+{order}
+[components.p1]
+fmu = "{probe}"
+[components.p2]
+fmu = "{probe}"
+[connections]
+"p1.x" = "p2.u"
+"""))
+
+    free, ordered = run(""), run('order = ["p2", "p1"]')
+    assert ordered.meta["step_order"] == free.meta["step_order"] == ["p1+p2"]
+    assert ordered.data.tobytes() == free.data.tobytes()
