@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from test_me_master import _lag, probe, scenario  # noqa: F401 - probe: a fixture
+from test_me_master import _lag, probe, ref, reffmus, scenario  # noqa: F401 - fixtures
 
 import ftcosim
 
@@ -82,3 +82,28 @@ fmu = "{probe}"
     free, ordered = run(""), run('order = ["p2", "p1"]')
     assert ordered.meta["step_order"] == free.meta["step_order"] == ["p1+p2"]
     assert ordered.data.tobytes() == free.data.tobytes()
+
+
+def test_a_group_output_fed_through_from_its_input(tmp_path: Path, mocks: Path,
+                                                   reffmus: Path) -> None:  # noqa: F811
+    """The Reference Feedthrough FMU as ME (output = input, no states) between two CS
+    mocks under Jacobi: the group's feedthrough makes its output follow the input set in
+    the same step, as a CS feedthrough FMU's does (without it: one step late)."""
+    res = ftcosim.run(scenario(tmp_path, f"""
+[experiment]
+stop = 0.5
+step = 0.1
+algorithm = "jacobi"
+[components.src]
+fmu = "{mocks}/Source.fmu"
+[components.ft]
+fmu = "{ref(reffmus, 2, 'Feedthrough')}"
+interface = "me"
+[components.int]
+fmu = "{mocks}/Integrator.fmu"
+[connections]
+"src.y" = "ft.Float64_continuous_input"
+"ft.Float64_continuous_output" = "int.u"
+"""))
+    assert np.array_equal(res["ft.Float64_continuous_output"], res["src.y"])
+    assert res["src.y"][-1] > 0.0
