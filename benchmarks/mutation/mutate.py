@@ -757,6 +757,7 @@ def main(argv: list[str] | None = None) -> int:
             for line, span in _statement_lines(tree).items():
                 lines_of[(mod, line)] = span
         _child_side_cover(scratch, trees, cover, list(cov["durations"]))
+        _import_time_cover(trees, cover)
         total_time = sum(cov["durations"].values())
         print(f"baseline: {len(cov['durations'])} tests pass in {base:.0f} s", flush=True)
 
@@ -970,6 +971,22 @@ def _serve_native(cache: Path) -> None:
         return Path(shutil.copy2(src, Path(dest) / f"{name}.fmu"))
 
     native.build_native = cached
+
+
+def _import_time_cover(trees: dict, cover: dict) -> None:
+    """A line run when its module is imported (a constant, a class attribute, a default
+    value) is traced only in the test that imported the module first: its mutants run
+    every test that reaches any line of that module."""
+    for mod, (tree, _sites) in trees.items():
+        in_body: set[int] = set()
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+                in_body.update(range(node.body[0].lineno, (node.end_lineno or 0) + 1))
+        users = sorted({n for (m_, _line), ns in cover.items() if m_ == mod for n in ns})
+        last = max((getattr(n, "end_lineno", 0) or 0 for n in tree.body), default=0)
+        for line in range(1, last + 1):
+            if line not in in_body and cover.get((mod, line)):
+                cover[(mod, line)] = users
 
 
 def _child_side_cover(scratch: Path, trees: dict, cover: dict, nodes_run: list[str]) -> None:
