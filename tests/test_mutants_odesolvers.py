@@ -55,3 +55,12 @@ interface = "me"
     free, bounded = evaluations(""), evaluations("me_max_step = 1e-3")
     # 2 s in steps of at most 1 ms: at least 2000 steps, each one evaluation or more
     assert bounded >= 2000 > free
+
+
+def test_a_solver_failure_reads_as_its_message() -> None:
+    from ftcosim.master.odesolvers import SolverFailed
+
+    exc = SolverFailed("CV_CONV_FAILURE (-4)", "the corrector failed", 0.25)
+    assert str(exc) == "CV_CONV_FAILURE (-4) at t = 0.25 s: the corrector failed"
+    assert (exc.flag, exc.message, exc.t) == ("CV_CONV_FAILURE (-4)", "the corrector failed",
+                                             0.25)
