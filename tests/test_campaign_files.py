@@ -158,6 +158,41 @@ def test_every_schema_problem_is_reported_at_once(tmp_path: Path) -> None:
     assert all(p.startswith("c.toml: ") for p in info.value.problems)
 
 
+def test_dates_and_tables_are_no_values_to_set(tmp_path: Path) -> None:
+    """TOML dates, times and inline tables reached the run ids' JSON as a TypeError
+    traceback (found by tests/test_fuzz_inputs.py); they are refused by name."""
+    with pytest.raises(CampaignError) as info:
+        load_campaign(write(tmp_path, """
+            seed = 1
+            samples = 2
+            [set]
+            "plant.g" = 1979-05-27
+            [[axes]]
+            target = "plant.m2"
+            values = [1.0, 07:32:00]
+            [[random]]
+            target = "plant.m1"
+            dist = "choice"
+            values = [1.0, { a = 1 }]
+        """))
+    problems = info.value.problems
+    assert problems == [
+        "c.toml: [set] 'plant.g': datetime.date(1979, 5, 27) is not a value a variable can "
+        "take (a number, boolean or string, or an array of them)",
+        "c.toml: [[axes]] #1 values: datetime.time(7, 32) is not a value a variable can take "
+        "(a number, boolean or string, or an array of them)",
+        "c.toml: [[random]] #1 values: {'a': 1} is not a value a variable can take (a number, "
+        "boolean or string, or an array of them)"], problems
+    c = load_campaign(write(tmp_path, """
+        [set]
+        "plant.g" = [9.81, 9.81]
+        [[axes]]
+        target = "plant.m2"
+        values = [1.0, true, "x"]
+    """, "ok.toml"))  # arrays and the three scalar kinds pass (the FMU check judges them)
+    assert len(c.runs) == 3
+
+
 def test_plus_must_name_another_variable(tmp_path: Path) -> None:
     with pytest.raises(CampaignError, match="plus = 'nope' must name another axis"):
         load_campaign(write(tmp_path, """

@@ -116,6 +116,27 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+#: What TOML gives that a variable can take: a date, a time or a table cannot be set.
+_SETTABLE = (bool, int, float, str)
+
+
+def _settable(x: Any) -> bool:
+    """A value a run can set: a number, boolean or string, or an array of them."""
+    if isinstance(x, list):
+        return all(isinstance(v, _SETTABLE) for v in x)
+    return isinstance(x, _SETTABLE)
+
+
+def _bad_values(p: SchemaChecker, where: str, values: list[Any]) -> bool:
+    """Report the first value no variable can take (a TOML date, time or table)."""
+    for v in values:
+        if not _settable(v):
+            p.add(f"{where}: {v!r} is not a value a variable can take (a number, boolean or "
+                  "string, or an array of them)")
+            return True
+    return False
+
+
 def _plain(x: Any) -> Any:
     """numpy scalars -> Python scalars, so that hashes, TOML and CSV see one type."""
     if isinstance(x, np.generic):
@@ -173,10 +194,24 @@ def _axis(p: SchemaChecker, spec: dict[str, Any], i: int) -> Variable | None:
         if not isinstance(values, list) or not values:
             p.add(f"{where}: values must be a non-empty list")
             return None
+        if _bad_values(p, f"{where} values", values):
+            return None
     else:
         values = _range_values(p, spec["range"], where)
     name = spec.get("name", targets[0] if targets else f"axis{i}")
     return Variable(str(name), targets, "grid", tuple(values), spec.get("plus"), dict(spec))
+
+
+def _draw_choice(p: SchemaChecker, values: Any, probs: Any, where: str,
+                 rng: np.random.Generator, n: int) -> list[Any]:
+    if not isinstance(values, list) or not values:
+        p.add(f"{where}: choice values must be a non-empty list")
+        return []
+    if _bad_values(p, f"{where} values", values):
+        return []
+    # Draw indices, not values: mixed-type lists (strings) stay as they are.
+    idx = rng.choice(len(values), size=n, p=probs)
+    return [values[int(k)] for k in idx]
 
 
 def _draw(p: SchemaChecker, spec: dict[str, Any], where: str, rng: np.random.Generator,
@@ -196,13 +231,7 @@ def _draw(p: SchemaChecker, spec: dict[str, Any], where: str, rng: np.random.Gen
         return []
     a = [spec[k] for k in needed]
     if dist == "choice":
-        values = a[0]
-        if not isinstance(values, list) or not values:
-            p.add(f"{where}: choice values must be a non-empty list")
-            return []
-        # Draw indices, not values: mixed-type lists (strings) stay as they are.
-        idx = rng.choice(len(values), size=n, p=spec.get("p"))
-        return [values[int(k)] for k in idx]
+        return _draw_choice(p, a[0], spec.get("p"), where, rng, n)
     if not all(_is_number(x) for x in a):
         p.add(f"{where}: {', '.join(needed)} must be numbers")
         return []
@@ -394,6 +423,8 @@ def load_campaign(path: str | Path) -> Campaign:
     for key in fixed:
         if "." not in key:
             p.add(f"[set] {key!r} must be \"comp.var\"")
+        else:
+            _bad_values(p, f"[set] {key!r}", [fixed[key]])
     axes = doc.get("axes", [])
     if not isinstance(axes, list) or not isinstance(randoms, list):
         p.add("axes and random must be arrays of tables ([[axes]], [[random]])")
