@@ -74,5 +74,11 @@ int main(int argc, char **argv) {
     fmi2FreeInstance(c);
     free(vr);
     free(val);
-    return 0;
+    /* Not return/exit: pythonfmu 0.7.0's library frees its interpreter guard twice among
+     * the exit handlers (ftcosim/master/process_exit.py), which aborts a process now and
+     * then ("free(): corrupted unsorted chunks", measured in CI) after every FMI call has
+     * returned. This host checks the calls; C99's _Exit skips those handlers. */
+    fflush(stdout);
+    fflush(stderr);
+    _Exit(0);
 }
