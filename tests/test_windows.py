@@ -39,7 +39,6 @@ from pathlib import Path
 
 import pytest
 import test_native_host as nh
-from fmpy.validation import validate_fmu
 
 from ftcosim.fmubuild import native
 from ftcosim.fmubuild.build import BuildError
@@ -317,7 +316,8 @@ def test_win64_binaries_are_in_every_fmu_and_validate(targets: nh.Targets) -> No
             assert binaries == sorted(
                 f"binaries/{TARGETS[t].folders[fmi]}/{name}{TARGETS[t].suffix}"
                 for t in native.resolve_platforms(None, warn=False)), binaries
-            assert validate_fmu(str(fmu)) == []
+    # Validation: build_native ran fmpy's validator on every one of these FMUs and refuses
+    # any problem (targets() re-raises a refused build), a minute for the controller's two.
 
 
 @needs_mingw
