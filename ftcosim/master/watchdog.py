@@ -190,17 +190,31 @@ class Watchdog:
         self.stack: Any = None
         """Other guards of the run (the crash handler), closed by :meth:`stop`."""
         self._thread = threading.Thread(target=self._run, name="ftcosim-watchdog", daemon=True)
+        #: (read, write) of a pipe that wakes the thread's select at stop: without it every
+        #: run's end waited out the tick in progress (measured 44 ms of a 1.3 s run).
+        self._wake: tuple[int, int] | None = None
 
     def start(self) -> None:
         self._start = time.monotonic()
+        if self.flag.wakeup >= 0:
+            self._wake = os.pipe()
         self._thread.start()
 
     def stop(self) -> None:
         with self.lock:
             self.active = False
         self._done.set()
+        if self._wake is not None:
+            try:
+                os.write(self._wake[1], b"x")
+            except OSError:
+                pass
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=5)
+        if self._wake is not None and not self._thread.is_alive():
+            for fd in self._wake:
+                os.close(fd)
+            self._wake = None
         if self.stack is not None:
             self.stack.close()
             self.stack = None
@@ -210,11 +224,13 @@ class Watchdog:
         """Sleep a tick (or until a signal); False once stopped."""
         fd = self.flag.wakeup
         if fd >= 0:
+            wake = self._wake
             try:
-                ready, _, _ = select.select([fd], [], [], TICK)
+                ready, _, _ = select.select([fd] if wake is None else [fd, wake[0]], [], [],
+                                            TICK)
             except (OSError, ValueError):
                 ready = []
-            if ready:
+            if fd in ready:
                 try:
                     data = os.read(fd, 64)
                 except OSError:
