@@ -174,6 +174,8 @@ def test_dates_and_tables_are_no_values_to_set(tmp_path: Path) -> None:
             target = "plant.m1"
             dist = "choice"
             values = [1.0, { a = 1 }]
+            [report]
+            metric = 1979-05-27
         """))
     problems = info.value.problems
     assert problems == [
@@ -182,7 +184,9 @@ def test_dates_and_tables_are_no_values_to_set(tmp_path: Path) -> None:
         "c.toml: [[axes]] #1 values: datetime.time(7, 32) is not a value a variable can take "
         "(a number, boolean or string, or an array of them)",
         "c.toml: [[random]] #1 values: {'a': 1} is not a value a variable can take (a number, "
-        "boolean or string, or an array of them)"], problems
+        "boolean or string, or an array of them)",
+        "c.toml: [report] metric = datetime.date(1979, 5, 27) must be one of e1_fault_max, "
+        "e1_max_settled, e1_rms, margin_min, sat_time, energy"], problems
     c = load_campaign(write(tmp_path, """
         [set]
         "plant.g" = [9.81, 9.81]

@@ -399,6 +399,17 @@ def _header(p: SchemaChecker, doc: dict[str, Any], path: Path) -> tuple[Path, in
     return scenario, seed, samples
 
 
+def _report(p: SchemaChecker, table: Any, names: Any) -> dict[str, Any]:
+    """``[report]``: the axes or random variables to draw over and one metric."""
+    report = p.keys(table, _REPORT_KEYS, "[report]")
+    for key, value in report.items():
+        if key == "metric" and value not in METRICS:
+            p.add(f"[report] metric = {value!r} must be one of {', '.join(METRICS)}")
+        elif key != "metric" and value not in names:
+            p.add(f"[report] {key} = {value!r}: no such axis or random variable")
+    return report
+
+
 def load_campaign(path: str | Path) -> Campaign:
     """Read, check and expand a campaign file; CampaignError lists every problem."""
     path = Path(path)
@@ -445,10 +456,7 @@ def load_campaign(path: str | Path) -> Campaign:
     if out is not None and not isinstance(out, str):
         p.add("out must be a folder path (relative to this file)")
         out = None
-    report = p.keys(doc.get("report", {}), _REPORT_KEYS, "[report]")
-    for key, value in report.items():
-        if key != "metric" and value not in names:
-            p.add(f"[report] {key} = {value!r}: no such axis or random variable")
+    report = _report(p, doc.get("report", {}), names)
     guard = p.keys(doc.get("campaign", {}), _CAMPAIGN_KEYS, "[campaign]")
     isolate = guard.get("isolate", False)
     if not isinstance(isolate, bool):
